@@ -150,19 +150,63 @@ def _mean(values: list[float]) -> float | None:
     return sum(values) / len(values) if values else None
 
 
-def xy_errors(scene, run_report: dict | None) -> list[float]:
-    """Detection xy error of each cube the coordinator saw: its first-seen xy against the
-    nearest cube of the same id in the scene (ground truth at the start). Metres."""
-    if not run_report:
-        return []
-    out = []
-    for c in run_report.get("cubes", []):
-        xy = c.get("first_seen_xy")
-        if not xy or len(xy) < 2:
+#: A detection belongs to the nearest same-id cube of the ground truth within this xy radius [m];
+#: farther, it is counted as unmatched (a cube seen where none of its id is).
+MATCH_RADIUS_M = 0.02
+
+
+def detection_figures(scene, run_dir: Path) -> dict:
+    """Detector figures of one run from its frame logs (no rclpy): detections.jsonl (the
+    detector: per frame its stamp, times and detections) joined by stamp with camera_truth.jsonl
+    (the simulated camera: per frame the simulator's pose of every cube it rendered).
+
+    Every cube detection is matched to the nearest cube of its id in the truth of its frame;
+    cubes inside a box are left out (the layers of the table do not apply there). Returns
+    lists ``xy_errors_m``, ``z_errors_m``, and counts ``layer_errors`` (detected layer against
+    round((z_centre - size/2) / size) of the truth), ``detections_matched``, ``unmatched``,
+    ``frames``, ``frames_with_truth``, plus ``detection_ms`` (image in to detections out, per
+    frame) and ``detect_markers_ms`` (the bare ArUco detection part of it)."""
+    from cube_sorter_robot.files import read_json_lines
+    from cube_sorter_robot.outcome import box_containing
+
+    frames = read_json_lines(run_dir / "detections.jsonl")
+    truth = {round(float(t["stamp"]), 6): t.get("cubes", [])
+             for t in read_json_lines(run_dir / "camera_truth.jsonl") if "stamp" in t}
+    boxes = [{"marker_id": b.marker_id, "position": [b.x, b.y, 0.0], "yaw": b.yaw,
+              "inner_size": list(scene.box_inner_size)} for b in scene.boxes]
+    size = float(scene.cube_size)
+    out = {"frames": len(frames), "frames_with_truth": 0, "xy_errors_m": [], "z_errors_m": [],
+           "layer_errors": 0, "detections_matched": 0, "unmatched": 0,
+           "detection_ms": [float(f["total_ms"]) for f in frames if "total_ms" in f],
+           "detect_markers_ms": [float(f["detect_ms"]) for f in frames if "detect_ms" in f]}
+    for f in frames:
+        cubes = truth.get(round(float(f.get("stamp", -1.0)), 6))
+        if cubes is None:
             continue
-        same = [(k.x, k.y) for k in scene.cubes if k.marker_id == c.get("marker_id")]
-        if same:
-            out.append(min(math.hypot(xy[0] - x, xy[1] - y) for x, y in same))
+        out["frames_with_truth"] += 1
+        for d in f.get("detections", []):
+            if d.get("kind") != "cube":
+                continue
+            x, y, z = d["position"]
+            best = None
+            for c in cubes:
+                if c["marker_id"] != d["id"]:
+                    continue
+                cx, cy, cz = c["position"]
+                dist = math.hypot(x - cx, y - cy)
+                if dist <= MATCH_RADIUS_M and (best is None or dist < best[0]):
+                    best = (dist, c)
+            if best is None:
+                out["unmatched"] += 1
+                continue
+            dist, c = best
+            if box_containing(boxes, c["position"], size, float(scene.box_wall_height)) is not None:
+                continue
+            out["detections_matched"] += 1
+            out["xy_errors_m"].append(dist)
+            out["z_errors_m"].append(abs(z - c["position"][2]))
+            if int(d["layer"]) != int(round((c["position"][2] - size / 2) / size)):
+                out["layer_errors"] += 1
     return out
 
 
@@ -205,15 +249,21 @@ def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, ti
         row[f"{ph}_sim_s"] = phases.get(ph, {}).get("sim_s")
         row[f"{ph}_wall_s"] = phases.get(ph, {}).get("wall_s")
     row["grasp_retries"] = (report or {}).get("counts", {}).get("grasp_retries")
-    errs = xy_errors(scene, report)
-    row["xy_errors_m"] = errs
-    row["xy_err_mean_mm"] = 1000 * _mean(errs) if errs else None
-    row["xy_err_p95_mm"] = 1000 * _percentile(errs, 95) if errs else None
-    # not in any run file: the detector logs no per-frame time, nobody records z or layers
-    row["detection_s_per_frame"] = None
-    row["z_err_mean_mm"] = None
-    row["z_err_p95_mm"] = None
-    row["layer_errors"] = None
+    det = detection_figures(scene, run_dir)
+    row["xy_errors_m"], row["z_errors_m"] = det["xy_errors_m"], det["z_errors_m"]
+    row["detection_ms_per_frame"] = det["detection_ms"]
+    for key, values in (("xy_err", det["xy_errors_m"]), ("z_err", det["z_errors_m"])):
+        row[f"{key}_mean_mm"] = 1000 * _mean(values) if values else None
+        row[f"{key}_p95_mm"] = 1000 * _percentile(values, 95) if values else None
+    row["frames"] = det["frames"]
+    row["detection_ms"] = _mean(det["detection_ms"]) if det["detection_ms"] else None
+    row["detection_s_per_frame"] = row["detection_ms"] / 1000 if det["detection_ms"] else None
+    row["detect_markers_s_per_frame"] = (_mean(det["detect_markers_ms"]) / 1000
+                                         if det["detect_markers_ms"] else None)
+    has_truth = det["frames_with_truth"] > 0
+    row["detections_matched"] = det["detections_matched"] if has_truth else None
+    row["layer_errors"] = det["layer_errors"] if has_truth else None
+    row["unmatched_detections"] = det["unmatched"] if has_truth else None
     return row
 
 
@@ -222,6 +272,8 @@ def totals(rows: list[dict]) -> dict:
         vals = [r[key] for r in rows if r.get(key) is not None]
         return sum(vals) if vals else None
     errs = [e for r in rows for e in r.get("xy_errors_m", [])]
+    z_errs = [e for r in rows for e in r.get("z_errors_m", [])]
+    det_ms = [t for r in rows for t in r.get("detection_ms_per_frame", [])]
     sim, n_sorted = s("sim_s"), s("sorted") or 0
     return {"scenes": len(rows), "scenes_success": sum(bool(r.get("success")) for r in rows),
             "cubes": s("cubes"), "sorted": n_sorted, "reachable": s("reachable"),
@@ -232,6 +284,12 @@ def totals(rows: list[dict]) -> dict:
             "cubes_per_sim_min": 60.0 * n_sorted / sim if sim else None,
             "xy_err_mean_mm": 1000 * _mean(errs) if errs else None,
             "xy_err_p95_mm": 1000 * _percentile(errs, 95) if errs else None,
+            "z_err_mean_mm": 1000 * _mean(z_errs) if z_errs else None,
+            "z_err_p95_mm": 1000 * _percentile(z_errs, 95) if z_errs else None,
+            "detections_matched": s("detections_matched"), "layer_errors": s("layer_errors"),
+            "unmatched_detections": s("unmatched_detections"), "frames": s("frames"),
+            "detection_s_per_frame": _mean(det_ms) / 1000 if det_ms else None,
+            "detection_s_p95": _percentile(det_ms, 95) / 1000 if det_ms else None,
             "not_timed_out": sum(r.get("status") != "timeout" for r in rows)}
 
 
@@ -265,13 +323,20 @@ COLUMNS = [  # (header, key, digits)
     ("sim s", "sim_s", 1), ("sim s/cube", "sim_s_per_cube", 1),
     ("cubes/sim min", "cubes_per_sim_min", 1), ("wall s", "wall_s", 0),
     ("plan wall s", "plan_wall_s", 2), ("perceive wall s", "perceive_wall_s", 2),
-    ("retries", "grasp_retries", 0), ("xy err mean mm", "xy_err_mean_mm", 3),
-    ("xy err p95 mm", "xy_err_p95_mm", 3),
+    ("retries", "grasp_retries", 0), ("frames", "frames", 0), ("detect ms", "detection_ms", 1),
+    ("xy err mean mm", "xy_err_mean_mm", 3), ("xy err p95 mm", "xy_err_p95_mm", 3),
+    ("z err mean mm", "z_err_mean_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
+    ("layer errors", "layer_errors", 0), ("unmatched", "unmatched_detections", 0),
 ]
 COMPARE = [("success", "success", 0), ("sorted", "sorted", 0), ("misplaced", "misplaced", 0),
            ("lost", "lost", 0), ("cubes/sim min", "cubes_per_sim_min", 1), ("wall s", "wall_s", 0),
            ("plan wall s", "plan_wall_s", 2), ("retries", "grasp_retries", 0),
-           ("xy err p95 mm", "xy_err_p95_mm", 3)]
+           ("xy err p95 mm", "xy_err_p95_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
+           ("layer errors", "layer_errors", 0)]
+
+
+def _ms(seconds):
+    return None if seconds is None else 1000.0 * seconds
 
 
 def markdown(result: dict, previous: dict | None = None) -> str:
@@ -280,9 +345,11 @@ def markdown(result: dict, previous: dict | None = None) -> str:
              f"- date: {result['date']}", f"- command: `{result['command']}`",
              f"- commit: {result.get('commit') or NA}", "",
              "Success, sorted, misplaced and lost are judged from the simulator's ground truth "
-             "(final_state.json). xy err: first-seen xy of each cube the coordinator saw against "
-             "the nearest same-id cube of the scene. Detection time per frame, z error and layer "
-             f"errors: {NA} (no run file records them).", "",
+             "(final_state.json). Detector figures come from the run's frame logs: every cube "
+             "detection of every frame (detections.jsonl) against the simulator's pose of the "
+             "nearest same-id cube in that frame (camera_truth.jsonl, joined by stamp; cubes "
+             f"already in a box left out; farther than {MATCH_RADIUS_M * 1000:g} mm: unmatched). "
+             "detect ms: image in to detections out in marker_detector_node, mean per frame.", "",
              "| " + " | ".join(h for h, _, _ in COLUMNS) + " |",
              "|" + "---|" * len(COLUMNS)]
     for r in rows:
@@ -298,7 +365,13 @@ def markdown(result: dict, previous: dict | None = None) -> str:
               f"- planning wall {fmt(tot['plan_wall_s'], 2)} s, perception wall "
               f"{fmt(tot['perceive_wall_s'], 2)} s (phase totals from run_report.json)",
               f"- xy error: mean {fmt(tot['xy_err_mean_mm'], 3)} mm, p95 "
-              f"{fmt(tot['xy_err_p95_mm'], 3)} mm; z error {NA}; detection time per frame {NA}",
+              f"{fmt(tot['xy_err_p95_mm'], 3)} mm; z error: mean {fmt(tot['z_err_mean_mm'], 3)} mm, "
+              f"p95 {fmt(tot['z_err_p95_mm'], 3)} mm; over {fmt(tot['detections_matched'])} cube "
+              f"detections in {fmt(tot['frames'])} frames",
+              f"- layer errors {fmt(tot['layer_errors'])}, unmatched detections "
+              f"{fmt(tot['unmatched_detections'])}",
+              f"- detection time per frame: mean {fmt(_ms(tot['detection_s_per_frame']), 1)} ms, "
+              f"p95 {fmt(_ms(tot['detection_s_p95']), 1)} ms",
               ""]
     if previous is not None:
         prev_rows = {r["scene"]: r for r in previous.get("scenes", [])}
@@ -374,12 +447,19 @@ def plots(rows: list[dict], out: Path, previous: dict | None = None) -> list[str
         plt.close(fig)
         written.append(str(out / fname))
     errs = [1000 * e for r in rows for e in r.get("xy_errors_m", [])]
-    if errs:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.hist(errs, bins=min(30, max(5, len(errs) // 3)), color="#2ca02c")
-        ax.set_xlabel("xy error of first sighting [mm]")
-        ax.set_ylabel("cubes")
-        ax.set_title(f"cube xy error, {len(errs)} cubes (z error: {NA})")
+    z_errs = [1000 * e for r in rows for e in r.get("z_errors_m", [])]
+    if errs or z_errs:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        for ax, data, what, colour in ((axes[0], errs, "xy", "#2ca02c"), (axes[1], z_errs, "z", "#9467bd")):
+            if data:
+                ax.hist(data, bins=min(40, max(5, len(data) // 10)), color=colour)
+                p95 = _percentile(data, 95)
+                ax.axvline(p95, color="#d62728", linestyle="--", label=f"p95 {p95:.3f} mm")
+                ax.legend(fontsize=8)
+            ax.set_xlabel(f"cube centre {what} error [mm]")
+            ax.set_ylabel("detections")
+            ax.set_title(f"{what} error against ground truth, {len(data)} detections")
+            ax.grid(alpha=0.3)
         fig.tight_layout()
         _savefig(fig, out / "plot_pose_error.png")
         plt.close(fig)

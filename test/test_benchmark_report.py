@@ -52,9 +52,42 @@ def _report(scene, sim_s: float, plan_wall: float, retries: int, xy_offset: floa
                                    "perceive": {"sim_s": 5.0, "wall_s": 1.5}}}}
 
 
-def _run_dir(tmp: Path, name: str, final: dict | None, report: dict | None, verdict: dict | None = None) -> Path:
+def _frame_logs(d: Path, scene) -> None:
+    """Two camera frames: the truth at the scene's places, and what the detector said."""
+    truth = [{"name": c.name, "marker_id": c.marker_id, "position": [c.x, c.y, 0.02 + 0.04 * c.layer],
+              "quaternion_wxyz": [1, 0, 0, 0]} for c in scene.cubes]
+    in_box = {"name": "cube_09", "marker_id": 10, "position": [*BOX[0], 0.02], "quaternion_wxyz": [1, 0, 0, 0]}
+    c0, c1, c2 = scene.cubes[0], scene.cubes[1], scene.cubes[2]
+
+    def det(cube_id, x, y, z, layer, kind="cube"):
+        return {"id": cube_id, "kind": kind, "layer": layer, "position": [x, y, z], "yaw": 0.0,
+                "reprojection_px": 0.1, "views": 1}
+    frames = [
+        # frame 1: cube_01 (top of the stack) 3 mm off in x, 1 mm high; cube_02 4 mm off in y,
+        # z right, but in the wrong layer; a box (not a cube, not counted)
+        {"stamp": 10.5, "detect_ms": 7.0, "total_ms": 12.0, "rejected": [],
+         "detections": [det(11, c1.x + 0.003, c1.y, 0.061, 1), det(11, c2.x, c2.y + 0.004, 0.02, 1),
+                        det(0, 0.33, -0.33, 0.05, -1, "box")]},
+        # frame 2: cube_00 exact; an id 10 where no id 10 is (unmatched); a cube in a box (left out)
+        {"stamp": 20.25, "detect_ms": 9.0, "total_ms": 18.0, "rejected": [{"id": 12, "reason": "tilted"}],
+         "detections": [det(10, c0.x, c0.y, 0.02, 0), det(10, 0.55, 0.2, 0.02, 0),
+                        det(10, BOX[0][0] + 0.001, BOX[0][1], 0.02, 0)]},
+        # frame 3: no truth logged for its stamp: times count, errors do not
+        {"stamp": 30.0, "detect_ms": 8.0, "total_ms": 15.0, "rejected": [],
+         "detections": [det(10, c0.x + 0.01, c0.y, 0.02, 0)]},
+    ]
+    (d / "detections.jsonl").write_text("".join(json.dumps(f) + "\n" for f in frames) + '{"torn')
+    (d / "camera_truth.jsonl").write_text(
+        json.dumps({"stamp": 10.5, "cubes": truth}) + "\n"
+        + json.dumps({"stamp": 20.25, "cubes": truth + [in_box]}) + "\n")
+
+
+def _run_dir(tmp: Path, name: str, final: dict | None, report: dict | None, verdict: dict | None = None,
+             frames_of=None) -> Path:
     d = tmp / "runs" / name
     d.mkdir(parents=True)
+    if frames_of is not None:
+        _frame_logs(d, frames_of)
     if final is not None:
         (d / "final_state.json").write_text(json.dumps(final))
     if report is not None:
@@ -67,7 +100,7 @@ def _run_dir(tmp: Path, name: str, final: dict | None, report: dict | None, verd
 def test_rows_totals_table_json(bench, scene, tmp_path):
     # run "good": every reachable cube in its box; the unreachable one left where it was
     good = _run_dir(tmp_path, "good", _final(scene, {"cube_00": 0, "cube_01": 1, "cube_02": 1}, 30.0),
-                    _report(scene, 30.0, 0.5, 1, 0.002))
+                    _report(scene, 30.0, 0.5, 1, 0.002), frames_of=scene)
     # run "bad": the nodes *believe* all went well (run_report says 3 sorted, verdict.json says
     # success), but the ground truth has cube_00 off the table and cube_02 in the other id's box
     bad = _run_dir(tmp_path, "bad", _final(scene, {"cube_00": (0.5, 0.0, -0.3), "cube_01": 1, "cube_02": 0}, 40.0),
@@ -85,8 +118,18 @@ def test_rows_totals_table_json(bench, scene, tmp_path):
     assert r_good["cubes_per_sim_min"] == pytest.approx(6.0)
     assert r_good["sim_s_per_cube"] == pytest.approx(10.0)
     assert r_good["plan_wall_s"] == 0.5 and r_good["grasp_retries"] == 1
-    assert r_good["xy_err_mean_mm"] == pytest.approx(2.0)
-    assert r_good["detection_s_per_frame"] is None and r_good["z_err_mean_mm"] is None
+    # detector figures from the frame logs: 3 cube detections matched (3, 4, 0 mm in xy;
+    # 1, 0, 0 mm in z), one in the wrong layer, one unmatched, the cube in a box left out
+    assert r_good["frames"] == 3 and r_good["detections_matched"] == 3
+    assert r_good["xy_err_mean_mm"] == pytest.approx(7.0 / 3, abs=1e-6)
+    assert r_good["z_err_mean_mm"] == pytest.approx(1.0 / 3, abs=1e-6)
+    assert r_good["layer_errors"] == 1 and r_good["unmatched_detections"] == 1
+    assert r_good["detection_s_per_frame"] == pytest.approx(0.015)
+    assert r_good["detect_markers_s_per_frame"] == pytest.approx(0.008)
+    # a run without frame logs has no detector figures (n/a, not zero)
+    r_nolog = bench.summarize_run(replace(scene, name="nolog"), bad, 1, 25.0, False, REACHABLE)
+    assert r_nolog["detection_s_per_frame"] is None and r_nolog["z_err_mean_mm"] is None
+    assert r_nolog["layer_errors"] is None
 
     # ground truth wins over what the run files claim
     assert r_bad["success"] is False

@@ -192,3 +192,40 @@ def test_bad_hand_eye_file_stops_the_node(ros_context, repo_root, tmp_path, ros_
     assert result.returncode == 1, result.stderr
     assert "missing.yaml" in result.stderr and "does not exist" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_frame_log_records_every_processed_frame(ros_context, executor, spin_until, repo_root, frame,
+                                                  tmp_path):
+    """frame_log: one JSON line per processed frame, with the stamp, the times and the same
+    cubes as the published message; a dropped frame writes nothing."""
+    from cube_sorter_robot.files import read_json_lines
+
+    scene, image, intrinsics = frame
+    log = tmp_path / "logs" / "detections.jsonl"
+    rig = Rig(ros_context, executor, spin_until, repo_root, frame_log=str(log))
+    rig.send_info(intrinsics_to_msg(intrinsics))
+    rig.send_image(_image_msg(image, sec=21, nanosec=500_000_000))
+    bad = _image_msg(image)
+    bad.data = bytes(bad.data[:-3])   # truncated: dropped
+    rig.send_image(bad, expect="drop")
+    rig.send_image(_image_msg(image, sec=22, nanosec=0, encoding="mono8"))
+    lines = read_json_lines(log)
+    assert [d["stamp"] for d in lines] == [21.5, 22.0]
+    published = sorted((m.marker_id, m.layer) for m in rig.markers[0].markers if m.kind == Marker.KIND_CUBE)
+    logged = sorted((d["id"], d["layer"]) for d in lines[0]["detections"] if d["kind"] == "cube")
+    assert logged == published and logged
+    assert 0.0 < lines[0]["detect_ms"] <= lines[0]["total_ms"]
+    for d in lines[0]["detections"]:
+        m = next(m for m in rig.markers[0].markers if m.marker_id == d["id"]
+                 and math.isclose(m.pose.position.x, d["position"][0], abs_tol=1e-5))
+        assert d["position"][2] == pytest.approx(m.pose.position.z, abs=1e-5)
+
+
+def test_frame_log_that_cannot_be_written_stops_the_node(ros_context, repo_root, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ValueError, match="frame_log"):
+        MarkerDetectorNode(context=ros_context, parameter_overrides=[
+            Parameter("scene_file", value=str(repo_root / "config/scenes/default.yaml")),
+            Parameter("hand_eye_file", value=str(repo_root / "config/hand_eye/sim_default.yaml")),
+            Parameter("frame_log", value=str(blocker / "detections.jsonl"))])

@@ -42,3 +42,49 @@ def read_yaml_file(path: str | os.PathLike, error: type[Exception], missing_hint
         return yaml.safe_load(p.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise error(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
+class JsonLinesLog:
+    """An append-only log of JSON documents, one per line, each flushed as it is written, so
+    a run that is killed keeps every line it finished (a reader skips a torn last line).
+
+    Raises OSError at construction when ``path`` cannot be opened for appending.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        import json
+
+        self._dumps = json.dumps
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "a", encoding="utf-8")
+        self.lines = 0
+
+    def write(self, document: dict) -> None:
+        self._fh.write(self._dumps(document, separators=(",", ":")) + "\n")
+        self._fh.flush()
+        self.lines += 1
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+
+def read_json_lines(path: str | os.PathLike) -> list[dict]:
+    """The documents of a JsonLinesLog; a line that is not JSON (torn by a kill) is skipped."""
+    import json
+
+    out = []
+    p = Path(path)
+    if not p.is_file():
+        return out
+    for line in p.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        try:
+            doc = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(doc, dict):
+            out.append(doc)
+    return out

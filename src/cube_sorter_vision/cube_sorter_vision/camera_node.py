@@ -21,6 +21,9 @@ Parameters:
     device (str)               device backend: a cv2.VideoCapture index ("0") or URL
     basler_name, basler_ip (str), exposure_us, gain (float)   basler backend
     scene_file (str)           sim backend: the scene YAML the robot node simulates
+    truth_log (str)            sim backend: JSON-lines file, per published frame its stamp, the
+                               arm's joints, the gripper opening and the simulator's pose of
+                               every cube ("" = off; for benchmarks and for re-rendering a frame)
 The sim backend renders the MuJoCo world of ``scene_file`` with every body placed from the
 latest sim/world_state, stamps the frame with that state's sim time, and renders only when a
 frame is wanted (timer or trigger), never at every physics step.
@@ -77,6 +80,12 @@ class SimSource:
                   (c.pose.orientation.w, c.pose.orientation.x, c.pose.orientation.y, c.pose.orientation.z))
                  for c in ws.cubes]
         self.camera.set_state(list(ws.joint_positions), ws.gripper_opening, cubes)
+        self.joints = [round(float(v), 6) for v in ws.joint_positions]
+        self.gripper = round(float(ws.gripper_opening), 6)
+        self.truth = [{"name": c.name, "marker_id": int(c.marker_id),
+                       "position": [round(float(v), 6) for v in position],
+                       "quaternion_wxyz": [round(float(v), 6) for v in quat]}
+                      for c, (_, position, quat) in zip(ws.cubes, cubes)]
         self.stamp = ws.header.stamp
         return self.camera.render()
 
@@ -114,6 +123,10 @@ class CameraNode(Node):
             description="device backend: cv2.VideoCapture index or URL", read_only=True))
         self.declare_parameter("scene_file", _default_scene(), ParameterDescriptor(
             description="sim backend: the scene YAML the robot node simulates", read_only=True))
+        self.declare_parameter("truth_log", "", ParameterDescriptor(
+            description="sim backend: JSON-lines file that gets, per published frame, its stamp and "
+                        "the simulator's pose of every cube in it (\"\" = none; for benchmarks)",
+            read_only=True))
         self.declare_parameter("basler_name", "", ParameterDescriptor(read_only=True))
         self.declare_parameter("basler_ip", "", ParameterDescriptor(read_only=True))
         self.declare_parameter("exposure_us", 0.0, ParameterDescriptor(
@@ -129,6 +142,16 @@ class CameraNode(Node):
         self.intrinsics = load_camera_info(path)  # raises CameraInfoError with the reason
         self.source = self._make_source(backend)
         self.backend = backend
+        self.truth_log = None
+        truth_path = self.get_parameter("truth_log").value
+        if truth_path:
+            if backend != "sim":
+                raise ValueError(f"parameter truth_log is for the sim backend only (backend is '{backend}')")
+            from cube_sorter_robot.files import JsonLinesLog
+            try:
+                self.truth_log = JsonLinesLog(truth_path)
+            except OSError as exc:
+                raise ValueError(f"parameter truth_log='{truth_path}' cannot be written: {exc}") from None
 
         qos = qos_profile_sensor_data
         if self.get_parameter("reliable").value:
@@ -209,6 +232,9 @@ class CameraNode(Node):
         self.info_pub.publish(info_msg)
         self.frames_published += 1
         self._last_stamp = stamp
+        if self.truth_log is not None:
+            self.truth_log.write({"stamp": stamp.sec + 1e-9 * stamp.nanosec, "joints": self.source.joints,
+                                  "gripper": self.source.gripper, "cubes": self.source.truth})
         return True
 
     def _on_trigger(self, request, response):
@@ -221,6 +247,8 @@ class CameraNode(Node):
         return response
 
     def destroy_node(self):
+        if self.truth_log is not None:
+            self.truth_log.close()
         try:
             self.source.close()
         finally:

@@ -31,6 +31,11 @@ Parameters:
                                          message (1: every frame on its own)
     publish_debug_image (bool)           publish vision/debug_image (true)
     debug_image_scale (float, 0.1..1)    size of the debug image relative to the frame (0.5)
+    frame_log (str, read-only)           a JSON-lines file that gets one line per processed
+                                         frame: stamp, detection time [ms], detections and
+                                         refusals ("" = off; sort_cubes.sh writes detections.jsonl)
+A marker refused by the geometry checks (tilted, between layers, ...) is logged at info the
+first time for each id and kind of reason, at debug after that.
 A frame is refused with a warning (at most one every 5 s per kind of problem), never a crash:
 before any valid camera_info, with a camera_info that describes no camera, of another size
 than the camera_info, or malformed (unknown encoding, wrong data length). A missing or
@@ -110,7 +115,11 @@ class MarkerDetectorNode(Node):
         self.declare_parameter("debug_image_scale", 0.5, ParameterDescriptor(
             description="debug image size relative to the camera frame",
             floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1.0, step=0.0)]))
+        self.declare_parameter("frame_log", "", ParameterDescriptor(
+            description="JSON-lines file: per processed frame its stamp, detection time and every "
+                        "detection and refusal (\"\" = none; the benchmark reads it)", read_only=True))
 
+        from cube_sorter_robot.files import JsonLinesLog
         from cube_sorter_robot.scene import load_scene
 
         self.scene = load_scene(self.get_parameter("scene_file").value)  # SceneError: exit 1
@@ -126,6 +135,12 @@ class MarkerDetectorNode(Node):
         self.frames_dropped = 0
         self.last_drop_reason = ""
         self.last_frame: FrameResult | None = None
+        self._rejected_seen: set[tuple[int, str]] = set()
+        log_path = self.get_parameter("frame_log").value
+        try:
+            self.frame_log = JsonLinesLog(log_path) if log_path else None
+        except OSError as exc:
+            raise ValueError(f"parameter frame_log='{log_path}' cannot be written: {exc}") from None
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.markers_pub = self.create_publisher(MarkerArray, "vision/markers", reliable)
@@ -199,8 +214,9 @@ class MarkerDetectorNode(Node):
             return
         self.frames_processed += 1
         self.last_frame = frame
-        for rejection in frame.rejected:
-            self.get_logger().debug(f"marker id {rejection.marker_id} refused: {rejection.reason}")
+        self._report_rejections(frame)
+        if self.frame_log is not None:
+            self.frame_log.write(frame_record(msg.header.stamp, frame))
         frames_to_average = int(self.get_parameter("frames_to_average").value)
         detections = frame.detections
         if frames_to_average > 1:
@@ -218,6 +234,40 @@ class MarkerDetectorNode(Node):
             source = image if msg.encoding in ("mono8", "bgr8") else to_bgr(image, msg.encoding)
             drawn = draw_detections(source, frame, detector, scale)
             self.debug_pub.publish(image_to_msg(drawn, "bgr8", header=msg.header))
+
+
+    def _report_rejections(self, frame: FrameResult) -> None:
+        """A refused marker is logged at info the first time its id is refused for a reason
+        (a cube the coordinator never hears of is otherwise invisible), then at debug."""
+        for rejection in frame.rejected:
+            key = (int(rejection.marker_id), rejection.reason.split(":")[0])
+            text = f"marker id {rejection.marker_id} refused: {rejection.reason}"
+            if key in self._rejected_seen:
+                self.get_logger().debug(text)
+            else:
+                self._rejected_seen.add(key)
+                self.get_logger().info(text)
+
+    def destroy_node(self):
+        if self.frame_log is not None:
+            self.frame_log.close()
+        super().destroy_node()
+
+
+def frame_record(stamp, frame: FrameResult) -> dict:
+    """One line of the frame log: the frame's stamp [s], the detector's times [ms], every
+    detection (id, kind, layer, centre [m], yaw [rad], reprojection [px], views) and refusal."""
+    return {
+        "stamp": stamp.sec + 1e-9 * stamp.nanosec,
+        "detect_ms": round(1000.0 * frame.detect_time_s, 3),
+        "total_ms": round(1000.0 * frame.total_time_s, 3),
+        "detections": [{"id": int(d.marker_id), "kind": d.kind, "layer": int(d.layer),
+                        "position": [round(float(v), 6) for v in d.position_m],
+                        "yaw": round(float(d.yaw_rad), 6),
+                        "reprojection_px": round(float(d.reprojection_error_px), 4),
+                        "views": int(d.views)} for d in frame.detections],
+        "rejected": [{"id": int(r.marker_id), "reason": r.reason} for r in frame.rejected],
+    }
 
 
 def to_bgr(image: np.ndarray, encoding: str) -> np.ndarray:
