@@ -10,7 +10,8 @@
 # coordinator_node), prints one line per state change and per cube, stops every node at the end
 # or on Ctrl-C, prints a summary and writes the report directory (default reports/<scene>-<time>):
 # final_state.json (the simulator's ground truth), run_report.json, before.png, after.png,
-# timeline.png, verdict.json and the nodes' logs.
+# timeline.png, verdict.json, detections.jsonl (per camera frame: detection time, detections and
+# refusals), camera_truth.jsonl (per frame: the simulator's pose of every cube) and the nodes' logs.
 # Exit 0 only when every reachable cube ends in its box by the simulator's ground truth.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -62,6 +63,7 @@ else
     mkdir -p "$REPORT"
 fi
 REPORT=$(cd "$REPORT" && pwd)
+rm -f "$REPORT/detections.jsonl" "$REPORT/camera_truth.jsonl"   # append-only logs of this run
 python "$ROOT/scripts/make_scene.py" --check "$SCENE" > "$REPORT/scene_summary.txt" \
     || { echo "sort_cubes.sh: the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")" >&2; exit 2; }
 cp "$SCENE" "$REPORT/scene.yaml" 2>/dev/null || true
@@ -99,11 +101,14 @@ sim=(-p use_sim_time:=true)
 start robot cube_sorter_robot robot_node --ros-args -p scene_file:="$SCENE" -p real_time_factor:=$rtf -p viewer:=$viewer \
     -p publish_rate_hz:=25.0
 start camera cube_sorter_vision camera_node --ros-args -p backend:=sim -p scene_file:="$SCENE" \
-    -p camera_info_file:="$INFO" -p rate_hz:=0.0 -p reliable:=true -p encoding:=mono8 "${sim[@]}"
+    -p camera_info_file:="$INFO" -p rate_hz:=0.0 -p reliable:=true -p encoding:=mono8 \
+    -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
 start detector cube_sorter_vision marker_detector_node --ros-args -p scene_file:="$SCENE" \
-    -p hand_eye_file:="$HANDEYE" -p publish_debug_image:=true -p reliable_images:=true "${sim[@]}"
-# slots: cubes go side by side into a box instead of a growing pile (an option of the planner)
-start planner cube_sorter_planner planner_node --ros-args -p scene_file:="$SCENE" -p use_slots:=true "${sim[@]}"
+    -p hand_eye_file:="$HANDEYE" -p publish_debug_image:=true -p reliable_images:=true \
+    -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
+# slots: cubes go side by side into a box instead of a growing pile (an option of the planner);
+# two levels: a box holds 2 x 9 cubes, the second level standing on the first
+start planner cube_sorter_planner planner_node --ros-args -p scene_file:="$SCENE" -p use_slots:=true -p slot_layers:=2 "${sim[@]}"
 coordinator_log="$REPORT/log_coordinator.txt"
 start_coordinator() {
     ros2 run cube_sorter_planner coordinator_node --ros-args -p scene_file:="$SCENE" -p report_dir:="$REPORT" \

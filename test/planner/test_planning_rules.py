@@ -462,6 +462,38 @@ def test_a_slot_taken_by_a_cube_already_in_the_box_is_skipped():
     assert result.full_boxes == ()
 
 
+def test_two_slot_layers_fill_the_floor_then_the_level_above():
+    config = PlannerConfig(use_slots=True, slot_layers=2)
+    cubes = [cube(10, 0.40 + 0.08 * (k % 5), 0.10 * (k // 5)) for k in range(20)]
+    result = run(cubes, config=config)
+    assert len(result.picks) == 18
+    floor, above = result.picks[:9], result.picks[9:]
+    assert [p.slot_index for p in floor] == list(range(9))
+    assert all(p.place_position_m[2] == pytest.approx(0.5 * SIZE_M) for p in floor)
+    assert sorted(p.slot_index for p in above) == list(range(9))
+    assert all(p.place_position_m[2] == pytest.approx(1.5 * SIZE_M) for p in above)
+    below = {p.slot_index: p.place_position_m[:2] for p in floor}
+    for p in above:                                   # each stands on the one placed before
+        assert p.place_position_m[:2] == pytest.approx(below[p.slot_index])
+    assert [u.reason for u in result.unsolvable] == [REASON_BOX_FULL] * 2
+    assert result.full_boxes == (0,)
+
+
+def test_a_second_level_place_stands_on_the_cube_found_below_it():
+    config = PlannerConfig(use_slots=True, slot_layers=2)
+    offsets = config.slot_offsets_m()
+    in_box = [cube(10, 0.30 + dx + 0.003, -0.40 + dy - 0.002) for dx, dy in offsets]   # level 0, a bit off
+    in_box.append(cube(10, 0.30 + offsets[0][0], -0.40 + offsets[0][1], layer=1))     # slot 0 of level 1 taken
+    result = run(in_box + [cube(10, 0.45, 0.0)], config=config)
+    (p,) = result.picks
+    assert p.slot_index == 1
+    assert p.place_position_m == pytest.approx((0.30 + offsets[1][0] + 0.003, -0.40 + offsets[1][1] - 0.002,
+                                                1.5 * SIZE_M))
+    # with one level the same box is full
+    one = run(in_box + [cube(10, 0.45, 0.0)], config=PlannerConfig(use_slots=True))
+    assert one.picks == () and one.full_boxes == (0,)
+
+
 def test_slot_placement_turns_the_cube_square_to_the_box():
     config = PlannerConfig(use_slots=True)
     box = BoxDetection(0, (0.30, -0.40, 0.0), 0.2)
@@ -553,6 +585,8 @@ def test_invalid_boxes_raise_naming_the_entry(boxes, message):
     ({"use_slots": True, "box_inner_size_m": (0.03, 0.14)}, r"use_slots needs at least one slot"),
     ({"under_table_tolerance_m": 0.02}, r"under_table_tolerance_m must be below"),
     ({"box_inner_size_m": (0.14,)}, r"box_inner_size_m must be two finite numbers"),
+    ({"slot_layers": 0}, r"slot_layers must be a whole number >= 1"),
+    ({"slot_layers": 1.5}, r"slot_layers must be a whole number >= 1"),
 ])
 def test_invalid_config_raises_naming_the_field(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -61,6 +61,22 @@ def _t(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def release_height_m(place_z_m: float, cube_size_m: float, wall_height_m: float,
+                     floor_thickness_m: float) -> float:
+    """Where the carried cube's centre is when the fingers open over its place in a box.
+
+    The fingers open above the box walls and the cube drops the rest of the way, so open
+    fingers never touch a wall or the cube in the next slot. A place on top of a cube (a
+    second level of slots) may have cubes beside it on its own level, as high as the cube
+    put there will be: the fingers then open above those (the cube's bottom clears the top of
+    its own level), and the cube drops one cube size onto the one below."""
+    release = max(place_z_m, floor_thickness_m + wall_height_m + RELEASE_ABOVE_WALL_M + cube_size_m / 2)
+    on_a_cube = place_z_m - cube_size_m / 2 > floor_thickness_m + cube_size_m / 2
+    if on_a_cube:
+        release = max(release, place_z_m + cube_size_m + RELEASE_ABOVE_WALL_M)
+    return release
+
+
 @dataclass
 class CubeRecord:
     """What happened to one physical cube (identified by id and where it was first seen)."""
@@ -332,9 +348,13 @@ class CoordinatorNode(Node):
                 why = "every cube is sorted"
             else:
                 why = (f"nothing left to pick: {skipped} picks skipped before, {len(pl.unsolvable)} "
-                       f"unsolvable, {len(left)} cubes never graspable")
+                       f"unsolvable, {len(left)} cubes never pickable")
             for c in left:
-                c.outcome, c.reason = "skipped", c.reason or "never graspable (neighbours on both axes)"
+                why_not = next((u.reason for u in pl.unsolvable if not u.is_virtual and c.matches(
+                    u.cube_marker_id, (u.position.x, u.position.y, u.position.z))), "")
+                c.outcome = "skipped"
+                c.reason = (f"never pickable: {why_not}" if why_not else
+                            c.reason or "never pickable (not in the last pick list)")
             self._enter("DONE", why)
             self._finish()
             return
@@ -410,11 +430,9 @@ class CoordinatorNode(Node):
 
         t_plan = time.monotonic()
         p = pick.cube_pose.position
-        # the fingers open above the box walls: the cube drops the rest of the way into its slot,
-        # so open fingers never touch a wall or the cube in the next slot
         sc = self.scene
-        release_z = max(pick.place_position.z, sc.box_wall_height + sc.box_wall_thickness
-                        + RELEASE_ABOVE_WALL_M + sc.cube_size / 2)
+        release_z = release_height_m(pick.place_position.z, sc.cube_size, sc.box_wall_height,
+                                     sc.box_wall_thickness)
         req = PickRequest(cube_center_m=(p.x, p.y, p.z), finger_yaw_rad=pick.finger_yaw,
                           place_center_m=(pick.place_position.x, pick.place_position.y, release_z),
                           place_finger_yaw_rad=pick.place_finger_yaw,

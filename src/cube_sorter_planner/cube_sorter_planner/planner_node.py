@@ -17,6 +17,7 @@ Parameters (the algorithm is planning.py's; the defaults are the seed's rules):
     transfer_clearance_m (0.03), allow_box_sharing (true)
     order_unsorted_only (false), order_metric ("row_sum" | "nearest_to_robot"),
     use_slots (false), collision_aware_transfer (false)     the seed authors' improvements
+    slot_layers (1, 1..3)            with use_slots: levels of slots stacked in a box
 A message the planner refuses (NaN pose, duplicate cube, cube id among the box ids, cube under
 the table, no boxes at the first photo) is dropped with a warning, and the pick list carries the
 reason in ``message`` with no picks; the node never crashes on input.
@@ -28,7 +29,7 @@ import os
 
 import numpy as np
 from geometry_msgs.msg import Point, Pose
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -48,6 +49,7 @@ ALGORITHM_PARAMS = {
     "order_unsorted_only": (False, "order by row sums of the unsorted cubes only", None),
     "order_metric": ("row_sum", "row_sum (seed) | nearest_to_robot", None),
     "use_slots": (False, "place cubes on a grid of slots inside each box", None),
+    "slot_layers": (1, "with use_slots: levels of slots stacked in a box", (1, 3)),
     "collision_aware_transfer": (False, "carry just above what stands in the way", None),
 }
 
@@ -86,7 +88,9 @@ class PlannerNode(Node):
             description="scene YAML giving the cell's geometry (cube size, boxes)", read_only=True))
         for name, (default, text, rng) in ALGORITHM_PARAMS.items():
             desc = ParameterDescriptor(description=text)
-            if rng is not None:
+            if rng is not None and isinstance(default, int) and not isinstance(default, bool):
+                desc.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
+            elif rng is not None:
                 desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)]
             self.declare_parameter(name, default, desc)
 

@@ -65,6 +65,10 @@ Options in :class:`PlannerConfig` (all off by default; the seed's authors propos
   within one cube size of its centre; picks take the lowest free slot index of their box, and
   are turned square to the box at the place. A graspable cube whose box has no free slot is
   unsolvable (``box_full``) and the box is listed in ``Plan.full_boxes``.
+  ``slot_layers`` (1) > 1 stacks the grid: slot s of level L (bottom face at L cube sizes
+  above the box floor) is free when no detected cube is in it and a cube is in slot s of
+  level L - 1 (placed on that cube's xy), or will be by an earlier pick of the same plan.
+  All of level L is offered before any of level L + 1.
 - ``collision_aware_transfer``: the carried cube's bottom clears, by ``transfer_clearance_m``,
   the highest of: its own top, every detected or virtual cube whose centre lies within
   ``sqrt(2) * size + collision_margin_m`` (xy) of the straight pick-to-place segment, and every
@@ -206,6 +210,7 @@ class PlannerConfig:
     box_wall_height_m: height of the box walls above its floor, an obstacle for the
         collision-aware transfer (0.05).
     collision_margin_m: extra half width of the transfer corridor; ``None`` means one cube size.
+    slot_layers: with use_slots, how many levels of slots a box holds (1: one grid on its floor).
     """
 
     cube_size_m: float = 0.04
@@ -225,6 +230,7 @@ class PlannerConfig:
     collision_aware_transfer: bool = False
     box_wall_height_m: float = 0.05
     collision_margin_m: Optional[float] = None
+    slot_layers: int = 1
 
     def __post_init__(self):
         def positive(name):
@@ -262,6 +268,8 @@ class PlannerConfig:
             positive("duplicate_distance_m")
         if self.collision_margin_m is not None:
             non_negative("collision_margin_m")
+        if not _is_int(self.slot_layers) or self.slot_layers < 1:
+            raise ValueError(f"PlannerConfig.slot_layers must be a whole number >= 1, got {self.slot_layers!r}")
         if self.order_metric not in ORDER_METRICS:
             raise ValueError(f"PlannerConfig.order_metric must be one of {ORDER_METRICS}, "
                              f"got {self.order_metric!r}")
@@ -772,19 +780,49 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
 
 def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
                 config: PlannerConfig):
-    """Per box: its slot centres in base_link (k, 2) and the list of free slot indices.
+    """Per box: its slot centres in base_link (k, 2) and the list of its free places, each
+    ``(slot index, level, xy)``, every place of level L before those of level L + 1.
 
-    A slot is taken when any detected cube (any layer) has its xy centre closer than one cube
-    size to the slot centre, i.e. its footprint reaches into the slot."""
+    A cube is in slot s of level L when its xy centre is closer than one cube size to the slot
+    centre and its bottom face is nearest to L cube sizes above the box floor (a level-0
+    cube: any cube whose footprint reaches into the slot low in the box, as with one level).
+    Slot s of level L > 0 is free when slot s of level L - 1 holds a cube and slot s of levels
+    L and up hold none; its xy is that of the cube below."""
     offsets = config.slot_offsets_m()
+    size_m = config.cube_size_m
+    levels = int(config.slot_layers)
     centres, free = [], []
     for b in range(box_xyz.shape[0]):
         slot_xy = rotate_xy(offsets, box_yaw[b]) + box_xyz[b, :2]
-        taken = np.zeros(slot_xy.shape[0], dtype=bool)
-        taken[close_pairs_xy(slot_xy, positions[:, :2], config.cube_size_m)[0]] = True
+        k = slot_xy.shape[0]
+        taken = np.zeros((k, levels), dtype=bool)
+        below_xy = np.tile(slot_xy[:, None, :], (1, levels, 1))
+        slot_of, cube_of, _ = close_pairs_xy(slot_xy, positions[:, :2], size_m)
+        for sl, c in zip(slot_of, cube_of):
+            level = int(np.rint((positions[c, 2] - box_xyz[b, 2] - 0.5 * size_m) / size_m))
+            level = min(max(level, 0), levels - 1) if levels > 1 else 0
+            taken[sl, level] = True
+            if level + 1 < levels:
+                below_xy[sl, level + 1] = positions[c, :2]
+        places = []
+        for level in range(levels):
+            for sl in range(k):
+                if taken[sl, level:].any() or (level > 0 and not taken[sl, level - 1]):
+                    continue
+                places.append((int(sl), level, below_xy[sl, level].copy()))
         centres.append(slot_xy)
-        free.append([int(k) for k in np.flatnonzero(~taken)])
+        free.append(places)
     return centres, free
+
+
+def _take_place(free_places: list, config: PlannerConfig):
+    """Pop the first free place of a box; the place above it becomes free (same plan)."""
+    slot, level, xy = free_places.pop(0)
+    if level + 1 < config.slot_layers:
+        later = [i for i, (_, lv, _) in enumerate(free_places) if lv > level + 1]
+        at = later[0] if later else len(free_places)
+        free_places.insert(at, (slot, level + 1, xy))
+    return slot, level, xy
 
 
 def _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config) -> tuple:
@@ -840,7 +878,7 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
 
     pile_counts = [0] * len(box_ids)
     if config.use_slots:
-        slot_centres, free_slots = _free_slots(positions, box_xyz, box_yaw, config)
+        _, free_slots = _free_slots(positions, box_xyz, box_yaw, config)
     else:
         pile_tops = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
 
@@ -857,9 +895,8 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
                 unsolvable.append(working.unsolvable_entry(k, ids, positions, box_ids, cube_box,
                                                            REASON_BOX_FULL))
                 return None
-            slot = free_slots[b].pop(0)
-            place_xy = slot_centres[b][slot]
-            place_z = box_xyz[b, 2] + 0.5 * size_m
+            slot, level, place_xy = _take_place(free_slots[b], config)
+            place_z = box_xyz[b, 2] + (level + 0.5) * size_m
             turn = wrap_angle_rad(box_yaw[b] - yaws[index], 0.5 * np.pi)
         else:
             slot = None
