@@ -6,6 +6,7 @@ neighbour cube and the box as obstacles. Every move is checked the way robot_nod
 ``Trajectory.build(points, q_start, JointLimits.a465(), tolerance=0.0)``.
 """
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -511,3 +512,51 @@ def test_obstacles_from_the_default_scene(repo_root):
     box = obstacles.boxes[0]
     assert box.floor_top_z_m == pytest.approx(scene.box_wall_thickness)
     assert box.contains_xy(scene.boxes[0].x, scene.boxes[0].y)
+
+
+def _arm_points_in_view(q) -> int:
+    """How many points along the arm (between its DH frame origins, and the TCP) the default
+    scene's camera sees inside its image; the column above the base (within 0.1 m of its axis),
+    in view whatever the joints, does not count."""
+    from cube_sorter_vision.camera_info import load_camera_info
+    from cube_sorter_vision.hand_eye import load_hand_eye
+
+    root = Path(__file__).resolve().parents[2]
+    camera = load_camera_info(root / "config/camera_info/sim_default.yaml")
+    T_camera_base = np.linalg.inv(load_hand_eye(root / "config/hand_eye/sim_default.yaml"))
+    kin = CrsKinematics()
+    origins = [T[:3, 3] for T in kin.fk_all(q)[1:]] + [kin.fk_tcp(q)[:3, 3]]
+    seen = 0
+    for a, b in zip(origins[:-1], origins[1:]):
+        for t in np.linspace(0.0, 1.0, 11):
+            point = a + t * (b - a)
+            p = T_camera_base @ np.append(point, 1.0)
+            if p[2] <= 0.0 or math.hypot(point[0], point[1]) < 0.1:
+                continue
+            u, v, w = camera.K @ p[:3]
+            seen += 0 <= u / w < camera.width and 0 <= v / w < camera.height
+    return seen
+
+
+# where a place in a box far to the side leaves the arm: stretched out and low
+STRETCHED_Q = np.array([-0.6, 0.543, 0.783, 0.037, 1.78, -0.384])
+
+
+def test_photo_pose_folds_the_arm_out_of_the_cameras_view():
+    """Turning joint 1 alone leaves a stretched arm reaching into the camera's view from behind
+    the robot (a 10-layer stack was hidden so); the photo move folds it on the way."""
+    folded = MotionPlanner(obstacles=_obstacles()).plan_photo(STRETCHED_Q)
+    alone = MotionPlanner(config=MotionConfig(photo_tuck_rad=None), obstacles=_obstacles()).plan_photo(STRETCHED_Q)
+    assert alone.q_end[0] == folded.q_end[0] == pytest.approx(-2.9)
+    assert np.array_equal(alone.q_end[1:], STRETCHED_Q[1:])
+    assert np.allclose(folded.q_end[[1, 2, 4]], MotionConfig().photo_tuck_rad)
+    assert _arm_points_in_view(alone.q_end) > 0        # the check can see an arm in view
+    assert _arm_points_in_view(folded.q_end) == 0
+    Trajectory.build(folded.points, STRETCHED_Q, FULL, tolerance=0.0)   # robot_node accepts it
+
+
+def test_photo_tuck_is_validated():
+    with pytest.raises(ValueError, match="photo_tuck_rad"):
+        MotionConfig(photo_tuck_rad=(0.0, 1.0))
+    with pytest.raises(ValueError, match="photo_tuck_rad"):
+        MotionConfig(photo_tuck_rad=(0.0, float("nan"), 0.0))

@@ -203,6 +203,10 @@ class MotionConfig:
     max_tilt_rad: largest tool tilt from pointing down that the search tries (seed V.B).
     photo_joint1_rad: joint 1 angles that put the arm out of the camera's view; the nearer
         one is used.
+    photo_tuck_rad: joints 2, 3 and 5 [rad] at the photo pose, reached while joint 1 turns (the
+        move takes as long as joint 1's turn alone): an arm stretched out behind the robot can
+        still reach into the view of a camera above the table, folded it cannot. ``None``:
+        joint 1 alone (the seed's way), as also when the folding move would collide.
     """
 
     speed_scale: float = 0.95
@@ -213,6 +217,7 @@ class MotionConfig:
     cartesian_step_m: float = 0.02
     max_tilt_rad: float = 0.35
     photo_joint1_rad: tuple[float, float] = (2.9, -2.9)
+    photo_tuck_rad: tuple[float, float, float] | None = (0.0, -0.25 * math.pi, -0.25 * math.pi)
 
     def __post_init__(self) -> None:
         for name in ("speed_scale", "approach_clearance_m", "grasp_height_offset_m",
@@ -243,6 +248,15 @@ class MotionConfig:
             raise ValueError("MotionConfig.photo_joint1_rad must be one or more finite joint 1 "
                              f"angles [rad], got {self.photo_joint1_rad!r}")
         object.__setattr__(self, "photo_joint1_rad", photo)
+        if self.photo_tuck_rad is not None:
+            try:
+                tuck = tuple(float(v) for v in self.photo_tuck_rad)
+            except (TypeError, ValueError):
+                tuck = ()
+            if len(tuck) != 3 or not all(math.isfinite(v) for v in tuck):
+                raise ValueError("MotionConfig.photo_tuck_rad must be None or three finite angles "
+                                 f"[rad] for joints 2, 3 and 5, got {self.photo_tuck_rad!r}")
+            object.__setattr__(self, "photo_tuck_rad", tuck)
 
 
 @dataclass(frozen=True)
@@ -867,9 +881,10 @@ class MotionPlanner:
         return segment
 
     def plan_photo(self, q_start) -> Segment:
-        """Rotate joint 1 alone (rest to rest) to the nearer of ``photo_joint1_rad``.
+        """Rotate joint 1 (rest to rest) to the nearer of ``photo_joint1_rad``, folding joints
+        2, 3 and 5 to ``photo_tuck_rad`` on the way (see MotionConfig).
 
-        Returns a ``"move"`` labelled ``"photo"``; it has no points when joint 1 is there.
+        Returns a ``"move"`` labelled ``"photo"``; it has no points when the arm is there.
         Raises ``Unreachable`` (phase ``"photo"``) if the sweep would hit an obstacle.
         """
         q0 = self._joint_vector(q_start, "q_start")
@@ -877,6 +892,15 @@ class MotionPlanner:
         target = min(angles, key=lambda a: (abs(a - q0[0]), a))
         q1 = q0.copy()
         q1[0] = target
+        tuck = self.config.photo_tuck_rad
+        if tuck is not None:
+            q_tucked = q1.copy()
+            q_tucked[[1, 2, 4]] = tuck
+            q_tucked = np.clip(q_tucked, self.limits.q_min_rad, self.limits.q_max_rad)
+            try:
+                return self.plan_joint_move(q0, q_tucked, "photo")
+            except Unreachable:
+                pass  # joint 1 alone, below
         return self.plan_joint_move(q0, q1, "photo")
 
     def plan_pick_and_place(self, request: PickRequest, q_start,
