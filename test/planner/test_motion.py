@@ -560,3 +560,22 @@ def test_photo_tuck_is_validated():
         MotionConfig(photo_tuck_rad=(0.0, 1.0))
     with pytest.raises(ValueError, match="photo_tuck_rad"):
         MotionConfig(photo_tuck_rad=(0.0, float("nan"), 0.0))
+
+
+def test_a_cube_beside_a_box_wall_is_taken_with_the_narrow_opening():
+    """Fingers closing along y on a cube 45 mm from a box wall: open 65 mm wide the outer finger
+    hits the wall; the planner tries again with the fingers open 50 mm, which fits."""
+    wall_box = BoxObstacle((0.55, 0.0), 0.0)
+    cube = (0.48, -0.12, HALF)
+    obstacles = Obstacles(np.array([cube, (0.44, -0.12, HALF)]), np.zeros(2), SIZE, (wall_box, BOX))
+    request = _request(cube_center_m=cube, finger_yaw_rad=0.5 * math.pi, place_finger_yaw_rad=0.5 * math.pi)
+    start = MotionPlanner(obstacles=obstacles).plan_photo(HOME_Q).q_end
+    wide_only = MotionPlanner(config=MotionConfig(narrow_open_width_m=None), obstacles=obstacles)
+    with pytest.raises(Unreachable, match="box at"):
+        wide_only.plan_pick_and_place(request, start)
+    planner = MotionPlanner(obstacles=obstacles)
+    segs = planner.plan_pick_and_place(request, start)
+    assert [s.opening_m for s in segs if s.kind == "gripper"] == [0.05, pytest.approx(SIZE - CLOSE_SQUEEZE_M), 0.05]
+    assert planner.config.open_width_m == 0.065          # the planner's own setting is kept
+    with pytest.raises(ValueError, match="narrow_open_width_m"):
+        MotionConfig(narrow_open_width_m=0.07)

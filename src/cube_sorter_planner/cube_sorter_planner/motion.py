@@ -94,7 +94,7 @@ Errors
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -197,6 +197,8 @@ class MotionConfig:
         brings them towards the cube below, which the collision check refuses.
     open_width_m: finger opening while approaching and releasing (cube 0.04 + margin); the
         sorting planner keeps neighbours at least 70 mm away along the finger axis.
+    narrow_open_width_m: a second, narrower opening tried when every motion with
+        ``open_width_m`` collides (a cube next to a box wall); ``None``: no second try.
     place_release_height_m: the cube's lowest corner this far above its resting height when
         the fingers open.
     cartesian_step_m: spacing of the waypoints of the straight-line segments.
@@ -213,6 +215,7 @@ class MotionConfig:
     approach_clearance_m: float = 0.05
     grasp_height_offset_m: float = 0.0
     open_width_m: float = 0.065
+    narrow_open_width_m: float | None = 0.05
     place_release_height_m: float = 0.002
     cartesian_step_m: float = 0.02
     max_tilt_rad: float = 0.35
@@ -234,6 +237,10 @@ class MotionConfig:
         if not 0.0 < self.open_width_m <= GRIPPER_OPENING_MAX_M:
             raise ValueError(f"MotionConfig.open_width_m must be in (0, {GRIPPER_OPENING_MAX_M}]"
                              f" m, got {self.open_width_m}")
+        if self.narrow_open_width_m is not None and not (
+                _finite(self.narrow_open_width_m) and 0.0 < self.narrow_open_width_m <= self.open_width_m):
+            raise ValueError(f"MotionConfig.narrow_open_width_m must be None or in (0, open_width_m = "
+                             f"{self.open_width_m}] m, got {self.narrow_open_width_m!r}")
         if not 0.001 <= self.cartesian_step_m <= 0.2:
             raise ValueError("MotionConfig.cartesian_step_m must be in [0.001, 0.2] m, got "
                              f"{self.cartesian_step_m}")
@@ -914,13 +921,34 @@ class MotionPlanner:
 
         Returns:
             approach, open, descend, close, lift, transfer, lower, open, retreat: nine
-            segments; each move starts where the previous one ended.
+            segments; each move starts where the previous one ended. When every motion with
+            the fingers open to ``open_width_m`` collides, the same is planned with
+            ``narrow_open_width_m`` (the gripper segments then open that wide).
 
         Raises:
             ValueError: malformed input (see ``PickRequest``), or the configuration does not
                 fit the cube (opening not wider than the cube, grasp offset beyond its faces).
             Unreachable: no collision-free motion; the message names the phase and why.
         """
+        try:
+            return self._plan_pick_and_place(request, q_start, obstacles)
+        except Unreachable as wide_failure:
+            wide = self.config
+            narrow = wide.narrow_open_width_m
+            size = getattr(request, "cube_size_m", None)
+            if narrow is None or narrow >= wide.open_width_m or size is None or narrow <= size:
+                raise
+            # the second try: the fingers open less (a cube beside a box wall)
+            self.config = replace(wide, open_width_m=narrow)
+            try:
+                return self._plan_pick_and_place(request, q_start, obstacles)
+            except Unreachable:
+                raise wide_failure from None
+            finally:
+                self.config = wide
+
+    def _plan_pick_and_place(self, request: PickRequest, q_start,
+                             obstacles: Obstacles | None) -> list[Segment]:
         if not isinstance(request, PickRequest):
             raise ValueError(f"request must be a PickRequest, got {type(request).__name__}")
         q0 = self._joint_vector(q_start, "q_start")
