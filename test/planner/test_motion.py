@@ -579,3 +579,21 @@ def test_a_cube_beside_a_box_wall_is_taken_with_the_narrow_opening():
     assert planner.config.open_width_m == 0.065          # the planner's own setting is kept
     with pytest.raises(ValueError, match="narrow_open_width_m"):
         MotionConfig(narrow_open_width_m=0.07)
+
+
+def test_the_forearm_is_checked_against_a_tower_in_front_of_the_box():
+    """Lowering a cube into a box behind a 9-cube tower (seen from the base) brings the forearm
+    through the tower's top: refused, naming the forearm (the gripper itself is clear of it)."""
+    box = BoxObstacle((0.4635, -0.2667), -1.707)
+    tower = np.array([(0.305, -0.213, HALF + SIZE * k) for k in range(9)])
+    request = _request(cube_center_m=(0.3634, 0.1892, HALF + 9 * SIZE), finger_yaw_rad=3.013,
+                       place_center_m=(0.4635, -0.2667, 0.08), place_finger_yaw_rad=3.013,
+                       transfer_center_z_m=0.45)
+    start = MotionPlanner(obstacles=Obstacles(tower, np.zeros(9), SIZE, (box,))).plan_photo(HOME_Q).q_end
+    with pytest.raises(Unreachable, match="forearm would hit the cube") as err:
+        MotionPlanner(obstacles=Obstacles(tower, np.zeros(9), SIZE, (box,))).plan_pick_and_place(request, start)
+    assert err.value.phase == "lower"
+    # three cubes high the tower is below the forearm's way: the same request is planned
+    low = Obstacles(tower[:3], np.zeros(3), SIZE, (box,))
+    segments = MotionPlanner(obstacles=low).plan_pick_and_place(request, start)
+    assert [s.label for s in segments] == LABELS

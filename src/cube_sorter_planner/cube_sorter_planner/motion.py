@@ -146,6 +146,11 @@ GRIPPER_CLEARANCE_M = 0.003
 CARRIED_CUBE_SHRINK_M = 0.001
 #: The elbow and the wrist centre stay this far [m] above the table.
 ARM_TABLE_CLEARANCE_M = 0.05
+#: The arm's links checked against the obstacles, as boxes around the segment between two of
+#: the frames of ``_fk_frames``, with this half width [m] (the MJCF's link radii plus a margin):
+#: the forearm (elbow to wrist centre, radius 0.042 m) and the wrist (wrist centre to flange,
+#: radius 0.04 m). They pass over cubes between the base and the place (a tower in front of a box).
+ARM_LINKS = (("elbow", "wrist centre", 0.05, "forearm"), ("wrist centre", "flange", 0.045, "wrist"))
 #: A joint-space approach may dip this far [m] below the lower of its start and end TCP z.
 APPROACH_SAG_M = 0.02
 #: Collision samples: the TCP moves at most about this far [m] between two samples (joint
@@ -671,6 +676,26 @@ def _rot_z(yaw_rad: float) -> np.ndarray:
 def _tilt_angle(R: np.ndarray) -> float:
     """Angle [rad] between the TCP z axis of rotation R and straight down."""
     return math.acos(max(-1.0, min(1.0, -float(R[2, 2]))))
+
+
+def _link_boxes(frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ARM_LINKS as oriented boxes per sample: centres (S, L, 3), rotations (S, L, 3, 3)
+    (first axis along the link) and half sizes (L, 3)."""
+    centers, rotations, halves = [], [], []
+    for start, end, half_width, _ in ARM_LINKS:
+        a, b = frames[start], frames[end]
+        axis = b - a
+        length = np.linalg.norm(axis, axis=1)
+        u = axis / np.maximum(length, 1e-12)[:, None]
+        # any two axes square to u: from the base z unless the link is vertical
+        helper = np.where(np.abs(u[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+        v = np.cross(u, helper)
+        v /= np.linalg.norm(v, axis=1)[:, None]
+        w = np.cross(u, v)
+        centers.append(0.5 * (a + b))
+        rotations.append(np.stack([u, v, w], axis=2))
+        halves.append((0.5 * float(np.max(length)) + half_width, half_width, half_width))
+    return (np.stack(centers, axis=1), np.stack(rotations, axis=1), np.array(halves, dtype=float))
 
 
 def _obb_separated(ca, Ra, ha, cb, Rb, hb) -> np.ndarray:
@@ -1426,6 +1451,11 @@ class MotionPlanner:
                                    f"{_xyz(T_tcp[s, :3, 3])}, t = {times[s]:.2f} s")
         if K == 0:
             return None
+        link_centers, link_rotations, link_halves = _link_boxes(frames)
+        names = [p[2] for p in parts] + [link[3] for link in ARM_LINKS]
+        centers = np.concatenate([centers, link_centers], axis=1)
+        rotations = np.concatenate([rotations, link_rotations], axis=1)
+        part_half = np.concatenate([part_half, link_halves], axis=0)
         # broad phase: only pairs whose bounding spheres overlap go to the separating-axis test
         radius_a = np.linalg.norm(part_half, axis=1)
         radius_b = np.linalg.norm(boxes.halves, axis=1)
@@ -1440,13 +1470,14 @@ class MotionPlanner:
             return None
         first = int(np.argmax(hit))     # np.nonzero is in (s, m, k) order: the earliest sample
         s, m, k = int(s_i[first]), int(m_i[first]), int(k_i[first])
-        return _Failure(label, f"{label}: the {parts[m][2]} would hit {boxes.names[k]} with the "
+        return _Failure(label, f"{label}: the {names[m]} would hit {boxes.names[k]} with the "
                                f"TCP at {_xyz(T_tcp[s, :3, 3])}, t = {times[s]:.2f} s")
 
     # ------------------------------------------------------------------ kinematics helpers
     def _fk_frames(self, qs: np.ndarray) -> dict[str, np.ndarray]:
         """Batched forward kinematics, qs shape (S, 6): {"tcp": (S, 4, 4), "elbow": (S, 3),
-        "wrist centre": (S, 3)} in base_link (DH frames 2 and 4 of the kinematics)."""
+        "wrist centre": (S, 3), "flange": (S, 3)} in base_link (DH frames 2, 4 and 6 of the
+        kinematics)."""
         d, a, alpha, offset = self._dh
         S = qs.shape[0]
         T = np.broadcast_to(np.eye(4), (S, 4, 4)).copy()
@@ -1463,7 +1494,8 @@ class MotionPlanner:
             link[:, 3, 3] = 1.0
             T = T @ link
             origins.append(T[:, :3, 3].copy())
-        return {"tcp": T @ self._T_flange_tcp, "elbow": origins[1], "wrist centre": origins[3]}
+        return {"tcp": T @ self._T_flange_tcp, "elbow": origins[1], "wrist centre": origins[3],
+                "flange": origins[5]}
 
     def _joint_vector(self, q, name: str) -> np.ndarray:
         try:
