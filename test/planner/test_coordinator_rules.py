@@ -1,7 +1,11 @@
-"""Where the coordinator opens the fingers over a place in a box (coordinator_node.release_height_m)."""
+"""The coordinator's rules that need no ROS: where it opens the fingers over a place in a box
+(release_height_m) and where it sets a blocked cube down for later (park_spots)."""
+import math
+
 import pytest
 
-from cube_sorter_planner.coordinator_node import RELEASE_ABOVE_WALL_M, release_height_m
+from cube_sorter_planner.coordinator_node import (PARK_BOX_CLEARANCE_M, PARK_CLEARANCE_M,
+                                                  RELEASE_ABOVE_WALL_M, park_spots, release_height_m)
 
 SIZE, WALL, FLOOR = 0.04, 0.05, 0.005
 
@@ -22,3 +26,20 @@ def test_a_second_level_place_is_released_above_its_neighbours():
 
 def test_a_place_higher_than_the_release_is_kept():
     assert release_height_m(0.5, SIZE, WALL, FLOOR) >= 0.5
+
+
+def test_park_spots_keep_clear_of_cubes_and_boxes_nearest_first():
+    cubes = [(0.40, 0.0), (0.45, 0.05), (0.48, -0.20)]
+    boxes = [(0.33, -0.33), (0.33, 0.33)]
+    spots = park_spots(cubes, boxes, from_xy_m=(0.45, 0.0))
+    assert len(spots) > 10
+    for x, y in spots:
+        assert min(math.hypot(x - cx, y - cy) for cx, cy in cubes) >= PARK_CLEARANCE_M
+        assert min(math.hypot(x - bx, y - by) for bx, by in boxes) >= PARK_BOX_CLEARANCE_M
+        assert 0.39 < math.hypot(x, y) < 0.53 and abs(math.atan2(y, x)) <= math.radians(50) + 1e-9
+    distances = [math.hypot(x - 0.45, y) for x, y in spots]
+    assert distances == sorted(distances)
+    # a table covered with cubes has no spot
+    crowded = [(r * math.cos(a), r * math.sin(a)) for r in (0.40, 0.44, 0.48, 0.52)
+               for a in [math.radians(d) for d in range(-50, 51, 5)]]
+    assert park_spots(crowded, boxes, (0.45, 0.0)) == []

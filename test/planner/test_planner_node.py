@@ -107,3 +107,34 @@ def test_parameters_are_validated(ros_context, scene_file):
     with pytest.raises(ValueError, match="order_metric"):
         PlannerNode(context=ros_context, parameter_overrides=[
             Parameter("scene_file", value=scene_file), Parameter("order_metric", value="random")])
+
+
+def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, executor, spin_until, scene_file):
+    from geometry_msgs.msg import Pose, PoseArray
+
+    scene = load_scene(scene_file)
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("scene_file", value=scene_file)])
+    other = rclpy.create_node("test_blocked", context=ros_context)
+    executor.add_node(node)
+    executor.add_node(other)
+    markers = other.create_publisher(MarkerArray, "vision/markers", 10)
+    blocked = other.create_publisher(PoseArray, "coordinator/blocked_cubes", LATCHED)
+    got = []
+    other.create_subscription(PickList, "planner/pick_list", got.append, LATCHED)
+    assert spin_until(executor, lambda: markers.get_subscription_count() > 0 and blocked.get_subscription_count() > 0)
+    msg = PoseArray()
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = 0.45, 0.0, 0.02
+    msg.poses.append(pose)
+    blocked.publish(msg)
+    assert spin_until(executor, lambda: len(node.motion_blocked) == 1)
+    markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
+    assert spin_until(executor, lambda: bool(got) and got[-1].picks)
+    plan = got[-1]
+    assert [p.cube_marker_id for p in plan.picks] == [11]
+    assert [(u.cube_marker_id, u.reason.split(":")[0]) for u in plan.unsolvable] == [(10, "motion_blocked")]
+    blocked.publish(PoseArray())                       # the coordinator lifts the block
+    assert spin_until(executor, lambda: node.motion_blocked == [])
+    markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
+    assert spin_until(executor, lambda: node.plans_published == 2)
+    assert spin_until(executor, lambda: len(got[-1].picks) == 2)

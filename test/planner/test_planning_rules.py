@@ -15,6 +15,7 @@ from cube_sorter_planner.planning import (
     REASON_BOX_FULL,
     REASON_COVERED,
     REASON_MIXED_NEIGHBOURS,
+    REASON_MOTION_BLOCKED,
     BoxDetection,
     CubeDetection,
     PlannerConfig,
@@ -619,3 +620,26 @@ def test_the_same_input_gives_the_same_plan_and_input_order_does_not_matter():
 
     assert key(reversed_plan) == key(first)
     assert reversed_plan.assignment == first.assignment
+
+
+def test_a_motion_blocked_cube_is_unsolvable_and_the_plan_goes_a_layer_down():
+    # two towers: A (3 high) and B (2 high); the coordinator found no motion for A's top
+    a_top, b_top = cube(10, 0.45, 0.10, layer=2), cube(11, 0.45, -0.10, layer=1)
+    cubes = [cube(10, 0.45, 0.10), cube(10, 0.45, 0.10, layer=1), a_top, cube(11, 0.45, -0.10), b_top]
+    free = run(cubes)
+    assert free.working_layer == 2 and [p.position_m for p in free.picks] == [a_top.position_m]
+    blocked = run(cubes, motion_blocked_m=[(a_top.position_m[0] + 0.004, a_top.position_m[1], a_top.position_m[2])])
+    assert blocked.working_layer == 1
+    assert [p.position_m for p in blocked.picks] == [b_top.position_m]      # A's layer 1 is covered
+    reasons = {u.position_m: u.reason for u in blocked.unsolvable}
+    assert reasons[a_top.position_m] == REASON_MOTION_BLOCKED
+    assert reasons[cubes[1].position_m] == REASON_COVERED
+    # a blocked position that matches no cube changes nothing
+    assert run(cubes, motion_blocked_m=[(0.2, 0.2, 0.02)]).picks == free.picks
+
+
+def test_motion_blocked_positions_are_validated():
+    with pytest.raises(ValueError, match="motion_blocked_m"):
+        run([cube(10, 0.45, 0.0)], motion_blocked_m=[(0.1, 0.2)])
+    with pytest.raises(ValueError, match="not finite"):
+        run([cube(10, 0.45, 0.0)], motion_blocked_m=[(0.1, float("nan"), 0.02)])

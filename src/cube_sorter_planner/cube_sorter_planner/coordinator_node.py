@@ -4,14 +4,19 @@
 
 States (published on coordinator/state with progress, every transition logged):
     INIT       open the gripper, move to the soft-home pose (the crs97 backend homes at start)
-    PHOTO      rotate joint 1 alone out of the camera's view, wait until the arm has stopped,
+    PHOTO      rotate joint 1 out of the camera's view (folding the arm on the way), wait
+               until the arm has stopped,
                trigger a frame (stamped after the move), wait for its markers' pick list
     BOXES      first photo only: the planner fixes the boxes and the id-to-box assignment
     LAYER      the planner's working layer; nothing graspable left -> DONE
     ORDER      the planner's order of the working layer (cubes skipped before are left out)
     SORT_CUBE  approach, open, descend, close, lift, transfer, lower, open, retreat; a cube out
                of reach is reported and skipped; a grasp that closes on nothing, or a cube still
-               where it was at the next photo, is retried once, then reported and skipped
+               where it was at the next photo, is retried once, then reported and skipped; a
+               cube whose every motion would hit other cubes (the forearm over a tower in front
+               of its box) is *blocked*: sent to the planner on coordinator/blocked_cubes, which
+               then plans around it, and retried after the next cube placed (at most
+               ``MAX_BLOCKS`` times)
     DONE       every cube sorted or reported; writes the report when report_dir is set
     ERROR      a robot error or e-stop: motion stops, the reason is published
 Driven by a timer and callbacks; nothing blocks inside a callback.
@@ -19,7 +24,7 @@ Driven by a timer and callbacks; nothing blocks inside a callback.
 Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), robot/status (RobotStatus),
     joint_states (JointState), vision/debug_image (Image, for before.png / after.png)
 Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (CoordinatorState,
-    TRANSIENT_LOCAL)
+    TRANSIENT_LOCAL), coordinator/blocked_cubes (geometry_msgs/PoseArray, TRANSIENT_LOCAL)
 Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
 Parameters: scene_file (geometry), report_dir ("" = no report), speed_scale (0.95),
     photo_timeout_s (wall, 30), move_timeout_s (sim, 30), max_photos (200)
@@ -33,6 +38,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -41,7 +47,7 @@ from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, PickList, RobotStatus
+from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker, MarkerArray, PickList, RobotStatus
 
 from .run_report import RunRecorder
 from cube_sorter_robot.node_main import run_node
@@ -59,6 +65,37 @@ def _default_scene() -> str:
 
 def _t(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+#: A cube blocked by others this many times (with cubes placed in between) is skipped for good.
+MAX_BLOCKS = 10
+#: Phases of a pick-and-place after the grasp: blocked there, the cube is parked on the table.
+PLACE_PHASES = ("transfer", "lower", "place", "open", "retreat")
+#: Park spots: on this grid of radii [m] and azimuths [deg], at least PARK_CLEARANCE_M (xy) from
+#: every cube seen and PARK_BOX_CLEARANCE_M from every box centre; the nearest few are planned.
+PARK_RADII_M = (0.40, 0.44, 0.48, 0.52)
+PARK_AZIMUTHS_DEG = tuple(range(-50, 51, 5))
+PARK_CLEARANCE_M = 0.09
+PARK_BOX_CLEARANCE_M = 0.16
+PARK_TRIES = 8
+
+
+def park_spots(cube_xy_m, box_xy_m, from_xy_m) -> list[tuple[float, float]]:
+    """Free places on the table to set a cube down for later, nearest to ``from_xy_m`` first:
+    the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M of a box."""
+    cubes = np.asarray(cube_xy_m, dtype=float).reshape(-1, 2)
+    boxes = np.asarray(box_xy_m, dtype=float).reshape(-1, 2)
+    spots = []
+    for r in PARK_RADII_M:
+        for az in PARK_AZIMUTHS_DEG:
+            xy = np.array((r * math.cos(math.radians(az)), r * math.sin(math.radians(az))))
+            if cubes.size and np.min(np.hypot(*(cubes - xy).T)) < PARK_CLEARANCE_M:
+                continue
+            if boxes.size and np.min(np.hypot(*(boxes - xy).T)) < PARK_BOX_CLEARANCE_M:
+                continue
+            spots.append((float(xy[0]), float(xy[1])))
+    start = np.asarray(from_xy_m, dtype=float)
+    return sorted(spots, key=lambda q: (math.hypot(q[0] - start[0], q[1] - start[1]), q))
 
 
 def release_height_m(place_z_m: float, cube_size_m: float, wall_height_m: float,
@@ -85,7 +122,9 @@ class CubeRecord:
     first_xy: tuple[float, float]
     first_z: float = 0.0
     attempts: int = 0
-    outcome: str = "pending"          # sorted | skipped | failed | pending
+    outcome: str = "pending"          # sorted | skipped | failed | pending | blocked
+    blocks: int = 0                   # times its motion was found blocked by other cubes
+    parks: int = 0                    # times it was set down on the table for later
     reason: str = ""
     box: int = -1
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]
@@ -137,7 +176,15 @@ class CoordinatorNode(Node):
         self.traj_pub = self.create_publisher(JointTrajectory, "robot/joint_trajectory", 10)
         self.grip_pub = self.create_publisher(GripperCommand, "robot/gripper_command", 10)
         self.state_pub = self.create_publisher(CoordinatorState, "coordinator/state", LATCHED)
+        self.blocked_pub = self.create_publisher(PoseArray, "coordinator/blocked_cubes", LATCHED)
+        self.blocked: list[tuple[CubeRecord, tuple[float, float, float]]] = []
+        self._publish_blocked()   # a restarted coordinator clears what an earlier one sent
         self.create_subscription(PickList, "planner/pick_list", self._on_pick_list, LATCHED, callback_group=group)
+        # every cube of a photo, not only the working layer's: the obstacles of its motions
+        self._markers: dict[tuple[int, int], MarkerArray] = {}
+        self.create_subscription(MarkerArray, "vision/markers", self._on_markers,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+                                 callback_group=group)
         self.create_subscription(RobotStatus, "robot/status", self._on_status, LATCHED, callback_group=self._machine)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10, callback_group=self._machine)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
@@ -301,19 +348,35 @@ class CoordinatorNode(Node):
         def photo_ready() -> bool:
             now = time.monotonic()
             if now > deadline:
-                self._fail(f"no pick list for the photo within photo_timeout_s ({attempt['n']} frames "
-                           "requested): is marker_detector_node running?")
+                if attempt.get("error"):
+                    self._fail(f"camera trigger failed for photo_timeout_s ({attempt['n']} tries): "
+                               f"{attempt['error']}; is camera_node getting sim/world_state?")
+                else:
+                    self._fail(f"no pick list for the photo within photo_timeout_s ({attempt['n']} frames "
+                               "requested): is marker_detector_node running?")
                 return False
             fut = attempt["future"]
             if fut.done():
                 res = fut.result()
                 if res is None or not res.success:
-                    self._fail(f"camera trigger failed: {res.message if res else 'no response'}")
+                    # the camera may not have its first world state / frame yet: ask again
+                    # (after 0.5 s) until photo_timeout_s
+                    why = res.message if res else "no response"
+                    attempt["error"] = why
+                    if now - attempt["sent"] < 0.5:
+                        return False
+                    self.get_logger().warning(f"camera trigger failed ({why}): trying again",
+                                              throttle_duration_sec=5.0)
+                    attempt.update(future=self.trigger.call_async(Trigger.Request()), sent=now, n=attempt["n"] + 1)
                     return False
+                attempt["error"] = ""
                 pl = self.pick_list
                 if (pl is not None and pl is not self.pick_list_before
                         and _t(pl.header.stamp) >= self._photo_requested_at - 1e-9):
-                    return True
+                    # the markers it was planned from (the motions' obstacles) come with it
+                    attempt.setdefault("pick_list_at", now)
+                    key = (pl.header.stamp.sec, pl.header.stamp.nanosec)
+                    return key in self._markers or now - attempt["pick_list_at"] > 1.0
                 if now - attempt["sent"] > retrigger_s:
                     self.get_logger().warning("no pick list for the frame yet: requesting another frame")
                     attempt.update(future=self.trigger.call_async(Trigger.Request()), sent=now, n=attempt["n"] + 1)
@@ -342,7 +405,7 @@ class CoordinatorNode(Node):
                              f"{len(pl.unsolvable)} unsolvable, {len(pl.sorted_cube_ids)} sorted")
         picks = [p for p in pl.picks if not self._skipped(p)]
         if not picks:
-            left = [c for c in self.cubes if c.outcome == "pending"]
+            left = [c for c in self.cubes if c.outcome in ("pending", "blocked")]
             skipped = len(pl.picks)
             if not left and not skipped and not pl.unsolvable:
                 why = "every cube is sorted"
@@ -377,11 +440,34 @@ class CoordinatorNode(Node):
         sorted_count = len(pl.sorted_cube_ids)
         self.recorder.sorted_seen = sorted_count
 
+    def _on_markers(self, msg: MarkerArray) -> None:
+        self._markers[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+        while len(self._markers) > 8:
+            self._markers.pop(next(iter(self._markers)))
+
     def _obstacles(self, pl: PickList):
-        """What stands on the table according to this photo (cubes, real and virtual) and the boxes."""
+        """What stands on the table according to this photo and the boxes: every cube detected
+        in the photo the pick list was planned from (with the column of cubes a stacked one
+        stands on, which the camera cannot see), the picks and the unsolvable cubes (virtual
+        ones too)."""
         from .motion import BoxObstacle
 
         centres, yaws = [], []
+        size = self.scene.cube_size
+        markers = self._markers.get((pl.header.stamp.sec, pl.header.stamp.nanosec))
+        if markers is None:
+            self.get_logger().warning("no vision/markers message with the pick list's stamp: the motions "
+                                      "avoid only the cubes of the working layer", throttle_duration_sec=10.0)
+        for m in (markers.markers if markers is not None else []):
+            if m.kind != Marker.KIND_CUBE:
+                continue
+            q = m.pose.orientation
+            yaw = 2.0 * math.atan2(q.z, q.w)
+            x, y = m.pose.position.x, m.pose.position.y
+            for k in range(max(int(m.layer), 0) + 1):   # the cube and the column under it
+                z = m.pose.position.z if k == m.layer else (k + 0.5) * size
+                centres.append((x, y, z))
+                yaws.append(yaw)
         for p in pl.picks:
             q = p.cube_pose.orientation
             centres.append((p.cube_pose.position.x, p.cube_pose.position.y, p.cube_pose.position.z))
@@ -396,10 +482,64 @@ class CoordinatorNode(Node):
         return self._Obstacles(cube_centers_m=np.array(centres, dtype=float).reshape(-1, 3),
                                cube_yaws_rad=np.array(yaws, dtype=float), cube_size_m=sc.cube_size, boxes=boxes)
 
+    def _park(self, pick, req, rec: CubeRecord, exc, t_plan: float) -> bool:
+        """The cube can be taken but not put into its box (cubes in the way of the arm there):
+        set it down on a free spot of the table instead, to be sorted from there later."""
+        from .motion import Unreachable
+
+        obstacles = self.motion.obstacles
+        cube_xy = obstacles.cube_centers_m[:, :2] if obstacles is not None else np.zeros((0, 2))
+        boxes = [(b.x, b.y) for b in self.scene.boxes]
+        size = self.scene.cube_size
+        for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
+            park = replace(req, place_center_m=(x, y, 0.5 * size))
+            try:
+                segments = self.motion.plan_pick_and_place(park, self.q_start())
+            except (Unreachable, ValueError):
+                continue
+            self.recorder.add_phase("plan", 0.0, time.monotonic() - t_plan)
+            self.segments = segments
+            self.get_logger().warning(f"cube id {rec.marker_id} cannot go into box {pick.box_marker_id} now "
+                                      f"({exc}); parking it on the table at ({x:.3f}, {y:.3f})")
+            self._enter("SORT_CUBE", f"cube id {rec.marker_id} parked at ({x:.3f}, {y:.3f}) for later")
+
+            def parked() -> None:
+                rec.first_xy, rec.first_z = (x, y), 0.5 * size
+                rec.outcome, rec.reason = "pending", f"parked at ({x:.3f}, {y:.3f}): {exc}"
+                rec.parks += 1
+                self.current = None
+                self._unblock()
+                self._enter("ORDER", f"cube id {rec.marker_id} parked")
+
+            self._run_segments(then=parked, rec=rec)
+            return True
+        return False
+
+    def _publish_blocked(self) -> None:
+        msg = PoseArray()
+        msg.header.frame_id = "base_link"
+        msg.header.stamp = self.get_clock().now().to_msg()
+        for _, (x, y, z) in self.blocked:
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self.blocked_pub.publish(msg)
+
+    def _unblock(self) -> None:
+        """A cube was placed: what blocked the others may have gone; they are tried again."""
+        if not self.blocked:
+            return
+        for rec, _ in self.blocked:
+            if rec.outcome == "blocked":
+                rec.outcome = "pending"
+        self.blocked = []
+        self._publish_blocked()
+
     def _skipped(self, pick) -> bool:
         p = pick.cube_pose.position
         rec = next((c for c in self.cubes if c.matches(pick.cube_marker_id, (p.x, p.y, p.z))), None)
-        return rec is not None and rec.outcome in ("skipped", "failed")
+        return rec is not None and rec.outcome in ("skipped", "failed", "blocked")
 
     # ORDER / SORT_CUBE ------------------------------------------------------------------------
     def _do_order(self) -> None:
@@ -440,6 +580,20 @@ class CoordinatorNode(Node):
         try:
             self.segments = self.motion.plan_pick_and_place(req, self.q_start())
         except (Unreachable, ValueError) as exc:
+            if isinstance(exc, Unreachable) and "would hit the cube" in str(exc) and rec.blocks < MAX_BLOCKS:
+                # other cubes are in the way: plan around it now, try again once they have moved
+                rec.blocks += 1
+                rec.attempts -= 1
+                if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, t_plan):
+                    return
+                rec.outcome, rec.reason = "blocked", f"blocked by other cubes: {exc}"
+                self.blocked.append((rec, (p.x, p.y, p.z)))
+                self._publish_blocked()
+                self.get_logger().warning(f"cube id {rec.marker_id} blocked for now ({rec.blocks}/{MAX_BLOCKS}): {exc}")
+                self.recorder.add_phase("plan", 0.0, time.monotonic() - t_plan)
+                self.current = None
+                self._enter("ORDER", f"cube id {rec.marker_id} blocked by other cubes")
+                return
             if isinstance(exc, Unreachable):
                 why = "out of reach" if "IK" in str(exc) or "reach" in str(exc) else f"no motion ({exc.phase or 'plan'})"
             else:
@@ -457,6 +611,7 @@ class CoordinatorNode(Node):
             if rec.outcome == "pending":
                 rec.outcome = "sorted"
                 rec.reason = ""
+            self._unblock()
             self.recorder.cube_done(rec, self.now_s() - self._cube_t0[0], time.monotonic() - self._cube_t0[1])
             self.get_logger().info(f"cube id {rec.marker_id} placed in box {rec.box} "
                                    f"({sum(c.outcome == 'sorted' for c in self.cubes)}/{len(self.cubes)})")

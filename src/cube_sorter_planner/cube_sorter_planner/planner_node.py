@@ -5,6 +5,9 @@
 
 Subscribes:
     vision/markers      cube_sorter_interfaces/MarkerArray   poses in base_link; one message = one photo
+    coordinator/blocked_cubes  geometry_msgs/PoseArray       TRANSIENT_LOCAL; centres of cubes the
+                        coordinator found no collision-free motion for: not graspable in the
+                        next plans (unsolvable "motion_blocked") until it sends a new list
 Publishes:
     planner/pick_list   cube_sorter_interfaces/PickList      TRANSIENT_LOCAL depth 1 (a late
                         subscriber gets the last plan)
@@ -28,7 +31,7 @@ import math
 import os
 
 import numpy as np
-from geometry_msgs.msg import Point, Pose
+from geometry_msgs.msg import Point, Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -105,6 +108,8 @@ class PlannerNode(Node):
                          reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(PickList, "planner/pick_list", qos)
         self.create_subscription(MarkerArray, "vision/markers", self._on_markers, 10)
+        self.motion_blocked: list[tuple[float, float, float]] = []
+        self.create_subscription(PoseArray, "coordinator/blocked_cubes", self._on_blocked, qos)
         self.create_service(Trigger, "planner/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
@@ -162,13 +167,23 @@ class PlannerNode(Node):
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): unknown kind {m.kind}")
         return cubes, boxes
 
+    def _on_blocked(self, msg: PoseArray) -> None:
+        points = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+        if not all(math.isfinite(v) for xyz in points for v in xyz):
+            self.get_logger().warning("coordinator/blocked_cubes with a position that is not finite: dropped")
+            return
+        self.motion_blocked = points
+        if points:
+            self.get_logger().info(f"{len(points)} cube(s) blocked for now: " + ", ".join(
+                f"({x:.3f}, {y:.3f}, {z:.3f})" for x, y, z in points))
+
     def _on_markers(self, msg: MarkerArray) -> None:
         out = PickList()
         out.header = msg.header
         out.header.frame_id = "base_link"
         try:
             cubes, boxes = self.detections_from_msg(msg)
-            result = plan(cubes, boxes, self.config, self.state)
+            result = plan(cubes, boxes, self.config, self.state, motion_blocked_m=self.motion_blocked)
         except ValueError as exc:
             self.plans_refused += 1
             self.get_logger().warning(f"markers refused: {exc}")

@@ -114,6 +114,7 @@ __all__ = [
     "REASON_MIXED_NEIGHBOURS",
     "REASON_COVERED",
     "REASON_BOX_FULL",
+    "REASON_MOTION_BLOCKED",
 ]
 
 GRASP_AXIS_X = "x"
@@ -132,6 +133,9 @@ REASON_MIXED_NEIGHBOURS = "mixed_neighbours"
 REASON_COVERED = "covered"
 """Something of the layer above (a detected or a virtual cube) stands on the cube."""
 REASON_BOX_FULL = "box_full"
+#: The coordinator found no motion for it that misses the other cubes (e.g. the forearm over a
+#: tower in front of its box); not graspable until the coordinator lifts the block.
+REASON_MOTION_BLOCKED = "motion_blocked"
 """Graspable, but its box has no free slot (only with ``use_slots``)."""
 
 # Row sums closer than this are a tie (broken by marker id, then detection index).
@@ -380,7 +384,8 @@ class Pick:
 class UnsolvableCube:
     """A detected cube of the working layer or above that cannot be picked now.
 
-    reason: one of ``REASON_MIXED_NEIGHBOURS``, ``REASON_COVERED``, ``REASON_BOX_FULL``.
+    reason: one of ``REASON_MIXED_NEIGHBOURS``, ``REASON_COVERED``, ``REASON_BOX_FULL``,
+        ``REASON_MOTION_BLOCKED``.
     detail: a human-readable explanation.
     """
 
@@ -599,6 +604,7 @@ class _LayerEvaluation:
     graspable: np.ndarray         # (m,)
     unsorted: np.ndarray          # (m,)
     config: PlannerConfig
+    blocked: np.ndarray           # (m,) the coordinator reported no motion for it
 
     def virtual_cubes(self):
         z_m = (self.layer + 0.5) * self.config.cube_size_m
@@ -609,9 +615,12 @@ class _LayerEvaluation:
         """The UnsolvableCube of real cube k; the reason follows from the rule unless given."""
         index = int(self.real[k])
         if reason is None:
-            reason = REASON_COVERED if self.covered[k] else REASON_MIXED_NEIGHBOURS
+            reason = (REASON_COVERED if self.covered[k] else
+                      REASON_MOTION_BLOCKED if self.blocked[k] else REASON_MIXED_NEIGHBOURS)
         if reason == REASON_COVERED:
             detail = f"a cube of layer {self.layer + 1} stands on it"
+        elif reason == REASON_MOTION_BLOCKED:
+            detail = "no motion for it misses the other cubes (reported by the coordinator)"
         elif reason == REASON_MIXED_NEIGHBOURS:
             along = int(self.n_along[k])
             across = int(self.n_neighbours[k]) - along
@@ -624,7 +633,7 @@ class _LayerEvaluation:
 
 
 def _evaluate_layer(layer, real, positions, yaws, is_sorted, above_xy, blocked_xy, blocked_yaw,
-                    blocked_source, config, wrist_yaw_rad) -> _LayerEvaluation:
+                    blocked_source, config, wrist_yaw_rad, motion_blocked=None) -> _LayerEvaluation:
     """Covered test, virtual cubes and the neighbour rule for one layer.
 
     ``above_xy``: every cube of the layer above; ``blocked_*``: its unsolvable and virtual cubes,
@@ -645,10 +654,12 @@ def _evaluate_layer(layer, real, positions, yaws, is_sorted, above_xy, blocked_x
     rule_ok, axis_is_y, finger_yaw = _grasp_axes(layer_yaw[:m], n_nb[:m], n_along[:m],
                                                  wrist_yaw_rad)
     unsorted = ~is_sorted[real]
-    graspable = rule_ok & unsorted & ~covered
+    no_motion = (np.zeros(real.size, dtype=bool) if motion_blocked is None
+                 else motion_blocked[real])
+    graspable = rule_ok & unsorted & ~covered & ~no_motion
     return _LayerEvaluation(layer, real, layer_xy, covered, virtual_xy, virtual_yaw,
                             virtual_source, n_nb, n_along, axis_is_y, finger_yaw,
-                            graspable, unsorted, config)
+                            graspable, unsorted, config, no_motion)
 
 
 # --------------------------------------------------------------------------------------------
@@ -660,7 +671,8 @@ def _xyz(row) -> tuple:
 
 def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
          config: Optional[PlannerConfig] = None, state: Optional[PlannerState] = None, *,
-         current_wrist_yaw_rad: float = 0.0, robot_xy_m: Sequence[float] = (0.0, 0.0)) -> Plan:
+         current_wrist_yaw_rad: float = 0.0, robot_xy_m: Sequence[float] = (0.0, 0.0),
+         motion_blocked_m: Sequence[Sequence[float]] = ()) -> Plan:
     """Plan the picks of one photo (see the module docstring for the rules).
 
     cubes: every cube detected in the photo (positions of the cube centres in base_link).
@@ -670,6 +682,10 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
     current_wrist_yaw_rad: finger yaw the wrist has now; free cubes get the finger direction
         nearest to it, and every finger yaw is reported within +-pi/2 of it.
     robot_xy_m: where the tool is now (xy, base_link), for ``order_metric="nearest_to_robot"``.
+    motion_blocked_m: centres (x, y, z) of cubes the coordinator found no collision-free motion
+        for; a detected cube within half a cube size of one is not graspable now (unsolvable,
+        ``motion_blocked``), so the planner goes on as for any ungraspable cube (the next
+        layer down when its layer has nothing else).
 
     Returns a new :class:`Plan`; the inputs are not modified. Raises ``ValueError`` on invalid
     input, naming the offending entry.
@@ -697,6 +713,17 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
     n_cubes = len(ids)
 
     layers = np.where(given_layers >= 0, given_layers, layer_from_z(positions[:, 2], size_m))
+    try:
+        blocked_points = np.array(motion_blocked_m, dtype=float).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise ValueError("motion_blocked_m must be a sequence of (x, y, z) positions, got "
+                         f"{motion_blocked_m!r}") from None
+    if not np.all(np.isfinite(blocked_points)):
+        raise ValueError(f"motion_blocked_m holds a position that is not finite: {blocked_points.tolist()}")
+    motion_blocked = np.zeros(n_cubes, dtype=bool)
+    if blocked_points.shape[0] and n_cubes:
+        gaps = np.linalg.norm(positions[:, None, :] - blocked_points[None, :, :], axis=2)
+        motion_blocked = np.any(gaps < 0.5 * size_m, axis=1)
     pair = first_close_pair(positions, layers, config.duplicate_limit_m)
     if pair is not None:
         i, j = pair
@@ -740,7 +767,7 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
     for layer in range(top_layer, -1, -1):
         evaluated = _evaluate_layer(layer, np.flatnonzero(layers == layer), positions, yaws,
                                     is_sorted, above_xy, blocked_xy, blocked_yaw,
-                                    blocked_source, config, wrist_yaw_rad)
+                                    blocked_source, config, wrist_yaw_rad, motion_blocked)
         virtual.extend(evaluated.virtual_cubes())
         if evaluated.graspable.any():
             working = evaluated

@@ -95,9 +95,13 @@ class RunRecorder:
             "summary": self.summary_line(),
             "assignment": {str(k): v for k, v in sorted(self.assignment.items())},
             "counts": {"cubes_seen": len(self.cubes), "sorted": n_sorted, **self.counts(),
-                       "grasp_retries": self.retries},
+                       "grasp_retries": self.retries,
+                       "blocked": sum(getattr(c, "blocks", 0) for c in self.cubes),
+                       "parked": sum(getattr(c, "parks", 0) for c in self.cubes)},
             "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy), "outcome": c.outcome,
-                       "reason": c.reason, "box": c.box, "attempts": c.attempts} for c in self.cubes],
+                       "reason": c.reason, "box": c.box, "attempts": c.attempts,
+                       "blocks": getattr(c, "blocks", 0), "parks": getattr(c, "parks", 0)}
+                      for c in self.cubes],
             "timings": {
                 "total_sim_s": sim, "total_wall_s": wall,
                 "real_time_factor": sim / wall if wall > 0 else None,
