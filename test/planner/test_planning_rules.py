@@ -643,3 +643,20 @@ def test_motion_blocked_positions_are_validated():
         run([cube(10, 0.45, 0.0)], motion_blocked_m=[(0.1, 0.2)])
     with pytest.raises(ValueError, match="not finite"):
         run([cube(10, 0.45, 0.0)], motion_blocked_m=[(0.1, float("nan"), 0.02)])
+
+
+def test_a_slot_with_something_tilted_in_it_is_taken_at_every_level():
+    config = PlannerConfig(use_slots=True, slot_layers=2)
+    offsets = config.slot_offsets_m()
+    tilted = (0.30 + offsets[0][0] + 0.004, -0.40 + offsets[0][1], 0.05)     # leaning in slot 0
+    free = run([cube(10, 0.45, 0.0)], config=config)
+    assert [p.slot_index for p in free.picks] == [0]
+    (p,) = run([cube(10, 0.45, 0.0)], config=config, occupied_m=[tilted]).picks
+    assert p.slot_index == 1 and p.place_position_m[2] == pytest.approx(0.5 * SIZE_M)
+    # the floor full but for slot 0, which holds the tilted cube: the next level, never slot 0
+    in_box = [cube(10, 0.30 + dx, -0.40 + dy) for dx, dy in offsets[1:]]
+    result = run(in_box + [cube(10, 0.45, 0.0)], config=config, occupied_m=[tilted])
+    (p,) = result.picks
+    assert p.slot_index == 1 and p.place_position_m[2] == pytest.approx(1.5 * SIZE_M)
+    with pytest.raises(ValueError, match="occupied_m"):
+        run([cube(10, 0.45, 0.0)], config=config, occupied_m=[(0.1, 0.2)])

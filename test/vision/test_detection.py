@@ -369,3 +369,31 @@ def test_draw_detections(default_scene, default_half_res):
                   & (full[..., 2] < 60))
     with pytest.raises(ValueError):
         draw_detections(gray, frame, detector, scale=0.0)
+
+
+def test_a_tilted_cube_is_refused_with_where_it_stands(default_scene):
+    """A cube leaning 35 deg (on the edge of another, in a box) is no pick, but the refusal
+    says roughly where it is, and the node publishes it as KIND_REFUSED_CUBE."""
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+
+    from cube_sorter_interfaces.msg import Marker
+    from cube_sorter_vision.marker_detector_node import detections_to_msg
+
+    lone = next(c for c in default_scene.cubes if c.layer == 0 and not any(
+        o.layer == 1 and math.hypot(o.x - c.x, o.y - c.y) < 0.01 for o in default_scene.cubes))
+    tilt = math.radians(35.0)
+    centre = np.array(default_scene.cube_center(lone)) + (0.0, 0.0, 0.012)
+    q_tilt = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)          # about base x
+    cubes = [(c.name, default_scene.cube_center(c), _quat_wxyz(c.yaw)) for c in default_scene.cubes
+             if c.name != lone.name] + [(lone.name, tuple(centre), q_tilt)]
+    gray, intrinsics, T = render(default_scene, cubes=cubes)
+    frame = detector_for(default_scene, intrinsics, T).detect_frame(gray)
+    assert not [d for d in frame.detections if math.hypot(d.position_m[0] - lone.x, d.position_m[1] - lone.y) < 0.03]
+    tilted = [r for r in frame.rejected if r.marker_id == lone.marker_id and "tilted" in r.reason
+              and r.position_m is not None and math.hypot(r.position_m[0] - lone.x, r.position_m[1] - lone.y) < 0.03]
+    assert tilted, [r.reason for r in frame.rejected]
+    msg = detections_to_msg(frame.detections, Header(stamp=Time(sec=1)), frame.rejected)
+    refused = [m for m in msg.markers if m.kind == Marker.KIND_REFUSED_CUBE]
+    assert any(math.hypot(m.pose.position.x - lone.x, m.pose.position.y - lone.y) < 0.03 for m in refused)
+    assert all(m.layer == -1 for m in refused)

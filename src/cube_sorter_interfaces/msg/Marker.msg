@@ -3,9 +3,12 @@
 
 uint8 KIND_CUBE = 0
 uint8 KIND_BOX = 1
+uint8 KIND_REFUSED_CUBE = 2     # a cube marker seen but refused (tilted: not resting flat): nothing
+                                # to pick, but something stands there; pose.position is its marker
+                                # centre (solvePnP alone, roughly), orientation identity, layer -1
 
 int32 marker_id                 # ArUco id in the scene's dictionary
-uint8 kind                      # KIND_CUBE or KIND_BOX (box ids are known in advance)
+uint8 kind                      # KIND_CUBE, KIND_BOX (box ids are known in advance) or KIND_REFUSED_CUBE
 geometry_msgs/Pose pose         # base_link, metres; for a cube: the cube's centre, orientation
                                 # of the cube whose x axis is the marker's x axis (rotation about
                                 # base z only for cubes resting flat); for a box: the marker centre

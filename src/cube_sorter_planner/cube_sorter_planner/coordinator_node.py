@@ -459,6 +459,10 @@ class CoordinatorNode(Node):
             self.get_logger().warning("no vision/markers message with the pick list's stamp: the motions "
                                       "avoid only the cubes of the working layer", throttle_duration_sec=10.0)
         for m in (markers.markers if markers is not None else []):
+            if m.kind == Marker.KIND_REFUSED_CUBE:      # a tilted cube: it stands there anyway
+                centres.append((m.pose.position.x, m.pose.position.y, m.pose.position.z))
+                yaws.append(0.0)
+                continue
             if m.kind != Marker.KIND_CUBE:
                 continue
             q = m.pose.orientation

@@ -144,17 +144,21 @@ class PlannerNode(Node):
         return response
 
     # -- planning --------------------------------------------------------------------------
-    def detections_from_msg(self, msg: MarkerArray) -> tuple[list[CubeDetection], list[BoxDetection]]:
+    def detections_from_msg(self, msg: MarkerArray):
+        """(cubes, boxes, refused cube positions) of one MarkerArray; ValueError names a bad entry."""
         from cube_sorter_robot.scene import box_from_marker_pose
 
         if msg.header.frame_id and msg.header.frame_id != "base_link":
             raise ValueError(f"markers are in frame '{msg.header.frame_id}', expected base_link")
-        cubes, boxes = [], []
+        cubes, boxes, refused = [], [], []
         for k, m in enumerate(msg.markers):
             p = m.pose.position
             pos = (p.x, p.y, p.z)
             if not all(math.isfinite(v) for v in pos):
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): NaN or infinite position")
+            if m.kind == Marker.KIND_REFUSED_CUBE:
+                refused.append(pos)
+                continue
             R = quaternion_to_matrix(m.pose.orientation)
             if m.kind == Marker.KIND_BOX:
                 x, y, yaw = box_from_marker_pose(self.scene, pos, R)
@@ -165,7 +169,7 @@ class PlannerNode(Node):
                 cubes.append(CubeDetection(int(m.marker_id), pos, yaw, layer))
             else:
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): unknown kind {m.kind}")
-        return cubes, boxes
+        return cubes, boxes, refused
 
     def _on_blocked(self, msg: PoseArray) -> None:
         points = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
@@ -182,8 +186,9 @@ class PlannerNode(Node):
         out.header = msg.header
         out.header.frame_id = "base_link"
         try:
-            cubes, boxes = self.detections_from_msg(msg)
-            result = plan(cubes, boxes, self.config, self.state, motion_blocked_m=self.motion_blocked)
+            cubes, boxes, refused = self.detections_from_msg(msg)
+            result = plan(cubes, boxes, self.config, self.state, motion_blocked_m=self.motion_blocked,
+                          occupied_m=refused)
         except ValueError as exc:
             self.plans_refused += 1
             self.get_logger().warning(f"markers refused: {exc}")

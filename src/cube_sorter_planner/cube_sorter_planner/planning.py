@@ -672,7 +672,8 @@ def _xyz(row) -> tuple:
 def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
          config: Optional[PlannerConfig] = None, state: Optional[PlannerState] = None, *,
          current_wrist_yaw_rad: float = 0.0, robot_xy_m: Sequence[float] = (0.0, 0.0),
-         motion_blocked_m: Sequence[Sequence[float]] = ()) -> Plan:
+         motion_blocked_m: Sequence[Sequence[float]] = (),
+         occupied_m: Sequence[Sequence[float]] = ()) -> Plan:
     """Plan the picks of one photo (see the module docstring for the rules).
 
     cubes: every cube detected in the photo (positions of the cube centres in base_link).
@@ -686,6 +687,9 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
         for; a detected cube within half a cube size of one is not graspable now (unsolvable,
         ``motion_blocked``), so the planner goes on as for any ungraspable cube (the next
         layer down when its layer has nothing else).
+    occupied_m: positions (x, y, z) where something stands that is not a cube to plan with (a
+        cube the camera saw tilted): with ``use_slots`` a slot within one cube size (xy) of one
+        is taken at every level.
 
     Returns a new :class:`Plan`; the inputs are not modified. Raises ``ValueError`` on invalid
     input, naming the offending entry.
@@ -720,6 +724,12 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
                          f"{motion_blocked_m!r}") from None
     if not np.all(np.isfinite(blocked_points)):
         raise ValueError(f"motion_blocked_m holds a position that is not finite: {blocked_points.tolist()}")
+    try:
+        occupied = np.array(occupied_m, dtype=float).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise ValueError(f"occupied_m must be a sequence of (x, y, z) positions, got {occupied_m!r}") from None
+    if not np.all(np.isfinite(occupied)):
+        raise ValueError(f"occupied_m holds a position that is not finite: {occupied.tolist()}")
     motion_blocked = np.zeros(n_cubes, dtype=bool)
     if blocked_points.shape[0] and n_cubes:
         gaps = np.linalg.norm(positions[:, None, :] - blocked_points[None, :, :], axis=2)
@@ -788,12 +798,12 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
     if working is not None:
         picks, working_unsolvable, full_boxes = _order_and_place(
             working, ids, positions, yaws, layers, cube_box, box_ids, box_xyz, box_yaw, config,
-            robot_xy)
+            robot_xy, occupied)
         unsolvable.extend(working_unsolvable)
         picks = _with_transfer_heights(picks, ids, positions, layers, virtual, box_xyz,
                                        box_index_of_id, highest_initial_layer, config)
     elif config.use_slots:
-        full_boxes = _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config)
+        full_boxes = _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config, occupied)
 
     new_state = PlannerState(boxes=box_list, assignment=dict(assignment),
                              highest_initial_layer=highest_initial_layer,
@@ -806,7 +816,7 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
 
 
 def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
-                config: PlannerConfig):
+                config: PlannerConfig, occupied: np.ndarray | None = None):
     """Per box: its slot centres in base_link (k, 2) and the list of its free places, each
     ``(slot index, level, xy)``, every place of level L before those of level L + 1.
 
@@ -814,7 +824,8 @@ def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
     centre and its bottom face is nearest to L cube sizes above the box floor (a level-0
     cube: any cube whose footprint reaches into the slot low in the box, as with one level).
     Slot s of level L > 0 is free when slot s of level L - 1 holds a cube and slot s of levels
-    L and up hold none; its xy is that of the cube below."""
+    L and up hold none; its xy is that of the cube below. A slot within one cube size (xy) of
+    an ``occupied`` point (something not resting flat) is taken at every level."""
     offsets = config.slot_offsets_m()
     size_m = config.cube_size_m
     levels = int(config.slot_layers)
@@ -825,6 +836,8 @@ def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
         taken = np.zeros((k, levels), dtype=bool)
         below_xy = np.tile(slot_xy[:, None, :], (1, levels, 1))
         slot_of, cube_of, _ = close_pairs_xy(slot_xy, positions[:, :2], size_m)
+        if occupied is not None and occupied.shape[0]:
+            taken[close_pairs_xy(slot_xy, occupied[:, :2], size_m)[0], :] = True
         for sl, c in zip(slot_of, cube_of):
             level = int(np.rint((positions[c, 2] - box_xyz[b, 2] - 0.5 * size_m) / size_m))
             level = min(max(level, 0), levels - 1) if levels > 1 else 0
@@ -852,8 +865,8 @@ def _take_place(free_places: list, config: PlannerConfig):
     return slot, level, xy
 
 
-def _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config) -> tuple:
-    _, free = _free_slots(positions, box_xyz, box_yaw, config)
+def _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config, occupied=None) -> tuple:
+    _, free = _free_slots(positions, box_xyz, box_yaw, config, occupied)
     return tuple(box_ids[b] for b in range(len(box_ids)) if not free[b])
 
 
@@ -875,7 +888,7 @@ def _pile_tops_m(positions: np.ndarray, layers: np.ndarray, box_xyz: np.ndarray,
 
 
 def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cube_box, box_ids,
-                     box_xyz, box_yaw, config, robot_xy):
+                     box_xyz, box_yaw, config, robot_xy, occupied=None):
     """The picks' fields in order (all but the transfer height), the working layer's unsolvable
     cubes and the full boxes."""
     real = working.real
@@ -905,7 +918,7 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
 
     pile_counts = [0] * len(box_ids)
     if config.use_slots:
-        _, free_slots = _free_slots(positions, box_xyz, box_yaw, config)
+        _, free_slots = _free_slots(positions, box_xyz, box_yaw, config, occupied)
     else:
         pile_tops = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
 

@@ -146,11 +146,14 @@ class Detection:
 
 @dataclass(frozen=True)
 class Rejection:
-    """A marker found in the image but refused; ``reason`` says why."""
+    """A marker found in the image but refused; ``reason`` says why. ``position_m``: where its
+    marker is in base_link (solvePnP alone, roughly) when that is known, e.g. for a tilted
+    cube: nothing to pick, but something stands there."""
 
     marker_id: int
     corners_px: np.ndarray
     reason: str
+    position_m: np.ndarray | None = None
 
 
 @dataclass
@@ -670,7 +673,7 @@ class MarkerDetector:
         pnp_position = self.R_base_camera @ tvec + self.camera_position_m
         if deviation > self.max_tilt_deg:
             return Rejection(marker_id, corners, f"cube id {marker_id}: its face is tilted "
-                             f"{deviation:.0f} deg from a resting cube's {face} face")
+                             f"{deviation:.0f} deg from a resting cube's {face} face", pnp_position)
         if face == FACE_SIDE:
             return self._side(marker_id, corners, rvec, pnp_position)
         fit, used, fit_px = self._flat_fit(corners)

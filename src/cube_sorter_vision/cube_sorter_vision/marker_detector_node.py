@@ -16,7 +16,9 @@ Publishes:
                          a cube's centre with its yaw about base z, a box's marker centre with
                          the marker's orientation (box_from_marker_pose gives the box);
                          reprojection error in pixels. Side-face sightings are not published
-                         (they only confirm top faces; see detection.py).
+                         (they only confirm top faces; see detection.py). A cube marker refused
+                         as tilted comes as KIND_REFUSED_CUBE with its rough position: nothing
+                         to pick, but the planner keeps places and motions clear of it.
     vision/debug_image   sensor_msgs/Image bgr8   RELIABLE, depth 2; the frame with the markers
                          outlined, their axes, ids and layers drawn (refused ones in red),
                          scaled by ``debug_image_scale``; only while someone subscribes
@@ -68,8 +70,9 @@ def _config_path(*parts: str) -> str:
     return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), *parts)
 
 
-def detections_to_msg(detections, header) -> MarkerArray:
-    """MarkerArray of the top faces and boxes among ``detections`` (side faces left out)."""
+def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
+    """MarkerArray of the top faces and boxes among ``detections`` (side faces left out), and
+    of the refused cube markers in ``rejected`` whose position is known (KIND_REFUSED_CUBE)."""
     out = MarkerArray()
     out.header.stamp = header.stamp
     out.header.frame_id = "base_link"
@@ -86,6 +89,14 @@ def detections_to_msg(detections, header) -> MarkerArray:
         m.image_corners = [float(v) for v in np.asarray(d.corners_px, dtype=float).ravel()]
         m.reprojection_error_px = float(d.reprojection_error_px)
         m.views = int(d.views)
+        out.markers.append(m)
+    for r in rejected:
+        if r.position_m is None:
+            continue
+        m = Marker(marker_id=int(r.marker_id), kind=Marker.KIND_REFUSED_CUBE, layer=-1, views=1)
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in r.position_m)
+        m.pose.orientation.w = 1.0
+        m.image_corners = [float(v) for v in np.asarray(r.corners_px, dtype=float).ravel()]
         out.markers.append(m)
     return out
 
@@ -227,7 +238,7 @@ class MarkerDetectorNode(Node):
                 detections = self.averager.result()
                 self.averager.reset()
         if detections is not None:
-            self.markers_pub.publish(detections_to_msg(detections, msg.header))
+            self.markers_pub.publish(detections_to_msg(detections, msg.header, frame.rejected))
         if (self.get_parameter("publish_debug_image").value
                 and self.debug_pub.get_subscription_count() > 0):
             scale = float(self.get_parameter("debug_image_scale").value)
@@ -266,7 +277,9 @@ def frame_record(stamp, frame: FrameResult) -> dict:
                         "yaw": round(float(d.yaw_rad), 6),
                         "reprojection_px": round(float(d.reprojection_error_px), 4),
                         "views": int(d.views)} for d in frame.detections],
-        "rejected": [{"id": int(r.marker_id), "reason": r.reason} for r in frame.rejected],
+        "rejected": [{"id": int(r.marker_id), "reason": r.reason,
+                      **({"position": [round(float(v), 6) for v in r.position_m]}
+                         if r.position_m is not None else {})} for r in frame.rejected],
     }
 
 
