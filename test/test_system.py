@@ -37,3 +37,24 @@ def test_sort_cubes_sorts_the_small_scene(repo_root, tmp_path, ros_env):
     rr = json.loads((report / "run_report.json").read_text())
     assert rr["final_state"] == "DONE" and rr["counts"]["sorted"] >= 1
     assert "SUCCESS" in run.stdout
+
+
+@pytest.mark.slow
+def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp_path, ros_env):
+    """config/scenes/tower_in_front.yaml: the tower's top cube belongs in the box behind the tower,
+    where the forearm would sweep through the tower. The coordinator must not knock it down: it
+    parks that cube on the table, takes the tower down, then sorts the parked cube."""
+    report = tmp_path / "report"
+    scene_file = repo_root / "config/scenes/tower_in_front.yaml"
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", "400"], env=env, capture_output=True, text=True, timeout=600)
+    out = run.stdout + run.stderr
+    assert (report / "final_state.json").exists(), out[-3000:]
+    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    rr = json.loads((report / "run_report.json").read_text())
+    assert rr["counts"]["parked"] >= 1, rr["counts"]
+    top = [c for c in rr["cubes"] if c["marker_id"] == 10]
+    assert len(top) == 1 and top[0]["outcome"] == "sorted" and top[0]["parks"] >= 1
+    assert run.returncode == 0
