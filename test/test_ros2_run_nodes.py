@@ -1,27 +1,9 @@
 """As a user would: `ros2 run` a node of each package, `ros2 topic echo --once` its topic."""
-import os
-import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
-
-
-def _start(args, env):
-    return subprocess.Popen(["ros2", "run", *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
-
-
-def _stop(proc) -> str:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    return proc.stdout.read() if proc.stdout else ""
+from ros_procs import start_ros2_run, stop
 
 
 def _echo(topic, env, extra=(), timeout=60):
@@ -39,7 +21,7 @@ def env(ros_env):
 
 
 def test_robot_node_status(env, repo_root):
-    proc = _start(["cube_sorter_robot", "robot_node", "--ros-args", "-p",
+    proc = start_ros2_run(["cube_sorter_robot", "robot_node", "--ros-args", "-p",
                    f"scene_file:={repo_root / 'config/scenes/small.yaml'}"], env)
     try:
         text = _echo("/robot/status", env)
@@ -47,7 +29,7 @@ def test_robot_node_status(env, repo_root):
         text = _echo("/joint_states", env, ["--field", "name"])
         assert "'joint_1'" in text and "'gripper'" in text  # ros2cli prints a non-message field as Python does
     finally:
-        log = _stop(proc)
+        log = stop(proc)
     assert proc.returncode == 0, log
     assert "Traceback" not in log
 
@@ -59,14 +41,14 @@ def test_camera_node_files(env, tmp_path):
 
     cv2.imwrite(str(tmp_path / "a.png"), np.zeros((30, 40, 3), np.uint8))
     info = save_camera_info(pinhole_intrinsics(40, 30, 50.0, "demo"), tmp_path / "c.yaml")
-    proc = _start(["cube_sorter_vision", "camera_node", "--ros-args", "-p", "backend:=files",
+    proc = start_ros2_run(["cube_sorter_vision", "camera_node", "--ros-args", "-p", "backend:=files",
                    "-p", f"files:={tmp_path}", "-p", f"camera_info_file:={info}", "-p", "rate_hz:=5.0"], env)
     try:
         text = _echo("/camera/camera_info", env)
         assert "width: 40" in text and "height: 30" in text and "frame_id: camera_optical_frame" in text
         assert "distortion_model: plumb_bob" in text
     finally:
-        log = _stop(proc)
+        log = stop(proc)
     assert proc.returncode == 0, log
 
 
@@ -75,7 +57,7 @@ def test_planner_node_plans_published_markers(env, repo_root):
 
     scene_file = repo_root / "config/scenes/small.yaml"
     scene = load_scene(scene_file)
-    proc = _start(["cube_sorter_planner", "planner_node", "--ros-args", "-p", f"scene_file:={scene_file}"], env)
+    proc = start_ros2_run(["cube_sorter_planner", "planner_node", "--ros-args", "-p", f"scene_file:={scene_file}"], env)
     try:
         markers = []
         for box in scene.boxes:
@@ -91,5 +73,5 @@ def test_planner_node_plans_published_markers(env, repo_root):
         text = _echo("/planner/pick_list", env)
         assert "cube_marker_id: 10" in text and "working_layer: 0" in text and "grasp_axis:" in text
     finally:
-        log = _stop(proc)
+        log = stop(proc)
     assert proc.returncode == 0, log

@@ -1,20 +1,19 @@
 """robot_node in-process, both backends: trajectories, refusals, e-stop, ground truth."""
 import json
-import time
 
 import numpy as np
 import pytest
 import rclpy
-from builtin_interfaces.msg import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from cube_sorter_interfaces.msg import GripperCommand, RobotStatus, WorldState
 from cube_sorter_interfaces.srv import WriteFinalState
 from cube_sorter_robot.robot_node import RobotNode
+from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 from cube_sorter_robot.trajectory import JOINT_NAMES, JointLimits, rest_to_rest
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -22,18 +21,7 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 
 
 def traj_msg(points, tag, names=JOINT_NAMES):
-    msg = JointTrajectory()
-    msg.header.frame_id = tag
-    msg.joint_names = list(names)
-    for p in points:
-        pt = JointTrajectoryPoint()
-        pt.positions = [float(v) for v in p.positions_rad]
-        if p.velocities_rad_s is not None:
-            pt.velocities = [float(v) for v in p.velocities_rad_s]
-        sec = int(p.time_s)
-        pt.time_from_start = Duration(sec=sec, nanosec=int(round((p.time_s - sec) * 1e9)))
-        msg.points.append(pt)
-    return msg
+    return trajectory_to_msg(points, tag, names)
 
 
 class Harness:

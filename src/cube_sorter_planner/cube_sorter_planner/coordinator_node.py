@@ -37,7 +37,6 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -45,12 +44,13 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker, MarkerArray, PickList, RobotStatus
 
 from .run_report import RunRecorder
 from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 
 JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
@@ -686,17 +686,7 @@ class CoordinatorNode(Node):
     def _send_trajectory(self, seg) -> None:
         self._traj_count += 1
         tid = f"coord-{self._traj_count}-{seg.label}"
-        msg = JointTrajectory()
-        msg.header.frame_id = tid
-        msg.joint_names = list(JOINTS)
-        for p in seg.points:
-            pt = JointTrajectoryPoint()
-            pt.positions = [float(v) for v in p.positions_rad]
-            if p.velocities_rad_s is not None:
-                pt.velocities = [float(v) for v in p.velocities_rad_s]
-            sec = int(p.time_s)
-            pt.time_from_start = Duration(sec=sec, nanosec=int((p.time_s - sec) * 1e9))
-            msg.points.append(pt)
+        msg = trajectory_to_msg(seg.points, tid, JOINTS)
         refused_before = self.status.trajectories_refused if self.status else 0
         deadline = self.now_s() + seg.duration_s + self.get_parameter("move_timeout_s").value
         if not msg.points:  # already there

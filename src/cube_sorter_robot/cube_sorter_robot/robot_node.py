@@ -50,7 +50,8 @@ from trajectory_msgs.msg import JointTrajectory
 from cube_sorter_interfaces.msg import GripperCommand, RobotStatus
 
 from .backend import BackendError, RobotBackend
-from .trajectory import JOINT_NAMES, JointLimits, Trajectory, TrajectoryError, TrajectoryPoint, reorder
+from .trajectory import JOINT_NAMES, JointLimits, Trajectory, TrajectoryError
+from .trajectory_ros import trajectory_from_msg, trajectory_id  # noqa: F401  (also this module's API)
 from .node_main import run_node
 
 BACKENDS = ("mujoco", "crs97")
@@ -61,27 +62,6 @@ STATE_NAMES = {RobotStatus.STATE_IDLE: "idle", RobotStatus.STATE_MOVING: "moving
 
 def _default_scene() -> str:
     return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), "scenes", "default.yaml")
-
-
-def trajectory_from_msg(msg: JointTrajectory) -> list[TrajectoryPoint]:
-    """JointTrajectory -> points in the arm's joint order; TrajectoryError on malformed input."""
-    if not msg.points:
-        raise TrajectoryError("the trajectory has no points")
-    positions = reorder(msg.joint_names, [p.positions for p in msg.points], "positions")
-    points = []
-    for k, (p, q) in enumerate(zip(msg.points, positions)):
-        v = None
-        if len(p.velocities):
-            v = reorder(msg.joint_names, [p.velocities], f"point {k} velocities")[0]
-        t = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
-        points.append(TrajectoryPoint(t, q, v))
-    return points
-
-
-def trajectory_id(msg: JointTrajectory) -> str:
-    if msg.header.frame_id:
-        return msg.header.frame_id
-    return f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
 
 
 class RobotNode(Node):
