@@ -424,12 +424,6 @@ def test_calibrate_hand_eye_bad_arguments_exit_2_without_traceback(args, ros_env
     assert "Traceback" not in result.stderr and "usage:" in result.stderr
 
 
-def test_calibrate_hand_eye_live_says_it_is_not_implemented(ros_env):
-    result = _run("calibrate_hand_eye", "--live", env=ros_env)
-    assert result.returncode == 1
-    assert "not implemented yet" in result.stderr and result.stderr.strip().count("\n") == 0
-
-
 def test_calibrate_hand_eye_with_a_missing_scene_exits_1(tmp_path, ros_env):
     result = _run("calibrate_hand_eye", "--sim", "--scene", str(tmp_path / "nope.yaml"),
                   "--out", str(tmp_path / "he.yaml"), env=ros_env)

@@ -1,7 +1,8 @@
 """calibrate_hand_eye: the camera's pose in base_link from a marker the robot holds.
 
     ros2 run cube_sorter_vision calibrate_hand_eye --sim [--scene FILE] [--poses N] [--out FILE]
-    ros2 run cube_sorter_vision calibrate_hand_eye --live      (not implemented yet: exits 1)
+    ros2 run cube_sorter_vision calibrate_hand_eye --live [--pick X Y [--pick-yaw RAD]] [--no-prompt]
+        [--put-back] [--poses N] [--hand-eye-guess FILE] [--camera-info FILE] [--out FILE]
 
 Robot-world hand-eye calibration, camera fixed in the cell (spec Vision 2, seed II.B): the
 gripper holds a marker cube with a constant transform X = T_flange_marker; the robot moves
@@ -24,6 +25,56 @@ facing the camera, diverse); the plan uses the scene's nominal camera pose, the 
 only the images and the joint angles. The result is compared with the true camera pose.
 Samples whose marker is unseen or whose pose is ambiguous are skipped with a warning.
 
+--live: the same calibration on a running cell, through the ROS graph only, so it works alike
+on the real one (robot_node backend crs97, a real camera_node) and the simulated one
+(robot_node backend mujoco, camera_node backend sim; there the cube is a scene cube, picked
+and held by contact and friction). The ROS side is live_cell.py, the planning
+hand_eye_live.py. In order:
+1. Wait for robot/status and joint_states (--connect-timeout; not there: "is robot_node
+   running?"), refuse a robot in error or e-stop, find the camera (camera/image_raw, its QoS
+   matched; camera/trigger when offered). Intrinsics: --camera-info, else the camera_info
+   sent with the frames.
+2. The cube into the gripper. --pick X Y: a photo with the arm turned away (motion.py
+   plan_photo) gives the yaw (unless --pick-yaw) and the id (unless --marker-id) of the
+   marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_planner's
+   MotionPlanner plans approach, open, descend, close, lift (tool down, collision-checked);
+   the fingers close --grip-squeeze narrower than the cube (a firmer grip did not change the
+   slip below). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
+   operator puts the cube between them and presses Enter (--no-prompt: no wait), the
+   fingers close. Either way the grip is checked (robot/
+   status gripper_opening within motion.GRIP_WIDTH_TOLERANCE_M of the cube size, after
+   closing and after the lift): holding nothing is refused.
+3. The poses: he.plan_poses with the guess (--hand-eye-guess, default the config's
+   hand_eye/sim_default.yaml; to about 5 deg and 5 cm) and the nominal T_flange_marker of
+   the face along the TCP's +y; the waist in front and the elbow as at home (q3 <= 0); the
+   marker centre in hand_eye_live.CALIBRATION_REGION_M (0.15 m and more above the table);
+   spares for skipped ones; visited in a short tour (hand_eye_live.order_poses).
+4. Per pose: a joint-space move (trajectory.rest_to_rest at --speed-scale, checked by FK to
+   keep the arm, the gripper and the cube --min-height above the table, else through the
+   lifted waypoint above the pick, else the pose is skipped), --settle-s of robot time after
+   robot/status reports the trajectory finished, a frame stamped after that (triggered), the
+   joint state stamped nearest the frame (within --max-stamp-gap, the arm at rest). The
+   same marker is on all six faces, so several may be in the image: the detection kept is
+   the one whose normal and centre, through the guess, match the calibrated face (within
+   30 deg and 150 mm; adjacent faces are 90 deg apart); none or two: skipped. One line per
+   pose: "pose n/N: seen: ..." or "pose n/N: skipped: why".
+5. The solve and the YAML as in --sim (source "calibrate_hand_eye --live, robot_node backend
+   ..."). When /sim/world_state is published (the mujoco backend) and simulates --scene's
+   cubes, the result is compared with that scene's true camera pose, and the tool prints
+   how far the held cube moved in the grip over the samples (the model assumes it does not)
+   and how well FK matches the simulated flange. No bounds are enforced in --live.
+6. --put-back: the cube back where it was picked (the planner's lower, open, retreat), or,
+   loaded by hand, the fingers open at the loading pose.
+Measured in simulation (one cube, default settings, 15 poses, ~10 s of wall time): 0.9 to
+1.8 mm and 0.05 to 0.09 deg from the true camera pose, short of issue 4's 0.5 mm / 0.05 deg:
+in the MuJoCo model the grasped cube slides along the finger pads while the arm moves (about
+proportionally to the speed: 1.1 to 1.8 mm over a run at the default 10 %, 4.5 mm at 50 %;
+in a trial MuJoCo's noslip solver did not stop it), and the solve assumes a constant
+T_flange_marker.
+Not checked during --live moves: the arm against itself and the held cube, and anything on
+the table (keep the region in front of the robot clear above --min-height). Ctrl-C stops the
+tool, not a move robot_node is running (use robot/estop).
+
 Output: per sample a line; the residuals of the solve (marker position [mm] and rotation
 [deg] through the robot against through the camera, corner reprojection [px]); in --sim the
 errors of T_base_camera against the truth (translation [mm], rotation [deg]); the YAML
@@ -31,7 +82,8 @@ errors of T_base_camera against the truth (translation [mm], rotation [deg]); th
 T_flange_marker, the residuals and the samples.
 
 Exit status: 0 ok; 1 refused or failed (reason on stderr: too few samples, poses not diverse,
-outside the sim bounds, --live); 2 bad arguments.
+outside the sim bounds, no robot_node or camera_node, robot in error or e-stop, a move
+refused, a grasp holding nothing, timeouts); 2 bad arguments.
 """
 from __future__ import annotations
 
@@ -40,6 +92,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import replace
 from typing import Sequence
 
 import cv2
@@ -49,7 +102,8 @@ from . import hand_eye_calibration as he
 from .camera_info import CameraInfoError, CameraIntrinsics, load_camera_info
 from .hand_eye import save_hand_eye
 from .hand_eye_calibration import HandEyeCalibrationError
-from .cli_types import pair as _pair, positive_float as _positive_float, positive_int as _positive_int
+from .cli_types import non_negative_float as _non_negative_float, pair as _pair, positive_float as _positive_float, \
+    positive_int as _positive_int
 
 PROG = "calibrate_hand_eye"
 
@@ -177,12 +231,14 @@ def refine_marker_corners(gray: np.ndarray, corners_px: np.ndarray, cells: int, 
     return refined
 
 
-def marker_pose(corners_px: np.ndarray, marker_size_m: float, K: np.ndarray, D: np.ndarray
-                ) -> tuple[np.ndarray | None, float, str]:
+def marker_pose(corners_px: np.ndarray, marker_size_m: float, K: np.ndarray, D: np.ndarray,
+                allow_ambiguous: bool = False) -> tuple[np.ndarray | None, float, str]:
     """``T_camera_marker`` (4x4, m) from the corners by solvePnP IPPE_SQUARE.
 
     Returns ``(T, rms_px, "")``, or ``(None, rms_px, why)`` when the pose is ambiguous (the
-    second IPPE solution reprojects within AMBIGUITY_RATIO of the first) or poor.
+    second IPPE solution reprojects within AMBIGUITY_RATIO of the first; with
+    ``allow_ambiguous`` the better one is returned all the same: a marker seen squarely has
+    a well-defined centre and in-plane rotation, only its tilt is uncertain) or poor.
     """
     obj = marker_corners_m(marker_size_m)
     count, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, corners_px.reshape(4, 1, 2), K, D,
@@ -195,7 +251,7 @@ def marker_pose(corners_px: np.ndarray, marker_size_m: float, K: np.ndarray, D: 
     rms = float(errors[best])
     if rms > MAX_PNP_RMS_PX:
         return None, rms, f"marker pose reprojects with {rms:.2f} px"
-    if count > 1 and errors[int(order[1])] < AMBIGUITY_RATIO * rms + 1e-3:
+    if count > 1 and errors[int(order[1])] < AMBIGUITY_RATIO * rms + 1e-3 and not allow_ambiguous:
         return None, rms, (f"ambiguous marker pose (the two IPPE solutions reproject with "
                            f"{rms:.3f} and {errors[int(order[1])]:.3f} px); tilt the marker more")
     return he.make_T(np.asarray(rvecs[best]).ravel(), np.asarray(tvecs[best]).ravel()), rms, ""
@@ -401,6 +457,438 @@ def _write(out: str, T_base_camera, T_flange_marker, residuals, samples, method,
     print(f"wrote {path}")
 
 
+# =========================================================================== live: the robot cell
+def detect_markers(gray: np.ndarray, detector: cv2.aruco.ArucoDetector, marker_id: int | None = None
+                   ) -> tuple[list[tuple[int, np.ndarray]], list[str]]:
+    """Every detection of ``marker_id`` (of any id when None), corners refined by
+    ``refine_marker_corners``: ``([(id, corners (4, 2) px)], [why a detection was dropped])``.
+    A scene cube carries its marker on all six faces: one image may show several."""
+    corners, ids, _ = detector.detectMarkers(gray)
+    found, dropped = [], []
+    if ids is None:
+        return found, dropped
+    cells = detector.getDictionary().markerSize + 2
+    for c, i in zip(corners, ids.ravel()):
+        if marker_id is not None and int(i) != int(marker_id):
+            continue
+        refined = refine_marker_corners(gray, c.reshape(4, 2), cells)
+        if refined is None:
+            dropped.append(f"marker {int(i)}: its border edges could not be measured (too small or blurred)")
+            continue
+        found.append((int(i), refined))
+    return found, dropped
+
+
+def _pose_matrix(pose) -> np.ndarray:
+    """geometry_msgs/Pose -> 4x4."""
+    w, x, y, z = pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z
+    n = math.sqrt(w * w + x * x + y * y + z * z) or 1.0
+    w, x, y, z = w / n, x / n, y / n, z / n
+    T = np.eye(4)
+    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, 3] = (pose.position.x, pose.position.y, pose.position.z)
+    return T
+
+
+class LiveCalibration:
+    """``--live``: drives the cell through robot_node and camera_node (module docstring)."""
+
+    def __init__(self, args, cell, scene):
+        from cube_sorter_planner.motion import CLOSE_SQUEEZE_M, GRIP_WIDTH_TOLERANCE_M, MotionConfig, MotionPlanner
+        from cube_sorter_robot.kinematics import CrsKinematics
+        from cube_sorter_robot.trajectory import JointLimits
+
+        from . import hand_eye_live as hl
+        from .hand_eye import load_hand_eye
+
+        self.args, self.cell, self.scene, self.hl = args, cell, scene, hl
+        self.cube_size = args.cube_size or float(scene.cube_size)
+        self.marker_size = args.marker_size or float(scene.cube_marker_size)
+        if not self.marker_size < self.cube_size:
+            raise CliError(f"the marker ({self.marker_size} m) must be smaller than the cube face ({self.cube_size} m)")
+        self.marker_id = args.marker_id
+        self.T_base_camera_guess = load_hand_eye(args.hand_eye_guess)
+        self.kin = CrsKinematics()
+        self.plan_kin = hl.calibration_kinematics(self.kin)
+        self.limits = JointLimits.a465(args.speed_scale)
+        self.motion = MotionPlanner(self.kin, MotionConfig(speed_scale=args.speed_scale))
+        self.grip_tolerance_m = GRIP_WIDTH_TOLERANCE_M
+        #: the close command: --grip-squeeze narrower than the cube (the pads stop on its faces)
+        squeeze = CLOSE_SQUEEZE_M if args.grip_squeeze is None else args.grip_squeeze
+        self.close_opening_m = max(0.0, self.cube_size - squeeze)
+        self.T_flange_face = tcp_cube_marker_pose(self.cube_size, float(self.kin.tool.T_flange_tcp[2, 3]))
+        self.detector = make_detector(scene.dictionary)
+        self.camera: CameraIntrinsics | None = None
+        self.q_ref: np.ndarray | None = None    # where the arm is held: the end of the last move
+        self.hub_q: np.ndarray | None = None    # the lifted waypoint: tool down above the pick
+        self.put_back_segments = []
+
+    # -- motion -------------------------------------------------------------------------------
+    def _timeout(self, duration_s: float) -> float:
+        return 3.0 * duration_s + self.args.move_timeout
+
+    def run_segment(self, seg) -> float | None:
+        """Execute a motion.Segment (a move or a gripper command); the robot time a move ended."""
+        if seg.kind == "gripper":
+            self.cell.gripper(seg.opening_m)
+            return None
+        t_end = self.cell.execute(seg.points, seg.label, self._timeout(seg.duration_s)) if seg.points else None
+        self.q_ref = np.array(seg.q_end, float)
+        return t_end
+
+    def move_to(self, q_goal: np.ndarray, label: str) -> float:
+        """A joint-space move to ``q_goal``, through the lifted waypoint when the direct line
+        dips below --min-height (hand_eye_live.plan_safe_move); the robot time it ended."""
+        from cube_sorter_robot.trajectory import through_waypoints
+
+        waypoints = self.hl.plan_safe_move(self.kin, self.q_ref, q_goal, self.hub_q, self.args.min_height)
+        points = through_waypoints([self.q_ref, *waypoints], self.limits)
+        if not points:
+            return self.cell.robot_time_s()
+        t_end = self.cell.execute(points, label, self._timeout(points[-1].time_s))
+        self.q_ref = np.array(q_goal, float)
+        return t_end
+
+    def frame_after(self, t_end: float):
+        """Wait --settle-s of robot time after a move ended, then a frame stamped after that."""
+        t_ready = t_end + self.args.settle_s
+        self.cell.wait_robot_time(t_ready, self.args.frame_timeout)
+        image_msg, info_msg = self.cell.grab_frame(t_ready, self.args.frame_timeout)
+        return image_msg, info_msg
+
+    def _gray(self, image_msg) -> np.ndarray:
+        from .ros_image import msg_to_image, to_gray
+
+        return to_gray(msg_to_image(image_msg), image_msg.encoding)
+
+    def _intrinsics_from(self, image_msg, info_msg) -> None:
+        from .ros_image import msg_to_intrinsics
+
+        size = (int(image_msg.width), int(image_msg.height))
+        if self.args.camera_info:
+            self.camera = _load_intrinsics(self.args.camera_info, size)
+            print(f"camera {size[0]}x{size[1]}; intrinsics from {self.args.camera_info}")
+            return
+        if info_msg is None:
+            raise CliError("the camera sent no camera/camera_info with its frame; pass --camera-info FILE")
+        try:
+            self.camera = msg_to_intrinsics(info_msg)
+        except ValueError as exc:
+            raise CliError(f"camera/camera_info: {exc}; pass --camera-info FILE") from None
+        if (self.camera.width, self.camera.height) != size:
+            raise CliError(f"camera/camera_info describes a {self.camera.width}x{self.camera.height} camera, "
+                           f"the frames are {size[0]}x{size[1]}")
+        print(f"camera {size[0]}x{size[1]}; intrinsics from camera/camera_info "
+              f"(fx {self.camera.fx:.1f}, fy {self.camera.fy:.1f} px)")
+
+    def _marker_poses(self, gray: np.ndarray, marker_id: int | None, allow_ambiguous: bool = False):
+        """[(id, T_camera_marker, corners, rms)] of the detections whose pose is trusted, and
+        why the others were dropped."""
+        found, dropped = detect_markers(gray, self.detector, marker_id)
+        box_ids = {int(b) for b in self.scene.box_marker_ids}
+        poses = []
+        for mid, corners in found:
+            if marker_id is None and mid in box_ids:
+                continue
+            T, rms, why = marker_pose(corners, self.marker_size, self.camera.K, self.camera.D, allow_ambiguous)
+            if T is None:
+                dropped.append(f"marker {mid}: {why}")
+                continue
+            poses.append((mid, T, corners, rms))
+        return poses, dropped
+
+    # -- getting the cube into the gripper ----------------------------------------------------
+    def grip_check(self, when: str) -> None:
+        problem = self.hl.grip_problem(float(self.cell.status.gripper_opening), self.cube_size, self.grip_tolerance_m)
+        if problem is not None:
+            raise CliError(f"grip check {when}: {problem}; nothing calibrated")
+        print(f"grip check {when}: the fingers hold {self.cell.status.gripper_opening * 1000:.1f} mm "
+              f"(cube {self.cube_size * 1000:.0f} mm)")
+
+    def pick(self) -> None:
+        """--pick X Y: find the cube's yaw (and id) in a photo, then approach, open, descend,
+        close, lift with cube_sorter_planner.motion; keep the rest for --put-back."""
+        from cube_sorter_planner.motion import PickRequest, Unreachable
+
+        x, y = self.args.pick
+        yaw = self.args.pick_yaw
+        if yaw is None or self.marker_id is None:
+            seg = self.motion.plan_photo(self.q_ref)
+            t_end = self.run_segment(seg)
+            image_msg, info_msg = self.frame_after(t_end if t_end is not None else self.cell.robot_time_s())
+            if self.camera is None:
+                self._intrinsics_from(image_msg, info_msg)
+            # the top face is seen almost squarely: its tilt is ambiguous, its yaw is not
+            poses, _ = self._marker_poses(self._gray(image_msg), self.marker_id, allow_ambiguous=True)
+            top = self.hl.find_cube_top([(m, T) for m, T, _, _ in poses],
+                                        self.T_base_camera_guess, (x, y), marker_id=self.marker_id)
+            p = top.T_base_marker[:3, 3]
+            print(f"cube to pick: marker {top.marker_id} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m through the "
+                  f"guessed camera pose, {top.distance_xy_m * 1000:.0f} mm from --pick, yaw "
+                  f"{math.degrees(top.yaw_rad):.1f} deg")
+            self.marker_id = top.marker_id if self.marker_id is None else self.marker_id
+            yaw = top.yaw_rad if yaw is None else yaw
+        half = 0.5 * self.cube_size
+        request = PickRequest(cube_center_m=(x, y, half), finger_yaw_rad=yaw, place_center_m=(x, y, half),
+                              place_finger_yaw_rad=yaw, transfer_center_z_m=self.args.lift_height,
+                              cube_size_m=self.cube_size)
+        try:
+            segments = self.motion.plan_pick_and_place(request, self.q_ref)
+        except Unreachable as exc:
+            raise CliError(f"cannot pick the cube at ({x:.3f}, {y:.3f}) m: {exc}") from None
+        labels = [s.label for s in segments]
+        lift = labels.index("lift")
+        close = labels.index("close")
+        segments[close] = replace(segments[close], opening_m=self.close_opening_m)
+        for seg in segments[:lift]:
+            self.run_segment(seg)
+            if seg.label == "close":
+                try:
+                    self.grip_check("after closing")
+                except CliError:
+                    self.cell.gripper(self.motion.config.open_width_m)
+                    self.run_segment(segments[lift])    # up again, empty-handed
+                    raise
+        self.run_segment(segments[lift])
+        self.grip_check("after the lift")
+        self.hub_q = self.q_ref.copy()
+        self.put_back_segments = segments[lift + 1:]
+
+    def load_by_operator(self) -> None:
+        """No --pick: the tool down above the table, fingers open, the operator puts the cube
+        between them and presses Enter (unless --no-prompt), the fingers close."""
+        from cube_sorter_planner.motion import Unreachable
+
+        solutions = self.kin.ik_down(*LOAD_TCP_M, 0.0, self.q_ref)
+        if not solutions:
+            raise CliError(f"the loading pose (TCP at {LOAD_TCP_M} m, pointing down) has no IK solution")
+        try:
+            seg = self.motion.plan_joint_move(self.q_ref, solutions[0], "load")
+        except Unreachable as exc:
+            raise CliError(f"cannot move to the loading pose: {exc}") from None
+        self.run_segment(seg)
+        self.hub_q = self.q_ref.copy()
+        self.cell.gripper(self.motion.config.open_width_m)
+        if not self.args.no_prompt:
+            print("hold a marker cube between the open fingers (centred, two faces flat against the pads) "
+                  "and press Enter: the fingers close", flush=True)
+            try:
+                input()
+            except EOFError:
+                raise CliError("no operator input (stdin is closed); use --no-prompt for scripted runs") from None
+        self.cell.gripper(self.close_opening_m)
+        try:
+            self.grip_check("after closing")
+        except CliError:
+            self.cell.gripper(self.motion.config.open_width_m)
+            raise
+
+    def put_back(self) -> None:
+        """--put-back: the cube back where it was picked (or, loaded by hand, the fingers open
+        at the loading pose)."""
+        if self.put_back_segments:
+            self.move_to(self.hub_q, "put_back")       # above the pick, where the lift ended
+            for seg in self.put_back_segments:        # (transfer: none), lower, open, retreat
+                self.run_segment(seg)
+            print(f"put back: the cube is at ({self.args.pick[0]:.3f}, {self.args.pick[1]:.3f}) m again, "
+                  "the fingers open")
+        else:
+            self.move_to(self.hub_q, "put_back")
+            self.cell.gripper(self.motion.config.open_width_m)
+            print("put back: the fingers are open at the loading pose; take the cube")
+
+    # -- the calibration poses ----------------------------------------------------------------
+    def plan(self, count: int):
+        """The tour of calibration poses: ``count`` planned with the guessed camera pose plus
+        spares (used when poses are skipped), each within --min-height above the table."""
+        want = count + max(3, count // 2)
+        planned = he.plan_poses(self.plan_kin, self.T_base_camera_guess, self.camera.K,
+                                (self.camera.width, self.camera.height), self.T_flange_face, self.marker_size,
+                                want, seed=self.args.seed, region_m=self.hl.CALIBRATION_REGION_M,
+                                min_height_m=self.args.min_height)
+        safe = [p for p in planned if self.hl.lowest_point(self.kin, p.q_rad)[0] >= self.args.min_height]
+        if len(safe) < self.args.min_samples:
+            raise CliError(f"only {len(safe)} calibration poses could be planned ({self.args.min_samples} needed): "
+                           "is the hand-eye guess (--hand-eye-guess) roughly right and the camera looking at "
+                           "the region in front of the robot?")
+        main, spare = safe[:count], safe[count:]
+        tour = self.hl.order_poses(self.plan_kin, main, self.q_ref, self.limits)
+        print(f"planned {len(tour)} poses (+{len(spare)} spares) with the guessed camera pose "
+              f"{self.args.hand_eye_guess}: the marker face along the TCP's +y turned to the camera")
+        return tour, spare
+
+    def measure(self, label: str, pose) -> tuple[dict | None, str]:
+        """Move to a pose, wait, take a frame, pair it with the joint state of its stamp, find
+        the calibrated face: (sample, "") or (None, why skipped)."""
+        from .live_cell import stamp_s
+
+        try:
+            t_end = self.move_to(pose.q_rad, label)
+        except self.hl.LivePlanError as exc:
+            return None, str(exc)
+        image_msg, info_msg = self.frame_after(t_end)
+        t_image = stamp_s(image_msg.header.stamp)
+        t_joints, q, dq, _ = self.cell.joint_state_near(t_image)
+        if abs(t_joints - t_image) > self.args.max_stamp_gap:
+            return None, (f"no joint state within {self.args.max_stamp_gap:g} s of the frame's stamp "
+                          f"(nearest {t_joints - t_image:+.3f} s)")
+        if np.max(np.abs(dq)) > 0.01:
+            return None, f"the arm was moving when the frame was taken ({np.max(np.abs(dq)):.3f} rad/s)"
+        poses, dropped = self._marker_poses(self._gray(image_msg), self.marker_id)
+        T_base_flange = self.kin.fk(q)
+        index, why, matches = self.hl.select_face([T for _, T, _, _ in poses], self.T_base_camera_guess,
+                                                  T_base_flange @ self.T_flange_face)
+        if index is None:
+            return None, why + (f"; dropped: {'; '.join(dropped)}" if dropped else "")
+        mid, T_camera_marker, corners, rms = poses[index]
+        if self.marker_id is None:
+            self.marker_id = mid
+            print(f"calibration marker: id {mid} (the one on the face turned to the camera)")
+        sample = {"index": label, "q_rad": q, "T_base_flange": T_base_flange, "T_camera_marker": T_camera_marker,
+                  "corners_px": corners, "stamp_s": t_image}
+        world = self.cell.world_state_near(t_image)
+        if world is not None and abs(world[0] - t_image) < 1e-6:
+            sample["world"] = world[1]
+        centre = corners.mean(axis=0)
+        others = len(poses) - 1
+        return sample, (f"marker {mid} at ({centre[0]:6.1f}, {centre[1]:6.1f}) px, "
+                        f"{np.linalg.norm(T_camera_marker[:3, 3]):.3f} m away, PnP {rms:.3f} px, normal "
+                        f"{matches[index].normal_deg:.0f} deg from the planned"
+                        + (f", {others} other face(s) seen and left out" if others else ""))
+
+    def collect(self) -> list[dict]:
+        tour, spare = self.plan(self.args.poses)
+        samples: list[dict] = []
+        total = len(tour)
+        for n, pose in enumerate(tour, 1):
+            sample, what = self.measure(f"pose_{n}", pose)
+            self._report(f"pose {n}/{total}", sample, what, samples)
+        extra = 0
+        while len(samples) < self.args.poses and spare:
+            pose = self.hl.order_poses(self.plan_kin, spare, self.q_ref, self.limits)[:1]
+            if not pose:
+                break
+            spare = [p for p in spare if p is not pose[0].planned]
+            extra += 1
+            sample, what = self.measure(f"extra_{extra}", pose[0])
+            self._report(f"extra pose {extra} (for a skipped one)", sample, what, samples)
+        return samples
+
+    @staticmethod
+    def _report(label: str, sample, what: str, samples: list) -> None:
+        if sample is None:
+            print(f"{label}: skipped: {what}", flush=True)
+            print(f"warning: {label}: {what}; sample skipped", file=sys.stderr, flush=True)
+        else:
+            samples.append(sample)
+            print(f"{label}: seen: {what}", flush=True)
+
+    # -- against the simulator's truth --------------------------------------------------------
+    def truth_report(self, samples: list[dict], T_base_camera, T_flange_marker) -> str:
+        """With /sim/world_state: the errors against the scene's true camera, the held cube's
+        motion in the grip, FK against the simulator's flange; '' without a simulator."""
+        worlds = [s["world"] for s in samples if "world" in s]
+        if not worlds:
+            return ""
+        scene_cubes = sorted((c.name, int(c.marker_id)) for c in self.scene.cubes)
+        sim_cubes = sorted((c.name, int(c.marker_id)) for c in worlds[0].cubes)
+        if scene_cubes != sim_cubes:
+            print(f"note: /sim/world_state does not simulate --scene {self.args.scene} (other cubes): "
+                  "no comparison with the true camera pose")
+            return ""
+        T_true = self.scene.camera.T_base_optical()
+        t_err, r_err = he.pose_error(T_base_camera, T_true)
+        print(f"T_base_camera against the true camera pose of scene '{self.scene.name}': translation error "
+              f"{t_err * 1000:.3f} mm, rotation error {r_err:.4f} deg (issue 4 bounds: "
+              f"{SIM_MAX_TRANSLATION_MM} mm, {SIM_MAX_ROTATION_DEG} deg: "
+              f"{'within' if t_err * 1000 <= SIM_MAX_TRANSLATION_MM and r_err <= SIM_MAX_ROTATION_DEG else 'OUTSIDE'})")
+        T_tcp = self.kin.tool.T_flange_tcp
+        in_grip, fk_err = [], []
+        for s, w in zip(samples, worlds):
+            T_flange_sim = _pose_matrix(w.flange_pose)
+            fk_err.append(he.pose_error(s["T_base_flange"], T_flange_sim))
+            tcp = (T_flange_sim @ T_tcp)[:3, 3]
+            held = min(w.cubes, key=lambda c: math.dist(tcp, (c.pose.position.x, c.pose.position.y, c.pose.position.z)))
+            in_grip.append(he.invert(T_flange_sim) @ _pose_matrix(held.pose))
+        slip_t, slip_r = self.hl.drift(in_grip)
+        print(f"the held cube in the gripper over the samples (simulator): moved up to {slip_t * 1000:.3f} mm, "
+              f"turned up to {slip_r:.4f} deg")
+        print(f"FK of the measured joints against the simulator's flange: up to "
+              f"{max(e[0] for e in fk_err) * 1000:.4f} mm, {max(e[1] for e in fk_err):.5f} deg")
+        T_cube_marker = he.invert(in_grip[0]) @ T_flange_marker
+        p = T_cube_marker[:3, 3]
+        axis = int(np.argmax(np.abs(p)))
+        face = np.zeros(3)
+        face[axis] = math.copysign(0.5 * self.cube_size, p[axis])
+        normal_err = math.degrees(math.acos(min(1.0, abs(float(T_cube_marker[axis, 2])))))
+        print(f"T_flange_marker against the held cube's true pose at the first sample: the marker centre "
+              f"{np.linalg.norm(p - face) * 1000:.3f} mm from the face centre, its normal {normal_err:.4f} deg "
+              "from the face normal")
+        return f"; error against the simulated truth {t_err * 1000:.3f} mm, {r_err:.4f} deg"
+
+    # -- the whole run ------------------------------------------------------------------------
+    def run(self) -> int:
+        started = time.monotonic()
+        cell = self.cell
+        cell.wait_for_robot(self.args.connect_timeout)
+        print(f"robot_node: backend {cell.backend}, {cell.status.state_name}")
+        cell.wait_idle(self.args.move_timeout)
+        cell.connect_camera(self.args.connect_timeout)
+        print(f"camera: {'RELIABLE' if cell.camera_reliable else 'best-effort'} frames, "
+              f"{'triggered through camera/trigger' if cell.can_trigger else 'at the camera rate (no camera/trigger)'}")
+        self.q_ref = cell.joint_positions()
+        if self.args.camera_info:
+            image_msg, info_msg = cell.grab_frame(cell.robot_time_s(), self.args.frame_timeout)
+            self._intrinsics_from(image_msg, info_msg)
+        if self.args.pick:
+            self.pick()
+        else:
+            self.load_by_operator()
+        if self.camera is None:
+            image_msg, info_msg = self.frame_after(cell.robot_time_s())
+            self._intrinsics_from(image_msg, info_msg)
+        samples = self.collect()
+        if self.marker_id is None:
+            raise CliError("the calibration marker was never seen: is the cube in view and the hand-eye guess right?")
+        print(f"measured {len(samples)} samples in {time.monotonic() - started:.1f} s")
+        T_base_camera, T_flange_marker, residuals, method = _solve(samples, self.camera, self.marker_size, self.args)
+        truth = self.truth_report(samples, T_base_camera, T_flange_marker)
+        source = (f"calibrate_hand_eye --live, robot_node backend {cell.backend}, {len(samples)} samples, "
+                  f"{method}{truth}")
+        _write(self.args.out, T_base_camera, T_flange_marker, residuals, samples, method, source,
+               {"dictionary": self.scene.dictionary, "id": int(self.marker_id), "size_m": float(self.marker_size)})
+        if self.args.put_back:
+            self.put_back()
+        print(f"done in {time.monotonic() - started:.1f} s")
+        return 0
+
+
+#: Where the operator loads the cube by hand (no --pick): the TCP above the table [m], tool down.
+LOAD_TCP_M = (0.40, 0.0, 0.30)
+
+
+def run_live(args, ros_args: Sequence[str]) -> int:
+    import importlib.util
+
+    from cube_sorter_robot.scene import load_scene
+
+    from .live_cell import CellError, LiveCell
+
+    if importlib.util.find_spec("cube_sorter_planner") is None:   # plans the pick and the load moves
+        raise CliError("--live plans its moves with cube_sorter_planner, which is not installed: "
+                       "run scripts/setup.sh")
+    scene = load_scene(args.scene)
+    cell = LiveCell(PROG, ros_args)
+    try:
+        return LiveCalibration(args, cell, scene).run()
+    except CellError as exc:
+        raise CliError(str(exc)) from None
+    finally:
+        cell.close()
+
+
 # =========================================================================== the command line
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -409,7 +897,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Exit status: 0 ok, 1 refused or failed (reason on stderr), 2 bad arguments.")
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--sim", action="store_true", help="calibrate the simulated camera and compare with the truth")
-    mode.add_argument("--live", action="store_true", help="drive the real robot (not implemented yet)")
+    mode.add_argument("--live", action="store_true",
+                      help="drive the cell through robot_node and camera_node (the real one or the simulated one)")
     parser.add_argument("--scene", default=None, help="scene YAML (default $CUBE_SORTER_CONFIG/scenes/default.yaml)")
     parser.add_argument("--poses", type=_positive_int, default=20, help="poses to plan (default %(default)s)")
     parser.add_argument("--min-samples", type=_positive_int, default=MIN_SAMPLES,
@@ -433,7 +922,50 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=None, metavar="FILE",
                         help="hand-eye YAML to write atomically (default $CUBE_SORTER_CONFIG/hand_eye/calibrated.yaml)")
     parser.add_argument("--save-images", metavar="DIR", help="--sim: also write the rendered images")
+    live = parser.add_argument_group("--live")
+    live.add_argument("--pick", type=float, nargs=2, metavar=("X", "Y"), default=None,
+                      help="pick the cube lying on the table at X, Y [m, base_link] (layer 0) instead of "
+                      "having the operator put one between the fingers")
+    live.add_argument("--pick-yaw", type=float, default=None, metavar="RAD",
+                      help="yaw [rad] of the cube to pick (default: measured in a photo)")
+    live.add_argument("--no-prompt", action="store_true",
+                      help="do not wait for Enter before closing the fingers on a cube put in by hand")
+    live.add_argument("--put-back", action="store_true",
+                      help="at the end put the cube back where it was picked (or open the fingers at the "
+                      "loading pose)")
+    live.add_argument("--hand-eye-guess", metavar="FILE", default=None,
+                      help="rough camera pose to plan the poses with and to tell the cube's faces apart "
+                      "(default $CUBE_SORTER_CONFIG/hand_eye/sim_default.yaml); the result uses only the images "
+                      "and the joint states")
+    live.add_argument("--speed-scale", type=_fraction, default=0.1,
+                      help="fraction of the arm's velocity and acceleration limits (default %(default)s: in "
+                      "simulation the held cube slides in the grip about in proportion to the speed)")
+    live.add_argument("--settle-s", type=_non_negative_float, default=0.3, metavar="S",
+                      help="robot-clock seconds to wait after a move before the frame (default %(default)s)")
+    live.add_argument("--min-height", type=_non_negative_float, default=0.05, metavar="M",
+                      help="the arm, the gripper and the held cube stay this far above the table (default "
+                      "%(default)s m)")
+    live.add_argument("--grip-squeeze", type=_non_negative_float, default=None, metavar="M",
+                      help="close the fingers to this much less than the cube's size: the pads stop on its "
+                      "faces and press (default: as the sorting job, cube_sorter_planner.motion.CLOSE_SQUEEZE_M)")
+    live.add_argument("--lift-height", type=_positive_float, default=0.25, metavar="M",
+                      help="--pick: z of the cube's centre after the lift (default %(default)s m)")
+    live.add_argument("--connect-timeout", type=_positive_float, default=5.0, metavar="S",
+                      help="wall seconds to wait for robot_node and camera_node (default %(default)s)")
+    live.add_argument("--frame-timeout", type=_positive_float, default=20.0, metavar="S",
+                      help="wall seconds to wait for a frame (default %(default)s)")
+    live.add_argument("--move-timeout", type=_positive_float, default=30.0, metavar="S",
+                      help="wall seconds a move may take beyond three times its duration (default %(default)s)")
+    live.add_argument("--max-stamp-gap", type=_positive_float, default=0.05, metavar="S",
+                      help="largest difference between a frame's stamp and its joint state's (default %(default)s)")
     return parser
+
+
+def _fraction(text: str) -> float:
+    value = _positive_float(text)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text}")
+    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -444,12 +976,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(remove_ros_args([PROG] + raw)[1:])
     if args.marker_id is not None and args.marker_id < 0:
         parser.error(f"--marker-id must be >= 0, got {args.marker_id}")
+    if args.pick is not None and not all(math.isfinite(v) for v in args.pick):
+        parser.error(f"--pick needs two finite numbers X Y [m], got {args.pick}")
+    if args.pick_yaw is not None and (args.pick is None or not math.isfinite(args.pick_yaw)):
+        parser.error("--pick-yaw needs --pick and a finite angle [rad]")
+    if args.sim and (args.pick or args.put_back or args.hand_eye_guess):
+        parser.error("--pick, --put-back and --hand-eye-guess are for --live")
     args.scene = args.scene or _config("scenes", "default.yaml")
     args.out = args.out or _config("hand_eye", "calibrated.yaml")
+    args.hand_eye_guess = args.hand_eye_guess or _config("hand_eye", "sim_default.yaml")
     try:
         if args.live:
-            raise CliError("--live is not implemented yet: driving the robot through /robot/joint_trajectory "
-                           "and pairing /joint_states with camera/image_raw is still to be written; use --sim")
+            return run_live(args, [PROG] + raw)
         return run_sim(args)
     except (CliError, HandEyeCalibrationError, CameraInfoError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr, flush=True)
