@@ -961,8 +961,9 @@ class MotionPlanner:
             wide = self.config
             narrow = wide.narrow_open_width_m
             size = getattr(request, "cube_size_m", None)
-            if narrow is None or narrow >= wide.open_width_m or size is None or narrow <= size:
-                raise
+            if (narrow is None or narrow >= wide.open_width_m or size is None or narrow <= size
+                    or "finger" not in str(wide_failure)):
+                raise   # a narrower opening only helps where a finger was in the way
             # the second try: the fingers open less (a cube beside a box wall)
             self.config = replace(wide, open_width_m=narrow)
             try:
