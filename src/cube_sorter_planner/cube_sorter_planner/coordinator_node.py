@@ -608,7 +608,11 @@ class CoordinatorNode(Node):
             self.current = None
             self._enter("ORDER", f"cube id {rec.marker_id} skipped ({why})")
             return
-        self.recorder.add_phase("plan", 0.0, time.monotonic() - t_plan)
+        plan_s = time.monotonic() - t_plan
+        self.recorder.add_phase("plan", 0.0, plan_s)
+        motion_s = sum(seg.duration_s for seg in self.segments)
+        self.get_logger().info(f"cube id {rec.marker_id}: motion planned in {plan_s:.2f} s "
+                               f"({len(self.segments)} segments, {motion_s:.1f} s of motion)")
         self._cube_t0 = (self.now_s(), time.monotonic())
 
         def done() -> None:
