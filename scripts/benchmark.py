@@ -453,11 +453,12 @@ def plots(rows: list[dict], out: Path, previous: dict | None = None) -> list[str
         for ax, data, what, colour in ((axes[0], errs, "xy", "#2ca02c"), (axes[1], z_errs, "z", "#9467bd")):
             if data:
                 ax.hist(data, bins=min(40, max(5, len(data) // 10)), color=colour)
+                ax.set_yscale("log")   # the few outliers stay visible beside the bulk
                 p95 = _percentile(data, 95)
                 ax.axvline(p95, color="#d62728", linestyle="--", label=f"p95 {p95:.3f} mm")
                 ax.legend(fontsize=8)
             ax.set_xlabel(f"cube centre {what} error [mm]")
-            ax.set_ylabel("detections")
+            ax.set_ylabel("detections (log scale)")
             ax.set_title(f"{what} error against ground truth, {len(data)} detections")
             ax.grid(alpha=0.3)
         fig.tight_layout()
