@@ -9,6 +9,7 @@ ENTRY_POINTS = [
     "marker_detector_node = cube_sorter_vision.marker_detector_node:main",
     "calibrate_camera = cube_sorter_vision.calibrate_camera:main",
     "calibrate_hand_eye = cube_sorter_vision.calibrate_hand_eye:main",
+    "verify_calibration = cube_sorter_vision.verify_calibration:main",
 ]
 
 setup(

@@ -102,6 +102,7 @@ from . import hand_eye_calibration as he
 from .camera_info import CameraInfoError, CameraIntrinsics, load_camera_info
 from .hand_eye import save_hand_eye
 from .hand_eye_calibration import HandEyeCalibrationError
+from .cli_types import fraction as _fraction
 from .cli_types import non_negative_float as _non_negative_float, pair as _pair, positive_float as _positive_float, \
     positive_int as _positive_int
 
@@ -959,13 +960,6 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--max-stamp-gap", type=_positive_float, default=0.05, metavar="S",
                       help="largest difference between a frame's stamp and its joint state's (default %(default)s)")
     return parser
-
-
-def _fraction(text: str) -> float:
-    value = _positive_float(text)
-    if value > 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1], got {text}")
-    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

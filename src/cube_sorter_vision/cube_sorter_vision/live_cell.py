@@ -1,6 +1,7 @@
-"""A blocking client of robot_node and camera_node for command-line tools (calibrate_hand_eye
---live): send a trajectory and wait for its end, command the gripper and wait until it stops,
-grab a frame taken after a given robot time. Thin: messages in and out, no planning.
+"""A blocking client of robot_node, camera_node and marker_detector_node for command-line tools
+(calibrate_hand_eye --live, verify_calibration --live): send a trajectory and wait for its end,
+command the gripper and wait until it stops, grab a frame taken after a given robot time (and
+the markers detected in it). Thin: messages in and out, no planning.
 
 Subscribes:
     robot/status          cube_sorter_interfaces/RobotStatus   TRANSIENT_LOCAL, RELIABLE
@@ -8,12 +9,16 @@ Subscribes:
     camera/image_raw, camera/camera_info   QoS matched to the publisher: RELIABLE when
                           camera_node runs with reliable:=true, else best effort
     sim/world_state       cube_sorter_interfaces/WorldState    optional ground truth (mujoco)
+    vision/markers        cube_sorter_interfaces/MarkerArray   RELIABLE, after connect_detector()
+                          (verify_calibration: the markers of a triggered frame)
 Publishes:
     robot/joint_trajectory   trajectory_msgs/JointTrajectory   id in header.frame_id
     robot/gripper_command    cube_sorter_interfaces/GripperCommand   opening [m], max_force [N]
 Calls:
     camera/trigger        std_srvs/Trigger   a frame on demand (without it: the next frame of
                           a camera publishing at a rate)
+    <node>/get_parameters   rcl_interfaces/GetParameters   another node's parameters
+                          (verify_calibration: marker_detector_node's scene and hand-eye files)
 
 "Robot time" is the stamp of robot/status and joint_states: sim time under the mujoco
 backend, the node clock under crs97. camera_node's sim backend stamps a frame with the sim
@@ -39,6 +44,8 @@ ROBOT_HINT = "is robot_node running? ros2 run cube_sorter_robot robot_node"
 CAMERA_HINT = ("is camera_node running? ros2 run cube_sorter_vision camera_node "
                "(in simulation: --ros-args -p backend:=sim -p reliable:=true)")
 RESET_HINT = "ros2 service call /robot/reset std_srvs/srv/Trigger"
+DETECTOR_HINT = ("is marker_detector_node running? ros2 run cube_sorter_vision marker_detector_node "
+                 "(in simulation: --ros-args -p reliable_images:=true)")
 
 
 class CellError(Exception):
@@ -75,6 +82,7 @@ class LiveCell:
         self._images: deque = deque(maxlen=4)
         self._infos: deque = deque(maxlen=8)
         self._worlds: deque = deque(maxlen=400)
+        self._markers: deque = deque(maxlen=8)
         self._traj_count = 0
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
@@ -166,6 +174,11 @@ class LiveCell:
             self._images.append(msg)
             self._cond.notify_all()
 
+    def _on_markers(self, msg) -> None:
+        with self._cond:
+            self._markers.append(msg)
+            self._cond.notify_all()
+
     def _on_info(self, msg) -> None:
         with self._cond:
             self._infos.append(msg)
@@ -234,7 +247,7 @@ class LiveCell:
             return self.robot_time_s()
         self.check_robot()
         self._traj_count += 1
-        tid = f"calibrate_hand_eye-{os.getpid()}-{self._traj_count}-{label}"
+        tid = f"{self.node.get_name()}-{os.getpid()}-{self._traj_count}-{label}"
         msg = trajectory_to_msg(points, tid)
         refused_before = self.status.trajectories_refused
         self.traj_pub.publish(msg)
@@ -407,3 +420,63 @@ class LiveCell:
         how += f", {stale} of them older" if stale else ""
         raise CellError(f"no camera frame taken after robot time {not_before_s:.2f} s within {timeout_s:g} s "
                         f"({how}); {CAMERA_HINT}")
+
+    # -- the marker detector ----------------------------------------------------------------
+    def connect_detector(self, timeout_s: float) -> None:
+        """Subscribe to vision/markers (RELIABLE, as marker_detector_node publishes it) once
+        something publishes it."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from cube_sorter_interfaces.msg import MarkerArray
+
+        topic = self.node.resolve_topic_name("vision/markers")
+        deadline = time.monotonic() + timeout_s
+        while not self.node.get_publishers_info_by_topic(topic):
+            if time.monotonic() > deadline:
+                raise CellError(f"nothing publishes {topic} within {timeout_s:g} s: {DETECTOR_HINT}")
+            time.sleep(0.05)
+        sub = self.node.create_subscription(MarkerArray, "vision/markers", self._on_markers,
+                                            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        while sub.get_publisher_count() < 1 and time.monotonic() < deadline + 5.0:
+            time.sleep(0.05)
+
+    def photo_markers(self, not_before_s: float, timeout_s: float):
+        """The vision/markers of a frame stamped at or after ``not_before_s`` (robot time):
+        a frame is grabbed (``grab_frame``), then the MarkerArray with its stamp awaited;
+        when none comes within 5 s (the detector dropped the frame) another is grabbed.
+        Returns (MarkerArray, Image, CameraInfo or None)."""
+        deadline = time.monotonic() + timeout_s
+        frames = 0
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise CellError(f"no vision/markers for {frames} frame(s) taken after robot time "
+                                f"{not_before_s:.2f} s within {timeout_s:g} s: {DETECTOR_HINT}")
+            with self._cond:
+                self._markers.clear()
+            image, info = self.grab_frame(not_before_s, left)
+            frames += 1
+            t = stamp_s(image.header.stamp)
+            markers = self._wait(lambda: next((m for m in self._markers if abs(stamp_s(m.header.stamp) - t) < 1e-6),
+                                              None), min(5.0, max(0.0, deadline - time.monotonic())))
+            if markers is not None:
+                return markers, image, info
+
+    # -- other nodes' parameters ------------------------------------------------------------
+    def remote_parameters(self, node_name: str, names: Sequence[str], timeout_s: float) -> dict:
+        """``{name: value}`` of parameters of the node ``node_name`` (its get_parameters
+        service); {} when the node does not answer within ``timeout_s``."""
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        client = self.node.create_client(GetParameters, f"{node_name.rstrip('/')}/get_parameters")
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                return {}
+            future = client.call_async(GetParameters.Request(names=list(names)))
+            future.add_done_callback(lambda _f: self._notify())
+            if not self._wait(future.done, timeout_s) or future.result() is None:
+                return {}
+            return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
+        finally:
+            self.node.destroy_client(client)
