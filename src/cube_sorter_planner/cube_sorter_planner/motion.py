@@ -75,15 +75,17 @@ Collision checks (:class:`Obstacles`; simple, conservative, documented)
       ``open_width_m`` on the descent and the retreat, the cube size while carrying;
     - the carried cube (lift, transfer, lower), shrunk by ``CARRIED_CUBE_SHRINK_M`` so that
       the neighbours it touches at the start do not count;
+    - the arm's forearm (elbow to wrist centre) and wrist (wrist centre to flange), boxes of
+      half width ``ARM_LINKS`` around the segment between those frames;
     against: the other cubes (oriented boxes from their centres and yaws), the cube to pick
     (until it is grasped) and the released cube (on the retreat); the box the place lies
     in as its floor and four walls (it may be entered from above); every other box as a
     solid block of its outer footprint up to its wall height (its contents are unknown);
     the table (z >= ``table_z_m``). The elbow and the wrist centre must stay
     ``ARM_TABLE_CLEARANCE_M`` above the table. The approach must not dip more than
-    ``APPROACH_SAG_M`` below the lower of its two ends. Not checked: the arm's links
-    against cubes and boxes. A cube of the obstacle list within half a cube of the
-    request's cube centre is taken to be the cube to pick.
+    ``APPROACH_SAG_M`` below the lower of its two ends. Not checked: the upper arm and the
+    shoulder (they stay above 0.3 m) and the arm against itself. A cube of the obstacle
+    list within half a cube of the request's cube centre is taken to be the cube to pick.
 
 Errors
     ``ValueError`` for malformed input (a NaN, a negative size, a wrong shape), and its
