@@ -107,8 +107,10 @@ start detector cube_sorter_vision marker_detector_node --ros-args -p scene_file:
     -p hand_eye_file:="$HANDEYE" -p publish_debug_image:=true -p reliable_images:=true \
     -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
 # slots: cubes go side by side into a box instead of a growing pile (an option of the planner);
-# two levels: a box holds 2 x 9 cubes, the second level standing on the first
-start planner cube_sorter_planner planner_node --ros-args -p scene_file:="$SCENE" -p use_slots:=true -p slot_layers:=2 "${sim[@]}"
+# two levels: a box holds 2 x 9 cubes, the second level standing on the first; relax_when_stuck:
+# a cluster where every cube has neighbours on both axes is still tried (the seed stopped there)
+start planner cube_sorter_planner planner_node --ros-args -p scene_file:="$SCENE" -p use_slots:=true -p slot_layers:=2 \
+    -p relax_when_stuck:=true "${sim[@]}"
 coordinator_log="$REPORT/log_coordinator.txt"
 start_coordinator() {
     ros2 run cube_sorter_planner coordinator_node --ros-args -p scene_file:="$SCENE" -p report_dir:="$REPORT" \

@@ -588,6 +588,7 @@ def test_invalid_boxes_raise_naming_the_entry(boxes, message):
     ({"box_inner_size_m": (0.14,)}, r"box_inner_size_m must be two finite numbers"),
     ({"slot_layers": 0}, r"slot_layers must be a whole number >= 1"),
     ({"slot_layers": 1.5}, r"slot_layers must be a whole number >= 1"),
+    ({"relax_when_stuck": "yes"}, r"relax_when_stuck must be True or False"),
 ])
 def test_invalid_config_raises_naming_the_field(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -660,3 +661,29 @@ def test_a_slot_with_something_tilted_in_it_is_taken_at_every_level():
     assert p.slot_index == 1 and p.place_position_m[2] == pytest.approx(1.5 * SIZE_M)
     with pytest.raises(ValueError, match="occupied_m"):
         run([cube(10, 0.45, 0.0)], config=config, occupied_m=[(0.1, 0.2)])
+
+
+def test_relax_when_stuck_plans_a_cluster_the_neighbour_rule_leaves():
+    # an L of three cubes: the corner has a neighbour along its marker x (45 mm) and one across
+    # (60 mm), so the seed's rule refuses it; the two ends are graspable. With both ends blocked
+    # (the coordinator found no motion for them) nothing is left to pick: the run would end.
+    corner = cube(10, 0.45, 0.0)
+    along = cube(11, 0.495, 0.0, yaw=0.3)      # 45 mm along the corner's marker x
+    across = cube(11, 0.45, 0.06, yaw=0.3)     # 60 mm across it
+    seed = run([corner, along, across], config=PlannerConfig())
+    assert all(p.position_m != corner.position_m for p in seed.picks)
+    stuck = run([corner, along, across], config=PlannerConfig(),
+                motion_blocked_m=[along.position_m, across.position_m])
+    assert stuck.picks == () and stuck.relaxed is False
+    relaxed = run([corner, along, across], config=PlannerConfig(relax_when_stuck=True),
+                  motion_blocked_m=[along.position_m, across.position_m])
+    assert relaxed.relaxed is True
+    (p,) = relaxed.picks
+    assert p.position_m == corner.position_m
+    # the neighbour along x is nearer (45 mm) than the one across (60 mm): fingers close along y,
+    # i.e. they sit on the corner's +-y sides, towards the farther neighbour
+    assert p.grasp_axis == GRASP_AXIS_Y
+    # nothing stuck: relaxing changes nothing
+    free = [cube(10, 0.45, 0.0), cube(11, 0.45, 0.2)]
+    assert run(free, config=PlannerConfig(relax_when_stuck=True)).picks == run(free).picks
+    assert run(free, config=PlannerConfig(relax_when_stuck=True)).relaxed is False

@@ -21,6 +21,8 @@ Parameters (the algorithm is planning.py's; the defaults are the seed's rules):
     order_unsorted_only (false), order_metric ("row_sum" | "nearest_to_robot"),
     use_slots (false), collision_aware_transfer (false)     the seed authors' improvements
     slot_layers (1, 1..3)            with use_slots: levels of slots stacked in a box
+    relax_when_stuck (false)         when no cube is graspable by the neighbour rule, plan the
+                                     rest anyway (fingers along the axis with more room)
 A message the planner refuses (NaN pose, duplicate cube, cube id among the box ids, cube under
 the table, no boxes at the first photo) is dropped with a warning, and the pick list carries the
 reason in ``message`` with no picks; the node never crashes on input.
@@ -53,6 +55,8 @@ ALGORITHM_PARAMS = {
     "order_metric": ("row_sum", "row_sum (seed) | nearest_to_robot", None),
     "use_slots": (False, "place cubes on a grid of slots inside each box", None),
     "slot_layers": (1, "with use_slots: levels of slots stacked in a box", (1, 3)),
+    "relax_when_stuck": (False, "when every remaining cube has neighbours on both axes, plan them "
+                         "anyway (the motion planner's finger check decides)", None),
     "collision_aware_transfer": (False, "carry just above what stands in the way", None),
 }
 
@@ -237,6 +241,9 @@ class PlannerNode(Node):
         out.full_boxes = [int(b) for b in result.full_boxes]
         if result.working_layer is None and len(result.sorted_cubes) < len(cubes):
             out.message = "no graspable cube in any layer"
+        elif result.relaxed:
+            out.message = ("neighbour rule relaxed: every remaining cube has neighbours along and "
+                           "across its marker (relax_when_stuck)")
         return out
 
 

@@ -215,6 +215,10 @@ class PlannerConfig:
         collision-aware transfer (0.05).
     collision_margin_m: extra half width of the transfer corridor; ``None`` means one cube size.
     slot_layers: with use_slots, how many levels of slots a box holds (1: one grid on its floor).
+    relax_when_stuck: when no layer holds a graspable cube but unsorted cubes remain (every one
+        has neighbours along and across its marker: the seed's run ends there), plan them
+        anyway, fingers closing along the axis whose nearest neighbour in the fingers' way is
+        farthest; the motion planner's collision check of the fingers decides.
     """
 
     cube_size_m: float = 0.04
@@ -235,6 +239,7 @@ class PlannerConfig:
     box_wall_height_m: float = 0.05
     collision_margin_m: Optional[float] = None
     slot_layers: int = 1
+    relax_when_stuck: bool = False
 
     def __post_init__(self):
         def positive(name):
@@ -259,7 +264,7 @@ class PlannerConfig:
                      "box_wall_height_m"):
             non_negative(name)
         for name in ("allow_box_sharing", "order_unsorted_only", "use_slots",
-                     "collision_aware_transfer"):
+                     "collision_aware_transfer", "relax_when_stuck"):
             boolean(name)
         if not _is_finite_number(self.dot_threshold) or not 0.0 <= self.dot_threshold <= 1.0:
             raise ValueError(
@@ -427,6 +432,7 @@ class Plan:
     sorted_cubes: detection indices of the cubes already in their box.
     full_boxes: marker ids of boxes with no free slot once the picks are placed (``use_slots``).
     state: the state to pass to the next :func:`plan` call.
+    relaxed: the picks come from ``relax_when_stuck`` (the neighbour rule waived).
     """
 
     picks: tuple[Pick, ...]
@@ -438,6 +444,7 @@ class Plan:
     sorted_cubes: tuple[int, ...]
     full_boxes: tuple[int, ...]
     state: PlannerState
+    relaxed: bool = False
 
 
 # --------------------------------------------------------------------------------------------
@@ -585,6 +592,30 @@ def _grasp_axes(yaw_rad: np.ndarray, n_neighbours: np.ndarray, n_along: np.ndarr
     return rule_ok, axis_is_y, finger_yaw
 
 
+def _relaxed_axes(xy_m: np.ndarray, yaw_rad: np.ndarray, config: PlannerConfig,
+                  wrist_yaw_rad: float):
+    """Per cube: ``(axis_is_y, finger_yaw_rad)`` with the fingers closing along the marker axis
+    whose nearest neighbour on that axis (|dot| with it above ``dot_threshold`` is "along x",
+    else "along y") is the farther; no neighbour on an axis counts as infinitely far."""
+    n = xy_m.shape[0]
+    nearest_x = np.full(n, np.inf)      # nearest neighbour lying along the marker x axis
+    nearest_y = np.full(n, np.inf)
+    i, j, distance = close_pairs_xy(xy_m, xy_m, config.neighbour_distance_m)
+    other = i != j
+    i, j, distance = i[other], j[other], distance[other]
+    safe_distance = np.where(distance > 0.0, distance, 1.0)
+    dot = ((xy_m[j, 0] - xy_m[i, 0]) * np.cos(yaw_rad[i])
+           + (xy_m[j, 1] - xy_m[i, 1]) * np.sin(yaw_rad[i])) / safe_distance
+    along = np.abs(dot) > config.dot_threshold
+    np.minimum.at(nearest_x, i[along], distance[along])
+    np.minimum.at(nearest_y, i[~along], distance[~along])
+    # fingers closing along y sit on the marker's +-y sides: the neighbours along y are in the way
+    axis_is_y = nearest_y > nearest_x
+    delta = np.where(axis_is_y, wrap_angle_rad(yaw_rad + 0.5 * np.pi - wrist_yaw_rad, np.pi),
+                     wrap_angle_rad(yaw_rad - wrist_yaw_rad, np.pi))
+    return axis_is_y, wrist_yaw_rad + delta
+
+
 @dataclass(eq=False)
 class _LayerEvaluation:
     """The neighbour rule applied to one layer. Its m real cubes come first in ``xy``, then its
@@ -633,7 +664,8 @@ class _LayerEvaluation:
 
 
 def _evaluate_layer(layer, real, positions, yaws, is_sorted, above_xy, blocked_xy, blocked_yaw,
-                    blocked_source, config, wrist_yaw_rad, motion_blocked=None) -> _LayerEvaluation:
+                    blocked_source, config, wrist_yaw_rad, motion_blocked=None,
+                    relaxed: bool = False) -> _LayerEvaluation:
     """Covered test, virtual cubes and the neighbour rule for one layer.
 
     ``above_xy``: every cube of the layer above; ``blocked_*``: its unsolvable and virtual cubes,
@@ -653,6 +685,12 @@ def _evaluate_layer(layer, real, positions, yaws, is_sorted, above_xy, blocked_x
     m = real.size
     rule_ok, axis_is_y, finger_yaw = _grasp_axes(layer_yaw[:m], n_nb[:m], n_along[:m],
                                                  wrist_yaw_rad)
+    if relaxed and m:
+        mixed = ~rule_ok
+        relaxed_y, relaxed_yaw = _relaxed_axes(layer_xy, layer_yaw, config, wrist_yaw_rad)
+        axis_is_y = np.where(mixed, relaxed_y[:m], axis_is_y)
+        finger_yaw = np.where(mixed, relaxed_yaw[:m], finger_yaw)
+        rule_ok = np.ones(m, dtype=bool)
     unsorted = ~is_sorted[real]
     no_motion = (np.zeros(real.size, dtype=bool) if motion_blocked is None
                  else motion_blocked[real])
@@ -667,6 +705,38 @@ def _evaluate_layer(layer, real, positions, yaws, is_sorted, above_xy, blocked_x
 # --------------------------------------------------------------------------------------------
 def _xyz(row) -> tuple:
     return (float(row[0]), float(row[1]), float(row[2]))
+
+
+def _find_working_layer(top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box,
+                        config, wrist_yaw_rad, motion_blocked, relaxed: bool):
+    """From the top layer down, the first layer with a graspable cube (``relaxed``: the
+    neighbour rule waived, see ``PlannerConfig.relax_when_stuck``): ``(working or None,
+    unsolvable cubes of the layers above it, virtual cubes)``."""
+    unsolvable = []
+    virtual = []
+    working = None
+    above_xy = np.zeros((0, 2))            # every cube (real or virtual) of the layer above
+    blocked_xy = np.zeros((0, 2))          # the unsolvable and virtual cubes of the layer above
+    blocked_yaw = np.zeros(0)
+    blocked_source = np.zeros(0, dtype=np.int64)
+    for layer in range(top_layer, -1, -1):
+        evaluated = _evaluate_layer(layer, np.flatnonzero(layers == layer), positions, yaws,
+                                    is_sorted, above_xy, blocked_xy, blocked_yaw,
+                                    blocked_source, config, wrist_yaw_rad, motion_blocked,
+                                    relaxed)
+        virtual.extend(evaluated.virtual_cubes())
+        if evaluated.graspable.any():
+            working = evaluated
+            break
+        unsolvable.extend(evaluated.unsolvable_entry(k, ids, positions, box_ids, cube_box)
+                          for k in np.flatnonzero(evaluated.unsorted))
+        stuck = evaluated.unsorted
+        real = evaluated.real
+        above_xy = evaluated.xy
+        blocked_xy = np.vstack([evaluated.xy[:real.size][stuck], evaluated.virtual_xy])
+        blocked_yaw = np.concatenate([yaws[real][stuck], evaluated.virtual_yaw])
+        blocked_source = np.concatenate([real[stuck], evaluated.virtual_source])
+    return working, unsolvable, virtual
 
 
 def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
@@ -766,30 +836,16 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
         highest_initial_layer = int(state.highest_initial_layer)
 
     # ---- layers from the top down: the working layer, virtual cubes, unsolvable cubes -------
-    unsolvable = []
-    virtual = []
-    working = None
-    above_xy = np.zeros((0, 2))            # every cube (real or virtual) of the layer above
-    blocked_xy = np.zeros((0, 2))          # the unsolvable and virtual cubes of the layer above
-    blocked_yaw = np.zeros(0)
-    blocked_source = np.zeros(0, dtype=np.int64)
     top_layer = int(layers.max()) if n_cubes else -1
-    for layer in range(top_layer, -1, -1):
-        evaluated = _evaluate_layer(layer, np.flatnonzero(layers == layer), positions, yaws,
-                                    is_sorted, above_xy, blocked_xy, blocked_yaw,
-                                    blocked_source, config, wrist_yaw_rad, motion_blocked)
-        virtual.extend(evaluated.virtual_cubes())
-        if evaluated.graspable.any():
-            working = evaluated
-            break
-        unsolvable.extend(evaluated.unsolvable_entry(k, ids, positions, box_ids, cube_box)
-                          for k in np.flatnonzero(evaluated.unsorted))
-        stuck = evaluated.unsorted
-        real = evaluated.real
-        above_xy = evaluated.xy
-        blocked_xy = np.vstack([evaluated.xy[:real.size][stuck], evaluated.virtual_xy])
-        blocked_yaw = np.concatenate([yaws[real][stuck], evaluated.virtual_yaw])
-        blocked_source = np.concatenate([real[stuck], evaluated.virtual_source])
+    working, unsolvable, virtual = _find_working_layer(
+        top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box, config,
+        wrist_yaw_rad, motion_blocked, relaxed=False)
+    relaxed = False
+    if working is None and config.relax_when_stuck and np.any(~is_sorted & ~motion_blocked):
+        working, unsolvable, virtual = _find_working_layer(
+            top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box, config,
+            wrist_yaw_rad, motion_blocked, relaxed=True)
+        relaxed = working is not None
 
     # ---- order, placement and transfer height in the working layer ---------------------------
     picks = []
@@ -812,7 +868,7 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
                 working_layer=working_layer, layers=tuple(int(v) for v in layers),
                 assignment=dict(assignment),
                 sorted_cubes=tuple(int(i) for i in np.flatnonzero(is_sorted)),
-                full_boxes=tuple(full_boxes), state=new_state)
+                full_boxes=tuple(full_boxes), state=new_state, relaxed=relaxed)
 
 
 def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
