@@ -515,3 +515,29 @@ def test_jacobian_cross_check_with_pinocchio(kin):
         np.testing.assert_allclose(data.oMf[flange].homogeneous, kin.fk(q), atol=1e-12)
         J_pin = pin.computeFrameJacobian(model, data, q, flange, pin.LOCAL_WORLD_ALIGNED)
         np.testing.assert_allclose(J_pin, kin.jacobian(q), atol=1e-12)
+
+
+def test_nearest_solution_is_the_nearest_entry_of_ik():
+    """ik_tcp_branches + nearest_solution (what the motion planner follows paths with) choose
+    the same configuration as the nearest of everything ik_tcp lists, shifts by 2*pi included,
+    and None exactly where ik_tcp has nothing."""
+    kin = CrsKinematics()
+    rng = np.random.default_rng(7)
+    checked_none = 0
+    for k in range(600):
+        q = rng.uniform(kin.q_min, kin.q_max)
+        T = kin.fk_tcp(q)
+        if k % 50 == 0:                      # out of reach: nothing either way
+            T = T.copy()
+            T[:3, 3] *= 4.0
+        ref = q + rng.normal(0.0, 0.5, 6)
+        solutions = kin.ik_tcp(T)
+        nearest = kin.nearest_solution(kin.ik_tcp_branches(T), ref)
+        if not solutions:
+            assert nearest is None
+            checked_none += 1
+            continue
+        d = np.sum((np.array(solutions) - ref) ** 2, axis=1)
+        best = min((solutions[i] for i in np.flatnonzero(d == d.min())), key=tuple)
+        assert np.max(np.abs(best - nearest)) < 1e-9
+    assert checked_none >= 10

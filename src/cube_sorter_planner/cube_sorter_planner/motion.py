@@ -812,19 +812,21 @@ class _Plan:
 
 
 class _PosePath:
-    """TCP poses along a straight-line segment and, computed once on demand, all IK
-    solutions of each (shared by every candidate that follows the same poses)."""
+    """TCP poses along a straight-line segment and, computed once on demand, the IK branches
+    of each (shared by every candidate that follows the same poses)."""
 
     def __init__(self, kinematics: CrsKinematics, poses: list[np.ndarray], phase: str) -> None:
         self.kinematics = kinematics
         self.poses = poses
         self.phase = phase
-        self._solutions: dict[int, list[np.ndarray]] = {}
+        self._branches: dict[int, np.ndarray] = {}
 
-    def solutions(self, index: int) -> list[np.ndarray]:
-        if index not in self._solutions:
-            self._solutions[index] = self.kinematics.ik_tcp(self.poses[index])
-        return self._solutions[index]
+    def nearest(self, index: int, q_ref: np.ndarray) -> np.ndarray | None:
+        """The IK solution (within limits) of pose ``index`` nearest ``q_ref``, or None: the
+        nearest entry of ``kinematics.ik_tcp(pose)``, ties to the lexicographically smaller."""
+        if index not in self._branches:
+            self._branches[index] = self.kinematics.ik_tcp_branches(self.poses[index])
+        return self.kinematics.nearest_solution(self._branches[index], q_ref)
 
 
 # ---------------------------------------------------------------------------- planner
@@ -1188,16 +1190,11 @@ class MotionPlanner:
         jump more than MAX_JOINT_STEP_RAD."""
         qs = [np.asarray(q_first, dtype=float)]
         for index in range(1, len(path.poses)):
-            solutions = path.solutions(index)
+            q = path.nearest(index, qs[-1])
             where = _xyz(path.poses[index][:3, 3])
-            if not solutions:
+            if q is None:
                 raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
                                                f"{where} (out of reach on the way)")
-            distances = np.sum((np.array(solutions) - qs[-1]) ** 2, axis=1)
-            nearest = np.flatnonzero(distances == distances.min())
-            # ties (never seen in practice) to the lexicographically smaller solution
-            q = min((solutions[i] for i in nearest), key=tuple) if nearest.size > 1 \
-                else solutions[int(nearest[0])]
             jump = np.abs(q - qs[-1])
             if np.max(jump) > MAX_JOINT_STEP_RAD:
                 j = int(np.argmax(jump))

@@ -472,6 +472,39 @@ class CrsKinematics:
         T = _as_pose(T_base_tcp, "T_base_tcp")
         return self.ik(T @ self._tool.T_tcp_flange, seed_q, joint_weights)
 
+    def ik_tcp_branches(self, T_base_tcp: ArrayLike, seed_q: ArrayLike | None = None) -> np.ndarray:
+        """The closed-form IK branches of a TCP pose, shape (B, 6) [rad], B <= 8, each joint
+        wrapped to [-pi, pi), joint limits NOT applied (``nearest_solution`` applies them).
+        ``seed_q`` fixes the free joint at a singularity, as in ``ik``."""
+        T = _as_pose(T_base_tcp, "T_base_tcp") @ self._tool.T_tcp_flange
+        seed = self._q_default_seed if seed_q is None else as_joint_vector(seed_q, "seed_q")
+        branches = self._ik_branches(T, seed)
+        return np.array(branches, dtype=float).reshape(-1, JOINT_COUNT)
+
+    def nearest_solution(self, branches: np.ndarray, q_ref: ArrayLike) -> np.ndarray | None:
+        """Of every solution ``ik`` would list for these ``branches`` (each branch shifted by
+        2*pi per joint within limits), the one nearest ``q_ref`` (Euclidean; ties to the
+        lexicographically smaller), or None when no branch fits the limits. The same choice
+        as the nearest entry of ``ik(...)``, without listing them all: per joint the best
+        shift is the unconstrained nearest one clipped into the shifts that fit the limits."""
+        q_ref = np.asarray(q_ref, dtype=float)
+        if branches.shape[0] == 0:
+            return None
+        lower = self._q_min - IK_LIMIT_TOL_RAD
+        upper = self._q_max + IK_LIMIT_TOL_RAD
+        k_low = np.ceil((lower - branches) / _TWO_PI)
+        k_high = np.floor((upper - branches) / _TWO_PI)
+        fits = np.all(k_low <= k_high, axis=1)
+        if not np.any(fits):
+            return None
+        k = np.clip(np.rint((q_ref - branches) / _TWO_PI), k_low, k_high)
+        candidates = np.clip(branches + _TWO_PI * k, self._q_min, self._q_max)[fits]
+        distances = np.sum((candidates - q_ref) ** 2, axis=1)
+        nearest = np.flatnonzero(distances == distances.min())
+        if nearest.size > 1:
+            return min((candidates[i] for i in nearest), key=tuple)
+        return candidates[int(nearest[0])]
+
     def ik_down(
         self,
         x_m: float,
