@@ -562,16 +562,23 @@ def _assign_new_ids(cube_ids: np.ndarray, assignment: Mapping[int, int], box_ids
 # --------------------------------------------------------------------------------------------
 # The neighbour rule
 # --------------------------------------------------------------------------------------------
-def _neighbour_counts(xy_m: np.ndarray, yaw_rad: np.ndarray, config: PlannerConfig):
-    """``(n_neighbours, n_along)`` per cube of one layer (xy ``(n, 2)``, marker yaws ``(n,)``)."""
-    n = xy_m.shape[0]
+def _neighbour_pairs(xy_m: np.ndarray, yaw_rad: np.ndarray, config: PlannerConfig):
+    """Every ordered pair (i, j), i != j, of one layer's cubes closer than
+    ``neighbour_distance_m``: ``(i, j, distance, along)``, ``along`` where j lies along cube
+    i's marker x axis (|dot| above ``dot_threshold``)."""
     i, j, distance = close_pairs_xy(xy_m, xy_m, config.neighbour_distance_m)
     other = i != j
     i, j, distance = i[other], j[other], distance[other]
     safe_distance = np.where(distance > 0.0, distance, 1.0)
     dot = ((xy_m[j, 0] - xy_m[i, 0]) * np.cos(yaw_rad[i])
            + (xy_m[j, 1] - xy_m[i, 1]) * np.sin(yaw_rad[i])) / safe_distance
-    along = np.abs(dot) > config.dot_threshold
+    return i, j, distance, np.abs(dot) > config.dot_threshold
+
+
+def _neighbour_counts(xy_m: np.ndarray, yaw_rad: np.ndarray, config: PlannerConfig):
+    """``(n_neighbours, n_along)`` per cube of one layer (xy ``(n, 2)``, marker yaws ``(n,)``)."""
+    n = xy_m.shape[0]
+    i, _, _, along = _neighbour_pairs(xy_m, yaw_rad, config)
     n_neighbours = np.bincount(i, minlength=n)
     n_along = np.bincount(i[along], minlength=n)
     return n_neighbours, n_along
@@ -600,13 +607,7 @@ def _relaxed_axes(xy_m: np.ndarray, yaw_rad: np.ndarray, config: PlannerConfig,
     n = xy_m.shape[0]
     nearest_x = np.full(n, np.inf)      # nearest neighbour lying along the marker x axis
     nearest_y = np.full(n, np.inf)
-    i, j, distance = close_pairs_xy(xy_m, xy_m, config.neighbour_distance_m)
-    other = i != j
-    i, j, distance = i[other], j[other], distance[other]
-    safe_distance = np.where(distance > 0.0, distance, 1.0)
-    dot = ((xy_m[j, 0] - xy_m[i, 0]) * np.cos(yaw_rad[i])
-           + (xy_m[j, 1] - xy_m[i, 1]) * np.sin(yaw_rad[i])) / safe_distance
-    along = np.abs(dot) > config.dot_threshold
+    i, _, distance, along = _neighbour_pairs(xy_m, yaw_rad, config)
     np.minimum.at(nearest_x, i[along], distance[along])
     np.minimum.at(nearest_y, i[~along], distance[~along])
     # fingers closing along y sit on the marker's +-y sides: the neighbours along y are in the way
