@@ -70,7 +70,7 @@ def _t(stamp) -> float:
 #: A cube blocked by others this many times (with cubes placed in between) is skipped for good.
 MAX_BLOCKS = 10
 #: Phases of a pick-and-place after the grasp: blocked there, the cube is parked on the table.
-PLACE_PHASES = ("transfer", "lower", "place", "open", "retreat")
+PLACE_PHASES = ("transfer", "lower", "place", "retreat")
 #: Park spots: on this grid of radii [m] and azimuths [deg], at least PARK_CLEARANCE_M (xy) from
 #: every cube seen and PARK_BOX_CLEARANCE_M from every box centre; the nearest few are planned.
 PARK_RADII_M = (0.40, 0.44, 0.48, 0.52)
@@ -447,9 +447,9 @@ class CoordinatorNode(Node):
 
     def _obstacles(self, pl: PickList):
         """What stands on the table according to this photo and the boxes: every cube detected
-        in the photo the pick list was planned from (with the column of cubes a stacked one
-        stands on, which the camera cannot see), the picks and the unsolvable cubes (virtual
-        ones too)."""
+        in the photo the pick list was planned from, with the column of cubes a stacked one
+        stands on, which the camera cannot see (the picks, the unsolvable cubes and the virtual
+        ones are among those). Without that photo's markers: the pick list's cubes only."""
         from .motion import BoxObstacle
 
         centres, yaws = [], []
@@ -472,13 +472,14 @@ class CoordinatorNode(Node):
                 z = m.pose.position.z if k == m.layer else (k + 0.5) * size
                 centres.append((x, y, z))
                 yaws.append(yaw)
-        for p in pl.picks:
-            q = p.cube_pose.orientation
-            centres.append((p.cube_pose.position.x, p.cube_pose.position.y, p.cube_pose.position.z))
-            yaws.append(2.0 * math.atan2(q.z, q.w))
-        for u in pl.unsolvable:
-            centres.append((u.position.x, u.position.y, u.position.z))
-            yaws.append(u.yaw)
+        if markers is None:
+            for p in pl.picks:
+                q = p.cube_pose.orientation
+                centres.append((p.cube_pose.position.x, p.cube_pose.position.y, p.cube_pose.position.z))
+                yaws.append(2.0 * math.atan2(q.z, q.w))
+            for u in pl.unsolvable:
+                centres.append((u.position.x, u.position.y, u.position.z))
+                yaws.append(u.yaw)
         sc = self.scene
         boxes = tuple(BoxObstacle(center_xy_m=(b.x, b.y), yaw_rad=b.yaw, inner_size_m=tuple(sc.box_inner_size),
                                   wall_thickness_m=sc.box_wall_thickness, wall_height_m=sc.box_wall_height)
