@@ -67,6 +67,7 @@ class SimSource:
         self.camera = SimCamera(scene)
         self.world = None
         self.stamp = None
+        self.rendered = None   # the WorldState of the last frame grabbed
         node.create_subscription(WorldState, "sim/world_state", self._on_world, 10)
 
     def _on_world(self, msg) -> None:
@@ -80,14 +81,24 @@ class SimSource:
                   (c.pose.orientation.w, c.pose.orientation.x, c.pose.orientation.y, c.pose.orientation.z))
                  for c in ws.cubes]
         self.camera.set_state(list(ws.joint_positions), ws.gripper_opening, cubes)
-        self.joints = [round(float(v), 6) for v in ws.joint_positions]
-        self.gripper = round(float(ws.gripper_opening), 6)
-        self.truth = [{"name": c.name, "marker_id": int(c.marker_id),
-                       "position": [round(float(v), 6) for v in position],
-                       "quaternion_wxyz": [round(float(v), 6) for v in quat]}
-                      for c, (_, position, quat) in zip(ws.cubes, cubes)]
+        self.rendered = ws
         self.stamp = ws.header.stamp
         return self.camera.render()
+
+    def truth_record(self) -> dict:
+        """The truth-log line of the last frame grabbed: its stamp [s], the arm's joints [rad],
+        the gripper opening [m] and every cube's simulated pose (centre [m], wxyz)."""
+        ws = self.rendered
+        return {"stamp": ws.header.stamp.sec + 1e-9 * ws.header.stamp.nanosec,
+                "joints": [round(float(v), 6) for v in ws.joint_positions],
+                "gripper": round(float(ws.gripper_opening), 6),
+                "cubes": [{"name": c.name, "marker_id": int(c.marker_id),
+                           "position": [round(float(v), 6) for v in
+                                        (c.pose.position.x, c.pose.position.y, c.pose.position.z)],
+                           "quaternion_wxyz": [round(float(v), 6) for v in
+                                               (c.pose.orientation.w, c.pose.orientation.x,
+                                                c.pose.orientation.y, c.pose.orientation.z)]}
+                          for c in ws.cubes]}
 
     def close(self) -> None:
         self.camera.close()
@@ -233,8 +244,7 @@ class CameraNode(Node):
         self.frames_published += 1
         self._last_stamp = stamp
         if self.truth_log is not None:
-            self.truth_log.write({"stamp": stamp.sec + 1e-9 * stamp.nanosec, "joints": self.source.joints,
-                                  "gripper": self.source.gripper, "cubes": self.source.truth})
+            self.truth_log.write(self.source.truth_record())
         return True
 
     def _on_trigger(self, request, response):

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -251,7 +252,8 @@ class MarkerDetectorNode(Node):
         """A refused marker is logged at info the first time its id is refused for a reason
         (a cube the coordinator never hears of is otherwise invisible), then at debug."""
         for rejection in frame.rejected:
-            key = (int(rejection.marker_id), rejection.reason.split(":")[0])
+            # the kind of reason: its words, the numbers in it left out
+            key = (int(rejection.marker_id), re.sub(r"[-+]?\d[\d.]*", "#", rejection.reason))
             text = f"marker id {rejection.marker_id} refused: {rejection.reason}"
             if key in self._rejected_seen:
                 self.get_logger().debug(text)
