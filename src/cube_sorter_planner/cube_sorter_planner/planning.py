@@ -464,6 +464,17 @@ def _vector3(value, what: str) -> tuple:
     return floats
 
 
+def _points3(value, what: str) -> np.ndarray:
+    """``value`` as finite (x, y, z) rows, shape (n, 3); ValueError naming ``what`` otherwise."""
+    try:
+        points = np.array(value, dtype=float).reshape(-1, 3)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a sequence of (x, y, z) positions, got {value!r}") from None
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{what} holds a position that is not finite: {points.tolist()}")
+    return points
+
+
 def _parse_cubes(cubes: Sequence[CubeDetection], config: PlannerConfig):
     n = len(cubes)
     ids = np.empty(n, dtype=np.int64)
@@ -788,19 +799,8 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
     n_cubes = len(ids)
 
     layers = np.where(given_layers >= 0, given_layers, layer_from_z(positions[:, 2], size_m))
-    try:
-        blocked_points = np.array(motion_blocked_m, dtype=float).reshape(-1, 3)
-    except (TypeError, ValueError):
-        raise ValueError("motion_blocked_m must be a sequence of (x, y, z) positions, got "
-                         f"{motion_blocked_m!r}") from None
-    if not np.all(np.isfinite(blocked_points)):
-        raise ValueError(f"motion_blocked_m holds a position that is not finite: {blocked_points.tolist()}")
-    try:
-        occupied = np.array(occupied_m, dtype=float).reshape(-1, 3)
-    except (TypeError, ValueError):
-        raise ValueError(f"occupied_m must be a sequence of (x, y, z) positions, got {occupied_m!r}") from None
-    if not np.all(np.isfinite(occupied)):
-        raise ValueError(f"occupied_m holds a position that is not finite: {occupied.tolist()}")
+    blocked_points = _points3(motion_blocked_m, "motion_blocked_m")
+    occupied = _points3(occupied_m, "occupied_m")
     motion_blocked = np.zeros(n_cubes, dtype=bool)
     if blocked_points.shape[0] and n_cubes:
         gaps = np.linalg.norm(positions[:, None, :] - blocked_points[None, :, :], axis=2)
@@ -874,8 +874,8 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
 
 def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
                 config: PlannerConfig, occupied: np.ndarray | None = None):
-    """Per box: its slot centres in base_link (k, 2) and the list of its free places, each
-    ``(slot index, level, xy)``, every place of level L before those of level L + 1.
+    """Per box, the list of its free places, each ``(slot index, level, xy)`` (xy in
+    base_link), every place of level L before those of level L + 1.
 
     A cube is in slot s of level L when its xy centre is closer than one cube size to the slot
     centre and its bottom face is nearest to L cube sizes above the box floor (a level-0
@@ -886,7 +886,7 @@ def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
     offsets = config.slot_offsets_m()
     size_m = config.cube_size_m
     levels = int(config.slot_layers)
-    centres, free = [], []
+    free = []
     for b in range(box_xyz.shape[0]):
         slot_xy = rotate_xy(offsets, box_yaw[b]) + box_xyz[b, :2]
         k = slot_xy.shape[0]
@@ -907,9 +907,8 @@ def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
                 if taken[sl, level:].any() or (level > 0 and not taken[sl, level - 1]):
                     continue
                 places.append((int(sl), level, below_xy[sl, level].copy()))
-        centres.append(slot_xy)
         free.append(places)
-    return centres, free
+    return free
 
 
 def _take_place(free_places: list, config: PlannerConfig):
@@ -923,7 +922,7 @@ def _take_place(free_places: list, config: PlannerConfig):
 
 
 def _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config, occupied=None) -> tuple:
-    _, free = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+    free = _free_slots(positions, box_xyz, box_yaw, config, occupied)
     return tuple(box_ids[b] for b in range(len(box_ids)) if not free[b])
 
 
@@ -975,7 +974,7 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
 
     pile_counts = [0] * len(box_ids)
     if config.use_slots:
-        _, free_slots = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+        free_slots = _free_slots(positions, box_xyz, box_yaw, config, occupied)
     else:
         pile_tops = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
 
