@@ -571,8 +571,9 @@ def test_a_cube_beside_a_box_wall_is_taken_with_the_narrow_opening():
     request = _request(cube_center_m=cube, finger_yaw_rad=0.5 * math.pi, place_finger_yaw_rad=0.5 * math.pi)
     start = MotionPlanner(obstacles=obstacles).plan_photo(HOME_Q).q_end
     wide_only = MotionPlanner(config=MotionConfig(narrow_open_width_m=None), obstacles=obstacles)
-    with pytest.raises(Unreachable, match="box at"):
+    with pytest.raises(Unreachable, match="box at") as err:
         wide_only.plan_pick_and_place(request, start)
+    assert "finger" in err.value.part and "box at" in err.value.obstacle
     planner = MotionPlanner(obstacles=obstacles)
     segs = planner.plan_pick_and_place(request, start)
     assert [s.opening_m for s in segs if s.kind == "gripper"] == [0.05, pytest.approx(SIZE - CLOSE_SQUEEZE_M), 0.05]
@@ -593,6 +594,7 @@ def test_the_forearm_is_checked_against_a_tower_in_front_of_the_box():
     with pytest.raises(Unreachable, match="forearm would hit the cube") as err:
         MotionPlanner(obstacles=Obstacles(tower, np.zeros(9), SIZE, (box,))).plan_pick_and_place(request, start)
     assert err.value.phase == "lower"
+    assert err.value.part == "forearm" and err.value.obstacle.startswith("the cube at")
     # three cubes high the tower is below the forearm's way: the same request is planned
     low = Obstacles(tower[:3], np.zeros(3), SIZE, (box,))
     segments = MotionPlanner(obstacles=low).plan_pick_and_place(request, start)

@@ -585,7 +585,7 @@ class CoordinatorNode(Node):
         try:
             self.segments = self.motion.plan_pick_and_place(req, self.q_start())
         except (Unreachable, ValueError) as exc:
-            if isinstance(exc, Unreachable) and "would hit the cube" in str(exc) and rec.blocks < MAX_BLOCKS:
+            if isinstance(exc, Unreachable) and exc.obstacle.startswith("the cube") and rec.blocks < MAX_BLOCKS:
                 # other cubes are in the way: plan around it now, try again once they have moved
                 rec.blocks += 1
                 rec.attempts -= 1

@@ -178,11 +178,17 @@ class Unreachable(ValueError):
     Attributes:
         phase: ``"grasp"``, ``"descend"``, ``"lift"``, ``"place"``, ``"transfer"``,
             ``"lower"``, ``"retreat"``, ``"approach"``, ``"photo"`` or a move's label.
+        part: for a collision, what of the gripper or arm would hit (e.g. ``"finger on TCP
+            +x"``, ``"forearm"``); "" otherwise.
+        obstacle: for a collision, what it would hit (e.g. ``"the cube at (x, y, z)"``,
+            ``"the wall of the box at (x, y)"``); "" otherwise.
     """
 
-    def __init__(self, message: str, phase: str = "") -> None:
+    def __init__(self, message: str, phase: str = "", part: str = "", obstacle: str = "") -> None:
         super().__init__(message)
         self.phase = phase
+        self.part = part
+        self.obstacle = obstacle
 
 
 def _finite(value) -> bool:
@@ -782,6 +788,8 @@ def _xyz(p) -> str:
 class _Failure:
     phase: str
     message: str
+    part: str = ""          # a collision: what of the gripper or arm, and what it would hit
+    obstacle: str = ""
 
     @property
     def rank(self) -> int:
@@ -913,7 +921,7 @@ class MotionPlanner:
             failure = self._check_move(label, q0, points, self._static_boxes(self.obstacles, None),
                                        GRIPPER_OPENING_MAX_M, None, self.obstacles.table_z_m)
             if failure is not None:
-                raise Unreachable(failure.message, failure.phase)
+                raise Unreachable(failure.message, failure.phase, failure.part, failure.obstacle)
         return segment
 
     def plan_photo(self, q_start) -> Segment:
@@ -966,16 +974,15 @@ class MotionPlanner:
             narrow = wide.narrow_open_width_m
             size = getattr(request, "cube_size_m", None)
             if (narrow is None or narrow >= wide.open_width_m or size is None or narrow <= size
-                    or "finger" not in str(wide_failure)):
+                    or "finger" not in wide_failure.part):
                 raise   # a narrower opening only helps where a finger was in the way
             # the second try: the fingers open less (a cube beside a box wall)
-            self.config = replace(wide, open_width_m=narrow)
+            narrow_planner = MotionPlanner(self.kinematics, replace(wide, open_width_m=narrow),
+                                           self.obstacles)
             try:
-                return self._plan_pick_and_place(request, q_start, obstacles)
+                return narrow_planner._plan_pick_and_place(request, q_start, obstacles)
             except Unreachable:
                 raise wide_failure from None
-            finally:
-                self.config = wide
 
     def _plan_pick_and_place(self, request: PickRequest, q_start,
                              obstacles: Obstacles | None) -> list[Segment]:
@@ -1090,7 +1097,7 @@ class MotionPlanner:
             collisions.append(failure)
         first = collisions[0]
         raise Unreachable(f"{first.message} (the fastest of {len(candidates)} configurations; "
-                          "every one collides)", first.phase)
+                          "every one collides)", first.phase, first.part, first.obstacle)
 
     @staticmethod
     def _unreachable(failures: list[_Failure], summary: str) -> Unreachable:
@@ -1471,7 +1478,8 @@ class MotionPlanner:
         first = int(np.argmax(hit))     # np.nonzero is in (s, m, k) order: the earliest sample
         s, m, k = int(s_i[first]), int(m_i[first]), int(k_i[first])
         return _Failure(label, f"{label}: the {names[m]} would hit {boxes.names[k]} with the "
-                               f"TCP at {_xyz(T_tcp[s, :3, 3])}, t = {times[s]:.2f} s")
+                               f"TCP at {_xyz(T_tcp[s, :3, 3])}, t = {times[s]:.2f} s",
+                        names[m], boxes.names[k])
 
     # ------------------------------------------------------------------ kinematics helpers
     def _fk_frames(self, qs: np.ndarray) -> dict[str, np.ndarray]:
