@@ -49,6 +49,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker, MarkerArray, PickList, RobotStatus
 
 from .run_report import RunRecorder
+from cube_sorter_robot.free_space import clear_points, polar_grid
 from cube_sorter_robot.node_main import run_node
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 
@@ -83,17 +84,9 @@ PARK_TRIES = 8
 def park_spots(cube_xy_m, box_xy_m, from_xy_m) -> list[tuple[float, float]]:
     """Free places on the table to set a cube down for later, nearest to ``from_xy_m`` first:
     the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M of a box."""
-    cubes = np.asarray(cube_xy_m, dtype=float).reshape(-1, 2)
-    boxes = np.asarray(box_xy_m, dtype=float).reshape(-1, 2)
-    spots = []
-    for r in PARK_RADII_M:
-        for az in PARK_AZIMUTHS_DEG:
-            xy = np.array((r * math.cos(math.radians(az)), r * math.sin(math.radians(az))))
-            if cubes.size and np.min(np.hypot(*(cubes - xy).T)) < PARK_CLEARANCE_M:
-                continue
-            if boxes.size and np.min(np.hypot(*(boxes - xy).T)) < PARK_BOX_CLEARANCE_M:
-                continue
-            spots.append((float(xy[0]), float(xy[1])))
+    free = clear_points(polar_grid(PARK_RADII_M, PARK_AZIMUTHS_DEG), cube_xy_m, PARK_CLEARANCE_M,
+                        box_xy_m, PARK_BOX_CLEARANCE_M)
+    spots = [(float(x), float(y)) for x, y in free]
     start = np.asarray(from_xy_m, dtype=float)
     return sorted(spots, key=lambda q: (math.hypot(q[0] - start[0], q[1] - start[1]), q))
 

@@ -40,6 +40,8 @@ from typing import Sequence
 
 import numpy as np
 
+from cube_sorter_robot.free_space import clear_points, polar_grid
+
 from .detection import fit_square, wrap_angle
 
 #: A marker's corners in its own frame, side 1, in OpenCV's ArUco order (as detection.py).
@@ -112,9 +114,8 @@ class Grid:
 
     def points_m(self) -> np.ndarray:
         """The grid's places, shape (N, 2) [m], radius by radius, azimuth ascending."""
-        radii = np.arange(self.r_min_m, self.r_max_m + 1e-9, self.r_step_m)
-        azimuths = np.radians(np.arange(self.az_min_deg, self.az_max_deg + 1e-9, self.az_step_deg))
-        return np.array([(r * math.cos(a), r * math.sin(a)) for r in radii for a in azimuths]).reshape(-1, 2)
+        return polar_grid(np.arange(self.r_min_m, self.r_max_m + 1e-9, self.r_step_m),
+                          np.arange(self.az_min_deg, self.az_max_deg + 1e-9, self.az_step_deg))
 
     def describe(self) -> str:
         return (f"r {self.r_min_m:g}..{self.r_max_m:g} m step {self.r_step_m:g}, azimuth "
@@ -138,14 +139,7 @@ def free_places(grid: Grid, occupied_xy_m, box_xy_m, start_xy_m, cube_clearance_
         occupied_xy_m, box_xy_m: array-like, shape (N, 2) [m] (N may be 0).
         start_xy_m: (x, y) [m] of the cube to move.
     """
-    points = grid.points_m()
-    cubes = np.asarray(occupied_xy_m, dtype=float).reshape(-1, 2)
-    boxes = np.asarray(box_xy_m, dtype=float).reshape(-1, 2)
-    keep = np.ones(len(points), dtype=bool)
-    for centres, clearance in ((cubes, cube_clearance_m), (boxes, box_clearance_m)):
-        for c in centres:
-            keep &= np.hypot(*(points - c).T) >= clearance
-    free = points[keep]
+    free = clear_points(grid.points_m(), occupied_xy_m, cube_clearance_m, box_xy_m, box_clearance_m)
     if len(free) == 0:
         return []
     order = [int(np.argmin(np.hypot(*(free - np.asarray(start_xy_m, dtype=float)).T)))]
