@@ -51,7 +51,7 @@ from cube_sorter_interfaces.msg import GripperCommand, RobotStatus
 
 from .backend import BackendError, RobotBackend
 from .trajectory import JOINT_NAMES, JointLimits, Trajectory, TrajectoryError
-from .trajectory_ros import trajectory_from_msg, trajectory_id  # noqa: F401  (also this module's API)
+from .trajectory_ros import trajectory_from_msg, trajectory_id
 from .node_main import run_node
 
 BACKENDS = ("mujoco", "crs97")
