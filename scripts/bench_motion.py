@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of the motion planner for one cube (cube_sorter_planner.motion): planning time per
+"""Benchmark of the motion planner for one cube (cube_sorter_robot.motion): planning time per
 pick and the simulated execution time of the planned motion.
 
     scripts/bench_motion.py [--scene FILE] [--repeats N]
@@ -37,7 +37,7 @@ for package in ("cube_sorter_robot", "cube_sorter_planner"):
 
 import numpy as np  # noqa: E402
 
-from cube_sorter_planner.motion import (  # noqa: E402
+from cube_sorter_robot.motion import (  # noqa: E402
     MotionPlanner, Obstacles, PickRequest, Unreachable)
 from cube_sorter_planner.planning import (  # noqa: E402
     BoxDetection, CubeDetection, PlannerConfig, plan)

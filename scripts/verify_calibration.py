@@ -71,7 +71,7 @@ def main() -> int:
     if args.places < 2:
         ap.error("--places must be at least 2 (check B compares consecutive places)")
 
-    from cube_sorter_planner.motion import MotionConfig, MotionPlanner, Obstacles, PickRequest, Unreachable
+    from cube_sorter_robot.motion import MotionConfig, MotionPlanner, Obstacles, PickRequest, Unreachable
     from cube_sorter_robot.kinematics import CrsKinematics
     from cube_sorter_robot.mujoco_backend import MujocoSim
     from cube_sorter_robot.scene import SceneError, load_scene

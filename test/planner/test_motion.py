@@ -1,4 +1,4 @@
-"""The motion planner for one cube (cube_sorter_planner.motion): plain pytest, no ROS.
+"""The motion planner for one cube (cube_sorter_robot.motion): plain pytest, no ROS.
 
 Frames: base_link, metres, radians. The standard case picks a cube lying on the table 0.45 m in
 front of the arm and puts it into a box at (0.33, 0.33), starting from the photo pose, with a
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cube_sorter_planner.motion import (
+from cube_sorter_robot.motion import (
     CLOSE_SQUEEZE_M,
     FINGER_ROOT_Z_M,
     FINGER_THICKNESS_M,

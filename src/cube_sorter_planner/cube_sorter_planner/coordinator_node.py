@@ -153,7 +153,7 @@ class CoordinatorNode(Node):
         from cube_sorter_robot.kinematics import CrsKinematics
         from cube_sorter_robot.scene import load_scene
 
-        from .motion import MotionConfig, MotionPlanner, Obstacles
+        from cube_sorter_robot.motion import MotionConfig, MotionPlanner, Obstacles
 
         self.scene = load_scene(self.get_parameter("scene_file").value)
         self.kin = CrsKinematics()
@@ -443,7 +443,7 @@ class CoordinatorNode(Node):
         in the photo the pick list was planned from, with the column of cubes a stacked one
         stands on, which the camera cannot see (the picks, the unsolvable cubes and the virtual
         ones are among those). Without that photo's markers: the pick list's cubes only."""
-        from .motion import BoxObstacle
+        from cube_sorter_robot.motion import BoxObstacle
 
         centres, yaws = [], []
         size = self.scene.cube_size
@@ -483,7 +483,7 @@ class CoordinatorNode(Node):
     def _park(self, pick, req, rec: CubeRecord, exc, t_plan: float) -> bool:
         """The cube can be taken but not put into its box (cubes in the way of the arm there):
         set it down on a free spot of the table instead, to be sorted from there later."""
-        from .motion import Unreachable
+        from cube_sorter_robot.motion import Unreachable
 
         obstacles = self.motion.obstacles
         cube_xy = obstacles.cube_centers_m[:, :2] if obstacles is not None else np.zeros((0, 2))
@@ -564,7 +564,7 @@ class CoordinatorNode(Node):
         self._sort_cube(pick, rec)
 
     def _sort_cube(self, pick, rec: CubeRecord) -> None:
-        from .motion import PickRequest, Unreachable
+        from cube_sorter_robot.motion import PickRequest, Unreachable
 
         t_plan = time.monotonic()
         p = pick.cube_pose.position

@@ -36,7 +36,7 @@ hand_eye_live.py. In order:
    sent with the frames.
 2. The cube into the gripper. --pick X Y: a photo with the arm turned away (motion.py
    plan_photo) gives the yaw (unless --pick-yaw) and the id (unless --marker-id) of the
-   marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_planner's
+   marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_robot's
    MotionPlanner plans approach, open, descend, close, lift (tool down, collision-checked);
    the fingers close --grip-squeeze narrower than the cube (a firmer grip did not change the
    slip below). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
@@ -497,7 +497,7 @@ class LiveCalibration:
     """``--live``: drives the cell through robot_node and camera_node (module docstring)."""
 
     def __init__(self, args, cell, scene):
-        from cube_sorter_planner.motion import CLOSE_SQUEEZE_M, GRIP_WIDTH_TOLERANCE_M, MotionConfig, MotionPlanner
+        from cube_sorter_robot.motion import CLOSE_SQUEEZE_M, GRIP_WIDTH_TOLERANCE_M, MotionConfig, MotionPlanner
         from cube_sorter_robot.kinematics import CrsKinematics
         from cube_sorter_robot.trajectory import JointLimits
 
@@ -610,8 +610,8 @@ class LiveCalibration:
 
     def pick(self) -> None:
         """--pick X Y: find the cube's yaw (and id) in a photo, then approach, open, descend,
-        close, lift with cube_sorter_planner.motion; keep the rest for --put-back."""
-        from cube_sorter_planner.motion import PickRequest, Unreachable
+        close, lift with cube_sorter_robot.motion; keep the rest for --put-back."""
+        from cube_sorter_robot.motion import PickRequest, Unreachable
 
         x, y = self.args.pick
         yaw = self.args.pick_yaw
@@ -660,7 +660,7 @@ class LiveCalibration:
     def load_by_operator(self) -> None:
         """No --pick: the tool down above the table, fingers open, the operator puts the cube
         between them and presses Enter (unless --no-prompt), the fingers close."""
-        from cube_sorter_planner.motion import Unreachable
+        from cube_sorter_robot.motion import Unreachable
 
         solutions = self.kin.ik_down(*LOAD_TCP_M, 0.0, self.q_ref)
         if not solutions:
@@ -871,15 +871,10 @@ LOAD_TCP_M = (0.40, 0.0, 0.30)
 
 
 def run_live(args, ros_args: Sequence[str]) -> int:
-    import importlib.util
-
     from cube_sorter_robot.scene import load_scene
 
     from .live_cell import CellError, LiveCell
 
-    if importlib.util.find_spec("cube_sorter_planner") is None:   # plans the pick and the load moves
-        raise CliError("--live plans its moves with cube_sorter_planner, which is not installed: "
-                       "run scripts/setup.sh")
     scene = load_scene(args.scene)
     cell = LiveCell(PROG, ros_args)
     try:
@@ -948,7 +943,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "%(default)s m)")
     live.add_argument("--grip-squeeze", type=_non_negative_float, default=None, metavar="M",
                       help="close the fingers to this much less than the cube's size: the pads stop on its "
-                      "faces and press (default: as the sorting job, cube_sorter_planner.motion.CLOSE_SQUEEZE_M)")
+                      "faces and press (default: as the sorting job, cube_sorter_robot.motion.CLOSE_SQUEEZE_M)")
     live.add_argument("--lift-height", type=_positive_float, default=0.25, metavar="M",
                       help="--pick: z of the cube's centre after the lift (default %(default)s m)")
     live.add_argument("--connect-timeout", type=_positive_float, default=5.0, metavar="S",

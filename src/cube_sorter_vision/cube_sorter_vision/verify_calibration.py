@@ -10,7 +10,7 @@ cell (robot_node backend mujoco, camera_node backend sim), through robot_node, c
 and marker_detector_node only: what is checked is what the cell's own pipeline publishes on
 vision/markers, made with the calibration marker_detector_node was started with. The
 maths, the grid and the report are verify.py (no ROS); the ROS side is live_cell.py; the
-motions are cube_sorter_planner's MotionPlanner (collision-checked, tool down).
+motions are cube_sorter_robot's MotionPlanner (collision-checked, tool down).
 
 In order:
 1. Connect (--connect-timeout): robot/status and joint_states ("is robot_node running?"),
@@ -122,7 +122,7 @@ class LiveVerification:
     """The run on a cell (module docstring); ``run()`` returns the exit status."""
 
     def __init__(self, args, cell):
-        from cube_sorter_planner.motion import MotionConfig, MotionPlanner
+        from cube_sorter_robot.motion import MotionConfig, MotionPlanner
         from cube_sorter_robot.kinematics import CrsKinematics
 
         self.args, self.cell = args, cell
@@ -147,7 +147,7 @@ class LiveVerification:
         return t_end
 
     def grip_check(self, when: str) -> None:
-        from cube_sorter_planner.motion import GRIP_WIDTH_TOLERANCE_M
+        from cube_sorter_robot.motion import GRIP_WIDTH_TOLERANCE_M
 
         from .hand_eye_live import grip_problem
 
@@ -161,7 +161,7 @@ class LiveVerification:
         """Pick ``cube`` and put it down at ``place_xy`` turned to ``place_yaw_rad``; the
         commanded pose (the robot's: yaw from the planned joints), or None when the planner
         finds no motion (nothing moved)."""
-        from cube_sorter_planner.motion import PickRequest, Unreachable
+        from cube_sorter_robot.motion import PickRequest, Unreachable
 
         size = self.scene.cube_size
         tallest = max([c.pose.position_m[2] for c in photo.cubes] + [cube.position_m[2]])
@@ -195,7 +195,7 @@ class LiveVerification:
     def obstacles(self, photo: Photo):
         """What the motions avoid: the photo's cubes (a stacked one with the column under it),
         its refused cubes, and the boxes (seen, else the scene's)."""
-        from cube_sorter_planner.motion import BoxObstacle, Obstacles
+        from cube_sorter_robot.motion import BoxObstacle, Obstacles
 
         size = self.scene.cube_size
         centres, yaws = [], []
@@ -222,7 +222,7 @@ class LiveVerification:
     # -- photos -------------------------------------------------------------------------------
     def photo(self, label: str) -> Photo:
         """The arm out of view, then the markers of a frame taken after it stopped."""
-        from cube_sorter_planner.motion import Unreachable
+        from cube_sorter_robot.motion import Unreachable
         from cube_sorter_robot.scene import box_from_marker_pose
 
         from cube_sorter_interfaces.msg import Marker
@@ -462,12 +462,8 @@ def _place_line(check: verify.PlaceCheck, total: int) -> str:
 
 
 def run_live(args, ros_args: Sequence[str]) -> int:
-    import importlib.util
-
     from .live_cell import CellError, LiveCell
 
-    if importlib.util.find_spec("cube_sorter_planner") is None:   # MotionPlanner plans every move
-        raise CliError("cube_sorter_planner is not installed: run scripts/setup.sh")
     try:
         with LiveCell(PROG, ros_args) as cell:
             return LiveVerification(args, cell).run()
