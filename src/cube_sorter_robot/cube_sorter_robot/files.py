@@ -10,6 +10,20 @@ import tempfile
 from pathlib import Path
 
 
+#: The environment variable naming the project's config folder (default: ./config).
+CONFIG_ENV = "CUBE_SORTER_CONFIG"
+
+
+def config_path(*parts: str) -> str:
+    """A path under the project's config folder: ``$CUBE_SORTER_CONFIG/<parts>`` (default ``config/``)."""
+    return os.path.join(os.environ.get(CONFIG_ENV, "config"), *parts)
+
+
+def default_scene_file() -> str:
+    """The scene the nodes use when none is given: ``config/scenes/default.yaml``."""
+    return config_path("scenes", "default.yaml")
+
+
 def write_text_atomic(path: str | os.PathLike, text: str, make_parents: bool = True) -> Path:
     p = Path(path)
     if make_parents:
