@@ -72,7 +72,7 @@ class RunRecorder:
     def counts(self) -> dict:
         out = defaultdict(int)
         for c in self.cubes:
-            out[c.outcome] += 1
+            out[c.outcome_name] += 1
         return dict(out)
 
     def durations(self) -> tuple[float, float]:
@@ -88,7 +88,7 @@ class RunRecorder:
 
     def report(self) -> dict:
         sim, wall = self.durations()
-        n_sorted = sum(c.outcome == "sorted" for c in self.cubes)
+        n_sorted = sum(c.outcome_name == "sorted" for c in self.cubes)
         return {
             "scene": self.scene_name,
             "final_state": self.final_state,
@@ -96,11 +96,11 @@ class RunRecorder:
             "assignment": {str(k): v for k, v in sorted(self.assignment.items())},
             "counts": {"cubes_seen": len(self.cubes), "sorted": n_sorted, **self.counts(),
                        "grasp_retries": self.retries,
-                       "blocked": sum(getattr(c, "blocks", 0) for c in self.cubes),
-                       "parked": sum(getattr(c, "parks", 0) for c in self.cubes)},
-            "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy), "outcome": c.outcome,
-                       "reason": c.reason, "box": c.box, "attempts": c.attempts,
-                       "blocks": getattr(c, "blocks", 0), "parks": getattr(c, "parks", 0)}
+                       "blocked": sum(c.blocks for c in self.cubes),
+                       "parked": sum(c.parks for c in self.cubes)},
+            "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy_m), "outcome": c.outcome_name,
+                       "reason": c.reason_text, "reason_kind": c.reason.name.lower(), "box": c.box,
+                       "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks}
                       for c in self.cubes],
             "timings": {
                 "total_sim_s": sim, "total_wall_s": wall,

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from cube_sorter_planner.coordinator_node import (PARK_BOX_CLEARANCE_M, PARK_CLEARANCE_M,
-                                                  RELEASE_ABOVE_WALL_M, park_spots, release_height_m)
+from cube_sorter_planner.workspace import (PARK_BOX_CLEARANCE_M, PARK_CLEARANCE_M,
+                                          RELEASE_ABOVE_WALL_M, park_spots, release_height_m)
 
 SIZE, WALL, FLOOR = 0.04, 0.05, 0.005
 

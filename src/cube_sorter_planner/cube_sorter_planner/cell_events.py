@@ -1,0 +1,142 @@
+"""The events the coordinator's state machine takes and the commands it gives (no rclpy).
+
+Events are what the node reads from messages (cube_sorter_planner.coordinator_io builds them);
+commands are what it must send, call or write. Units are in the names: metres, radians,
+seconds; stamps in nanoseconds (``*_ns``) where a stamp identifies a photo.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cube_sorter_robot.robot_client import StatusView
+
+from .workspace import SeenCube
+
+
+# -- events: what the node hands in -------------------------------------------------------------
+@dataclass(frozen=True)
+class Tick:
+    """The timer: time passes. ``camera_ready``: camera/trigger has a server."""
+
+    camera_ready: bool = True
+
+
+@dataclass(frozen=True)
+class RobotStatusEvent:
+    status: StatusView
+
+
+@dataclass(frozen=True)
+class JointsEvent:
+    stamp_s: float
+    q_rad: np.ndarray | None          # joint_1..joint_6; None: the message lacked one
+    gripper_m: float | None = None    # the measured opening, when joint_states carries it
+
+
+@dataclass(frozen=True)
+class PickView:
+    marker_id: int
+    layer: int
+    center_m: tuple[float, float, float]
+    yaw_rad: float
+    finger_yaw_rad: float
+    box_id: int
+    place_center_m: tuple[float, float, float]
+    place_finger_yaw_rad: float
+    transfer_z_m: float
+
+
+@dataclass(frozen=True)
+class UnsolvableView:
+    marker_id: int
+    center_m: tuple[float, float, float]
+    yaw_rad: float
+    is_virtual: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class PickListEvent:
+    stamp_ns: int                      # of the markers it was planned from (robot time)
+    working_layer: int
+    picks: tuple[PickView, ...]
+    unsolvable: tuple[UnsolvableView, ...]
+    assignment: tuple[tuple[int, int], ...]   # (cube id, box id)
+    sorted_count: int
+    message: str
+    refused: bool = False              # the planner refused the photo's markers
+
+
+@dataclass(frozen=True)
+class MarkersEvent:
+    stamp_ns: int
+    cubes: tuple[SeenCube, ...]
+
+
+@dataclass(frozen=True)
+class TriggerAnswer:
+    ok: bool
+    message: str = ""
+
+
+Event = Tick | RobotStatusEvent | JointsEvent | PickListEvent | MarkersEvent | TriggerAnswer
+
+
+# -- commands: what the node sends out ----------------------------------------------------------
+@dataclass(frozen=True)
+class SendTrajectory:
+    trajectory_id: str
+    points: tuple                      # trajectory.TrajectoryPoint, times from the start
+
+
+@dataclass(frozen=True)
+class SendGripper:
+    opening_m: float
+
+
+@dataclass(frozen=True)
+class TriggerPhoto:
+    pass
+
+
+@dataclass(frozen=True)
+class PublishBlocked:
+    positions_m: tuple[tuple[float, float, float], ...]
+
+
+@dataclass(frozen=True)
+class PublishState:
+    state: str
+    previous_state: str
+    message: str
+    cubes_sorted: int
+    cubes_skipped: int
+    cubes_total: int
+    current_cube_id: int
+
+
+@dataclass(frozen=True)
+class SaveImage:
+    """Save the detector's debug image stamped at or after ``not_before_s`` as ``<name>.png``."""
+
+    name: str
+    not_before_s: float
+
+
+@dataclass(frozen=True)
+class Log:
+    level: str                         # "info", "warning", "error"
+    text: str
+
+
+@dataclass(frozen=True)
+class Finish:
+    """The run is over: write the report (the recorder holds it), then exit with ``exit_code``."""
+
+    exit_code: int
+    summary: str
+
+
+Command = SendTrajectory | SendGripper | TriggerPhoto | PublishBlocked | PublishState | SaveImage | Log | Finish

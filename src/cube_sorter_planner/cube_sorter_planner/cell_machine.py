@@ -1,0 +1,619 @@
+"""The coordinator's state machine (spec.md, "The state machine"), without ROS (no rclpy).
+
+``CellMachine.step(event) -> list[Command]``: the node turns each message into an event and each
+command into a message; everything the run decides happens here.
+
+States (``State``), every transition one row of ``TRANSITIONS``:
+    INIT       open the gripper, move to the soft-home pose (the crs97 backend homes at start);
+               a restarted coordinator first waits for a running motion to end
+    PHOTO      the photo move (joint 1 out of the camera's view, the arm folded), then a frame
+               stamped after the arm stopped, and the pick list planned from it
+    BOXES      first photo only: the planner fixed the boxes and the id-to-box assignment
+    LAYER      the planner's working layer; nothing graspable left -> DONE
+    ORDER      the planner's order of the working layer (cubes skipped before are left out)
+    SORT_CUBE  approach, open, descend, close, lift, transfer, lower, open, retreat. A cube out
+               of reach, or with no motion, is reported and skipped. A grasp that closes on
+               nothing, or a cube still where it was at the next photo, is retried once, then
+               reported and skipped. A cube whose every motion would hit other cubes is
+               *blocked*: sent to the planner (``PublishBlocked``), which plans around it, and
+               tried again after the next cube placed (at most ``MAX_BLOCKS`` times); blocked
+               only where it would be put down, it is parked on a free spot of the table.
+    DONE       every cube sorted or reported
+    ERROR      a robot error or e-stop, a refused or timed-out motion, a photo that never came
+
+Time: ``clock()`` gives (node clock [s], wall clock [s]); the node clock is sim time under the
+mujoco backend. Motion deadlines run on the node clock, photo deadlines on the wall clock.
+"""
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from cube_sorter_robot.motion import PickRequest, Unreachable
+from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
+                                            trajectory_id)
+
+from .cell_events import (Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
+                          PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
+                          TriggerAnswer, TriggerPhoto)
+from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
+from .run_report import RunRecorder
+from .workspace import PARK_TRIES, CellGeometry, park_spots, photo_obstacles, release_height_m
+
+#: Phases of a pick-and-place after the grasp: blocked there, the cube is parked on the table.
+PLACE_PHASES = ("transfer", "lower", "place", "retreat")
+#: A grasp closed narrower than the expected width less this closed on nothing [m].
+EMPTY_GRASP_MARGIN_M = 0.006
+#: Node-clock seconds without a gripper opening on joint_states before the run stops.
+GRIPPER_TIMEOUT_S = 10.0
+#: Wall seconds after the pick list to wait for the markers it was planned from.
+MARKERS_GRACE_S = 1.0
+#: Steps taken on one event at most (a chain of transitions that need no input).
+MAX_CHAIN = 50
+
+
+class State(enum.Enum):
+    INIT = "INIT"
+    PHOTO = "PHOTO"
+    BOXES = "BOXES"
+    LAYER = "LAYER"
+    ORDER = "ORDER"
+    SORT_CUBE = "SORT_CUBE"
+    DONE = "DONE"
+    ERROR = "ERROR"
+
+
+class Trigger(enum.Enum):
+    START = "start"
+    HOME_REACHED = "home reached"
+    PHOTO_LIMIT = "max_photos reached"
+    FIRST_PHOTO = "first photo"
+    BOXES_FIXED = "boxes fixed"
+    PICK_LIST = "pick list"
+    NOTHING_LEFT = "nothing left"
+    ORDERED = "ordered"
+    ORDER_DONE = "order done"
+    CUBE_CHOSEN = "cube chosen"
+    CUBE_PLACED = "cube placed"
+    CUBE_SKIPPED = "cube skipped"
+    CUBE_BLOCKED = "cube blocked"
+    CUBE_PARKING = "cube parking"
+    CUBE_PARKED = "cube parked"
+    GRASP_FAILED = "grasp failed"
+    FAULT = "fault"
+
+
+_RUNNING = (State.INIT, State.PHOTO, State.BOXES, State.LAYER, State.ORDER, State.SORT_CUBE)
+#: (state, trigger) -> next state: every transition the machine makes.
+TRANSITIONS: dict[tuple[State | None, Trigger], State] = {
+    (None, Trigger.START): State.INIT,
+    (State.INIT, Trigger.HOME_REACHED): State.PHOTO,
+    (State.PHOTO, Trigger.PHOTO_LIMIT): State.DONE,
+    (State.PHOTO, Trigger.FIRST_PHOTO): State.BOXES,
+    (State.BOXES, Trigger.BOXES_FIXED): State.LAYER,
+    (State.PHOTO, Trigger.PICK_LIST): State.LAYER,
+    (State.LAYER, Trigger.NOTHING_LEFT): State.DONE,
+    (State.LAYER, Trigger.ORDERED): State.ORDER,
+    (State.ORDER, Trigger.ORDER_DONE): State.PHOTO,
+    (State.ORDER, Trigger.CUBE_CHOSEN): State.SORT_CUBE,
+    (State.SORT_CUBE, Trigger.CUBE_PLACED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_SKIPPED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_BLOCKED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_PARKING): State.SORT_CUBE,
+    (State.SORT_CUBE, Trigger.CUBE_PARKED): State.ORDER,
+    (State.SORT_CUBE, Trigger.GRASP_FAILED): State.PHOTO,
+    **{(s, Trigger.FAULT): State.ERROR for s in _RUNNING},
+}
+
+
+class JobEnd(enum.Enum):
+    """What a finished sequence of segments means."""
+
+    HOMED = "homed"
+    AT_PHOTO_POSE = "at photo pose"
+    PLACED = "placed"
+    PARKED = "parked"
+    ABANDONED = "abandoned"
+
+
+@dataclass
+class _Job:
+    segments: list
+    end: JobEnd
+    cube: CubeRecord | None = None
+    spot_m: tuple[float, float, float] | None = None     # where a parked cube is set down
+    detail: str = ""                                     # why (a parked cube: why not into its box)
+    segment: object = None                               # the running one
+    started: tuple[float, float] = (0.0, 0.0)            # (node, wall) s when it started
+    watch: TrajectoryWatch | None = None
+    gripper_cmd_s: float = 0.0
+
+
+@dataclass
+class _PhotoWait:
+    requested_after_s: float          # robot time the arm stopped: a fresh frame is not older
+    pick_lists_before: int
+    frame: FrameRequest
+    pick_list_at_s: float | None = None
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    photo_timeout_s: float = 30.0      # wall
+    move_timeout_s: float = 60.0       # node clock, beyond a move's planned duration
+    max_photos: int = 200
+    trajectory_prefix: str = "coord"
+
+
+@dataclass
+class _Inputs:
+    status: StatusView | None = None
+    q_rad: np.ndarray | None = None
+    gripper: list = field(default_factory=list)        # (stamp s, opening m), the last 200
+    pick_list: PickListEvent | None = None
+    pick_lists: int = 0
+    markers: dict = field(default_factory=dict)        # stamp ns -> MarkersEvent, the last 8
+    camera_ready: bool = False
+
+
+def _throttled(last: dict, key: str, now_s: float, every_s: float = 5.0) -> bool:
+    if now_s - last.get(key, -math.inf) < every_s:
+        return True
+    last[key] = now_s
+    return False
+
+
+class CellMachine:
+    """The run. ``motion``: a cube_sorter_robot.motion.MotionPlanner; ``home_q_rad``: the soft
+    home; ``geometry``: the cell's sizes and boxes; ``clock``: () -> (node s, wall s)."""
+
+    def __init__(self, motion, home_q_rad, geometry: CellGeometry, config: MachineConfig,
+                 recorder: RunRecorder, clock: Callable[[], tuple[float, float]] | None = None):
+        self.motion = motion
+        self.home_q_rad = np.asarray(home_q_rad, dtype=float)
+        self.geometry = geometry
+        self.config = config
+        self.recorder = recorder
+        self.clock = clock or (lambda: (time.monotonic(), time.monotonic()))
+        self.ledger = CubeLedger()
+        self.inputs = _Inputs()
+        self.state: State | None = None
+        self.queue: list[PickView] = []
+        self.current: CubeRecord | None = None
+        self.job: _Job | None = None
+        self.photo: _PhotoWait | None = None
+        self.photo_count = 0
+        self.first_photo_done = False
+        self.q_ref: np.ndarray | None = None      # where the last move ended (the robot holds it)
+        self.last_finish_stamp_s = 0.0            # robot time when the arm last stopped
+        self.exit_code: int | None = None
+        self._traj_count = 0
+        self._photo_t0 = (0.0, 0.0)
+        self._cube_t0 = (0.0, 0.0)
+        self._throttle: dict = {}
+        self._out: list = []
+
+    # -- the interface ------------------------------------------------------------------------
+    def start(self) -> list:
+        """The first commands: clear what an earlier coordinator published, enter INIT."""
+        self._out = [PublishBlocked(())]
+        self._go(Trigger.START, "starting")
+        return self._take()
+
+    def step(self, event) -> list:
+        """Take one event; the commands it leads to, in order."""
+        self._take_input(event)
+        try:
+            for _ in range(MAX_CHAIN):
+                if not self._advance():
+                    break
+        except Exception as exc:  # a bug must not end the run silently: report it and stop
+            self._log("error", f"coordinator failure: {exc!r}")
+            self._fail(f"internal error: {exc!r}")
+        return self._take()
+
+    @property
+    def finished(self) -> bool:
+        return self.exit_code is not None
+
+    # -- plumbing -------------------------------------------------------------------------------
+    def _take(self) -> list:
+        out, self._out = self._out, []
+        return out
+
+    def _emit(self, command) -> None:
+        self._out.append(command)
+
+    def _log(self, level: str, text: str, throttle_key: str | None = None) -> None:
+        if throttle_key is not None and _throttled(self._throttle, throttle_key, self.clock()[1]):
+            return
+        self._emit(Log(level, text))
+
+    def _go(self, trigger: Trigger, why: str) -> None:
+        nxt = TRANSITIONS.get((self.state, trigger))
+        if nxt is None:
+            raise RuntimeError(f"no transition from {self.state} on {trigger.value}")
+        prev = self.state
+        self.state = nxt
+        sim_s, wall_s = self.clock()
+        self._log("info", f"[{nxt.value}] {why}")
+        self.recorder.transition(nxt.value, sim_s, wall_s, why)
+        self._publish_state(prev.value if prev else "", why)
+
+    def _publish_state(self, previous: str, why: str) -> None:
+        self._emit(PublishState(self.state.value, previous, why, self.ledger.count(Outcome.SORTED),
+                                self.ledger.count(Outcome.SKIPPED, Outcome.FAILED), len(self.ledger.cubes),
+                                self.current.marker_id if self.current is not None else -1))
+
+    def _fail(self, why: str) -> None:
+        if self.state in _RUNNING:
+            self._go(Trigger.FAULT, why)
+            self._finish()
+
+    def _finish(self) -> None:
+        self.exit_code = 0 if self.state is State.DONE else 2
+        sim_s, wall_s = self.clock()
+        self.recorder.cubes = self.ledger.cubes
+        self.recorder.finished(self.state.value, sim_s, wall_s)
+        summary = self.recorder.summary_line()
+        self._emit(PublishState(self.state.value, self.state.value, summary, self.ledger.count(Outcome.SORTED),
+                                self.ledger.count(Outcome.SKIPPED, Outcome.FAILED), len(self.ledger.cubes), -1))
+        self._emit(Finish(self.exit_code, summary))
+
+    def _take_input(self, event) -> None:
+        inp = self.inputs
+        if isinstance(event, RobotStatusEvent):
+            inp.status = event.status
+        elif isinstance(event, JointsEvent):
+            if event.q_rad is not None:
+                inp.q_rad = np.asarray(event.q_rad, dtype=float)
+            if event.gripper_m is not None:
+                inp.gripper.append((event.stamp_s, float(event.gripper_m)))
+                del inp.gripper[:-200]
+        elif isinstance(event, PickListEvent):
+            inp.pick_list = event
+            inp.pick_lists += 1
+        elif isinstance(event, MarkersEvent):
+            inp.markers[event.stamp_ns] = event
+            while len(inp.markers) > 8:
+                inp.markers.pop(next(iter(inp.markers)))
+        elif isinstance(event, TriggerAnswer):
+            if self.photo is not None:
+                self.photo.frame.answered(event.ok, event.message)
+                if not event.ok:
+                    self._log("warning", f"camera trigger failed ({event.message or 'no response'}): trying again",
+                              throttle_key="trigger failed")
+        elif isinstance(event, Tick):
+            inp.camera_ready = event.camera_ready
+
+    def q_start(self) -> np.ndarray:
+        """Where the next move starts: the end of the last move (the robot holds it there), or
+        the measured joints before the first move (joint_states may lag a fast simulation)."""
+        return self.q_ref.copy() if self.q_ref is not None else self.inputs.q_rad.copy()
+
+    # -- one step -----------------------------------------------------------------------------
+    def _advance(self) -> bool:
+        """Do the next thing there is to do; False when the machine waits for input."""
+        if self.state not in _RUNNING:
+            return False
+        st = self.inputs.status
+        if st is not None and st.faulted:
+            self._fail(f"robot {st.state_name}: {st.last_error}")
+            return True
+        if self.job is not None:
+            return self._advance_job()
+        if self.photo is not None:
+            return self._advance_photo()
+        return {State.INIT: self._do_init, State.PHOTO: self._do_photo, State.ORDER: self._do_order}.get(
+            self.state, lambda: False)()
+
+    # INIT -------------------------------------------------------------------------------------
+    def _do_init(self) -> bool:
+        inp = self.inputs
+        if inp.status is None or inp.q_rad is None:
+            self._log("info", "waiting for robot_node (robot/status, joint_states)", throttle_key="wait robot")
+            return False
+        if not inp.camera_ready:
+            self._log("info", "waiting for camera_node (camera/trigger)", throttle_key="wait camera")
+            return False
+        if inp.status.moving:
+            # a restarted coordinator: the arm may still run the last trajectory it was sent
+            self._log("info", "waiting for the arm to finish its motion", throttle_key="wait arm")
+            return False
+        self._emit(SendGripper(self.motion.config.open_width_m))
+        self._run([self.motion.plan_joint_move(self.q_start(), self.home_q_rad, "home")], JobEnd.HOMED)
+        return True
+
+    # PHOTO ------------------------------------------------------------------------------------
+    def _do_photo(self) -> bool:
+        if self.photo_count >= self.config.max_photos:
+            self._go(Trigger.PHOTO_LIMIT, f"stopped after {self.photo_count} photos (max_photos)")
+            self._finish()
+            return True
+        self.photo_count += 1
+        self._photo_t0 = self.clock()
+        self._run([self.motion.plan_photo(self.q_start())], JobEnd.AT_PHOTO_POSE)
+        return True
+
+    def _start_photo(self) -> None:
+        """Trigger a frame stamped after the move; wait for the pick list planned from it."""
+        self.photo = _PhotoWait(self.last_finish_stamp_s, self.inputs.pick_lists,
+                                FrameRequest(self.clock()[1], self.config.photo_timeout_s))
+
+    def _advance_photo(self) -> bool:
+        wait, inp = self.photo, self.inputs
+        now = self.clock()[1]
+        if wait.frame.expired(now):
+            self.photo = None
+            self._fail(wait.frame.failure("pick list") + ("" if wait.frame.error else
+                                                           ": is marker_detector_node running?"))
+            return True
+        pl = inp.pick_list
+        if wait.frame.ok and inp.pick_lists > wait.pick_lists_before and \
+                pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9:
+            # the markers it was planned from (the motions' obstacles) come with it
+            if wait.pick_list_at_s is None:
+                wait.pick_list_at_s = now
+            if pl.stamp_ns in inp.markers or now - wait.pick_list_at_s > MARKERS_GRACE_S:
+                self.photo = None
+                self._photo_taken(pl, wait)
+                return True
+            return False
+        if wait.frame.should_call(now):
+            if wait.frame.calls and not wait.frame.error:
+                self._log("warning", "no pick list for the frame yet: requesting another frame")
+            wait.frame.sent(now)
+            self._emit(TriggerPhoto())
+        return False
+
+    def _photo_taken(self, pl: PickListEvent, wait: _PhotoWait) -> None:
+        sim0, wall0 = self._photo_t0
+        sim_s, wall_s = self.clock()
+        self.recorder.add_phase("perceive", sim_s - sim0, wall_s - wall0)
+        if pl.refused:
+            self._fail(f"the planner refused the photo: {pl.message}")
+            return
+        real = [u for u in pl.unsolvable if not u.is_virtual]
+        self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
+        self.recorder.sorted_seen = pl.sorted_count
+        self.motion.obstacles = self._obstacles(pl)
+        if not self.first_photo_done:
+            self.first_photo_done = True
+            self._emit(SaveImage("before", wait.requested_after_s))
+            self._go(Trigger.FIRST_PHOTO, "boxes: " + ", ".join(f"id {c} -> box {b}" for c, b in pl.assignment))
+        layer = (f"working layer {pl.working_layer}, {len(pl.picks)} picks, {len(pl.unsolvable)} unsolvable, "
+                 f"{pl.sorted_count} sorted")
+        self._go(Trigger.BOXES_FIXED if self.state is State.BOXES else Trigger.PICK_LIST, layer)
+        self.recorder.assignment = {int(c): int(b) for c, b in pl.assignment}
+        picks = [p for p in pl.picks if not self.ledger.excluded(p.marker_id, p.center_m)]
+        if picks:
+            self.queue = picks
+            self._go(Trigger.ORDERED, "order: " + ", ".join(str(p.marker_id) for p in picks))
+            return
+        left = self.ledger.left()
+        if not left and not pl.picks and not pl.unsolvable:
+            why = "every cube is sorted"
+        else:
+            why = (f"nothing left to pick: {len(pl.picks)} picks skipped before, {len(pl.unsolvable)} "
+                   f"unsolvable, {len(left)} cubes never pickable")
+        self.ledger.give_up_pending([(u.marker_id, u.center_m, u.reason) for u in real])
+        self._go(Trigger.NOTHING_LEFT, why)
+        self._finish()
+
+    def _obstacles(self, pl: PickListEvent):
+        markers = self.inputs.markers.get(pl.stamp_ns)
+        if markers is None:
+            self._log("warning", "no vision/markers message with the pick list's stamp: the motions avoid only "
+                                 "the cubes of the working layer", throttle_key="no markers")
+        fallback = [(p.center_m, p.yaw_rad) for p in pl.picks] + [(u.center_m, u.yaw_rad) for u in pl.unsolvable]
+        return photo_obstacles(self.geometry, list(markers.cubes) if markers is not None else None, fallback)
+
+    # ORDER / SORT_CUBE --------------------------------------------------------------------------
+    def _do_order(self) -> bool:
+        if not self.queue:
+            self._go(Trigger.ORDER_DONE, "the order is done: a fresh photo")
+            return True
+        pick = self.queue.pop(0)
+        rec = self.ledger.get(pick.marker_id, pick.center_m)
+        if rec.attempts >= MAX_ATTEMPTS:
+            rec.mark(Outcome.FAILED, Reason.STILL_IN_PLACE, f"after {rec.attempts} attempts ({rec.reason_text})")
+            self._log("warning", f"cube id {rec.marker_id} skipped: {rec.reason_text}")
+            return True
+        self.current = rec
+        rec.attempts += 1
+        rec.box = pick.box_id
+        x, y, _ = pick.center_m
+        self._go(Trigger.CUBE_CHOSEN, f"cube id {rec.marker_id} at ({x:.3f}, {y:.3f}) -> box {pick.box_id} "
+                                      f"(attempt {rec.attempts})")
+        self._sort_cube(pick, rec)
+        return True
+
+    def _request(self, pick: PickView) -> PickRequest:
+        g = self.geometry
+        release_z = release_height_m(pick.place_center_m[2], g.cube_size_m, g.box_wall_height_m,
+                                     g.box_wall_thickness_m)
+        return PickRequest(cube_center_m=pick.center_m, finger_yaw_rad=pick.finger_yaw_rad,
+                           place_center_m=(pick.place_center_m[0], pick.place_center_m[1], release_z),
+                           place_finger_yaw_rad=pick.place_finger_yaw_rad,
+                           transfer_center_z_m=pick.transfer_z_m, cube_size_m=g.cube_size_m)
+
+    def _sort_cube(self, pick: PickView, rec: CubeRecord) -> None:
+        wall0 = self.clock()[1]
+        req = self._request(pick)
+        try:
+            segments = self.motion.plan_pick_and_place(req, self.q_start())
+        except (Unreachable, ValueError) as exc:
+            self._no_motion(pick, req, rec, exc, wall0)
+            return
+        plan_s = self.clock()[1] - wall0
+        self.recorder.add_phase("plan", 0.0, plan_s)
+        self._log("info", f"cube id {rec.marker_id}: motion planned in {plan_s:.2f} s ({len(segments)} segments, "
+                          f"{sum(s.duration_s for s in segments):.1f} s of motion)")
+        self._cube_t0 = self.clock()
+        self._run(segments, JobEnd.PLACED, cube=rec)
+
+    def _no_motion(self, pick: PickView, req: PickRequest, rec: CubeRecord, exc: Exception, wall0: float) -> None:
+        blocked = isinstance(exc, Unreachable) and exc.obstacle.startswith("the cube")
+        if blocked and rec.blocks < MAX_BLOCKS:
+            # other cubes are in the way: plan around it now, try again once they have moved
+            rec.blocks += 1
+            rec.attempts -= 1
+            if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, wall0):
+                return
+            self.ledger.block(rec, pick.center_m, str(exc))
+            self._emit(PublishBlocked(tuple(self.ledger.blocked_positions())))
+            self._log("warning", f"cube id {rec.marker_id} blocked for now ({rec.blocks}/{MAX_BLOCKS}): {exc}")
+            self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
+            self.current = None
+            self._go(Trigger.CUBE_BLOCKED, f"cube id {rec.marker_id} blocked by other cubes")
+            return
+        if isinstance(exc, Unreachable):
+            reason = Reason.OUT_OF_REACH if ("IK" in str(exc) or "reach" in str(exc)) else Reason.NO_MOTION
+            why = reason.value if reason is Reason.OUT_OF_REACH else f"no motion ({exc.phase or 'plan'})"
+        else:
+            reason, why = Reason.IMPOSSIBLE_REQUEST, Reason.IMPOSSIBLE_REQUEST.value
+        rec.mark(Outcome.SKIPPED, reason, str(exc))
+        self._log("warning", f"cube id {rec.marker_id} skipped: {exc}")
+        self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
+        self.current = None
+        self._go(Trigger.CUBE_SKIPPED, f"cube id {rec.marker_id} skipped ({why})")
+
+    def _park(self, pick: PickView, req: PickRequest, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
+        """The cube can be taken but not put into its box (cubes in the way of the arm there):
+        set it down on a free spot of the table instead, to be sorted from there later."""
+        obstacles = self.motion.obstacles
+        cube_xy = obstacles.cube_centers_m[:, :2] if obstacles is not None else np.zeros((0, 2))
+        boxes = [(b.x_m, b.y_m) for b in self.geometry.boxes]
+        half = 0.5 * self.geometry.cube_size_m
+        for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
+            try:
+                segments = self.motion.plan_pick_and_place(replace(req, place_center_m=(x, y, half)), self.q_start())
+            except (Unreachable, ValueError):
+                continue
+            self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
+            self._log("warning", f"cube id {rec.marker_id} cannot go into box {pick.box_id} now ({exc}); "
+                                 f"parking it on the table at ({x:.3f}, {y:.3f})")
+            self._go(Trigger.CUBE_PARKING, f"cube id {rec.marker_id} parked at ({x:.3f}, {y:.3f}) for later")
+            self._run(segments, JobEnd.PARKED, cube=rec, spot_m=(x, y, half), detail=str(exc))
+            return True
+        return False
+
+    # segments ---------------------------------------------------------------------------------
+    def _run(self, segments, end: JobEnd, cube: CubeRecord | None = None, spot_m=None, detail: str = "") -> None:
+        self.job = _Job(list(segments), end, cube, spot_m, detail)
+        self._next_segment()
+
+    def _next_segment(self) -> None:
+        job = self.job
+        if not job.segments:
+            self.job = None
+            self._job_done(job)
+            return
+        seg = job.segments.pop(0)
+        job.segment, job.started, job.watch = seg, self.clock(), None
+        if seg.kind == "gripper":
+            self._emit(SendGripper(seg.opening_m))
+            job.gripper_cmd_s = job.started[0]
+        elif seg.points:
+            self._traj_count += 1
+            tid = trajectory_id(self.config.trajectory_prefix, self._traj_count, seg.label)
+            st = self.inputs.status
+            job.watch = TrajectoryWatch(tid, st.trajectories_refused if st else 0,
+                                        job.started[0] + seg.duration_s + self.config.move_timeout_s)
+            self._emit(SendTrajectory(tid, tuple(seg.points)))
+
+    def _advance_job(self) -> bool:
+        job = self.job
+        seg = job.segment
+        now = self.clock()[0]
+        if seg.kind == "gripper":
+            settled = gripper_settled(self.inputs.gripper, job.gripper_cmd_s)
+            if not settled:
+                if settled is None or now - job.gripper_cmd_s > GRIPPER_TIMEOUT_S:
+                    self._fail("the gripper reports no opening on joint_states")
+                    return True
+                return False
+        elif job.watch is not None:          # (no watch: an empty move, already there)
+            outcome = job.watch.update(self.inputs.status, now)
+            if outcome is None:
+                return False
+            if outcome.result is MoveResult.REFUSED:
+                self._fail(f"robot refused {job.watch.trajectory_id}: {outcome.detail}")
+                return True
+            if outcome.result is MoveResult.TIMEOUT:
+                self._fail(f"{job.watch.trajectory_id} did not finish in time")
+                return True
+            if outcome.result is MoveResult.FAULT:
+                self._fail(outcome.detail)
+                return True
+            self.last_finish_stamp_s = outcome.stamp_s    # robot time when the arm stopped
+        self._segment_done(job, seg)
+        return True
+
+    def _segment_done(self, job: _Job, seg) -> None:
+        if seg.kind == "move":
+            self.q_ref = np.asarray(seg.q_end, dtype=float)
+        sim0, wall0 = job.started
+        sim_s, wall_s = self.clock()
+        self.recorder.add_phase("grip" if seg.kind == "gripper" else "move", sim_s - sim0, wall_s - wall0, seg.label)
+        if seg.kind == "gripper" and seg.label == "close" and job.cube is not None:
+            self._check_grasp(job, seg)
+        self._next_segment()
+
+    def _check_grasp(self, job: _Job, seg) -> None:
+        width = self.inputs.gripper[-1][1] if self.inputs.gripper else 0.0
+        expected = self.motion.expected_grip_width_m(self.geometry.cube_size_m)
+        if width >= expected - EMPTY_GRASP_MARGIN_M:
+            return
+        rec = job.cube
+        self._log("warning", f"grasp of cube id {rec.marker_id} closed on nothing (fingers at {width * 1000:.1f} mm)")
+        self.recorder.retries += 1
+        if rec.attempts >= MAX_ATTEMPTS:
+            rec.mark(Outcome.FAILED, Reason.EMPTY_GRASP, "twice")
+        else:
+            rec.mark(Outcome.PENDING, Reason.EMPTY_GRASP, "retried after the next photo")
+        # abandon this cube: open the fingers, lift straight up, take a fresh photo
+        lift = [s for s in job.segments if s.label == "lift"][:1]
+        job.segments = [replace(seg, kind="gripper", label="open", points=(), duration_s=0.3,
+                                opening_m=self.motion.config.open_width_m)] + lift
+        job.end = JobEnd.ABANDONED
+
+    def _job_done(self, job: _Job) -> None:
+        if job.end is JobEnd.HOMED:
+            self._go(Trigger.HOME_REACHED, "soft home reached")
+        elif job.end is JobEnd.AT_PHOTO_POSE:
+            self._start_photo()
+        elif job.end is JobEnd.PLACED:
+            rec = job.cube
+            if rec.outcome is Outcome.PENDING:
+                rec.mark(Outcome.SORTED)
+            self._unblock()
+            sim0, wall0 = self._cube_t0
+            sim_s, wall_s = self.clock()
+            self.recorder.cube_done(rec, sim_s - sim0, wall_s - wall0)
+            self._log("info", f"cube id {rec.marker_id} placed in box {rec.box} "
+                              f"({self.ledger.count(Outcome.SORTED)}/{len(self.ledger.cubes)})")
+            self.current = None
+            self._go(Trigger.CUBE_PLACED, f"cube id {rec.marker_id} placed")
+        elif job.end is JobEnd.PARKED:
+            rec, (x, y, z) = job.cube, job.spot_m
+            rec.first_xy_m, rec.first_z_m = (x, y), z
+            rec.mark(Outcome.PENDING, Reason.PARKED, f"at ({x:.3f}, {y:.3f}): {job.detail}")
+            rec.parks += 1
+            self.current = None
+            self._unblock()
+            self._go(Trigger.CUBE_PARKED, f"cube id {rec.marker_id} parked")
+        else:  # ABANDONED
+            self.current = None
+            self.queue = []  # the scene changed under us: take a fresh photo
+            self._go(Trigger.GRASP_FAILED, "grasp failed: a fresh photo")
+
+    def _unblock(self) -> None:
+        """A cube was placed: what blocked the others may have gone; they are tried again."""
+        if self.ledger.unblock():
+            self._emit(PublishBlocked(()))

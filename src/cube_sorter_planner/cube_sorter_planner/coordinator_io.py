@@ -1,0 +1,98 @@
+"""Messages <-> the state machine's events and commands, for coordinator_node (no rclpy).
+
+Each ``*_event`` reads one message into a cell_machine event (the message types' fields are
+documented in cube_sorter_interfaces/msg); each ``*_msg`` builds the message of a command.
+"""
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import Pose, PoseArray
+from sensor_msgs.msg import JointState
+
+from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker, MarkerArray, PickList
+from cube_sorter_robot.robot_client import StatusView, stamp_s
+from cube_sorter_robot.trajectory import JOINT_NAMES
+
+from .cell_events import (JointsEvent, MarkersEvent, PickListEvent, PickView, PublishBlocked, PublishState,
+                          RobotStatusEvent, UnsolvableView)
+from .workspace import SeenCube
+
+#: PickList.message of a photo the planner refused starts with this (planner_node).
+REFUSED_PREFIX = "refused"
+
+
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _xyz(p) -> tuple[float, float, float]:
+    return (float(p.x), float(p.y), float(p.z))
+
+
+def _yaw(q) -> float:
+    """The yaw [rad] of a geometry_msgs/Quaternion that turns about base z (a flat cube's marker)."""
+    return 2.0 * math.atan2(q.z, q.w)
+
+
+def status_event(msg) -> RobotStatusEvent:
+    return RobotStatusEvent(StatusView.of(msg))
+
+
+def joints_event(msg: JointState) -> JointsEvent:
+    """None positions when the message lacks one of the six arm joints."""
+    pos = dict(zip(msg.name, msg.position))
+    q = [pos.get(j) for j in JOINT_NAMES]
+    return JointsEvent(stamp_s(msg.header.stamp), None if None in q else q,
+                       float(pos["gripper"]) if "gripper" in pos else None)
+
+
+def pick_list_event(msg: PickList) -> PickListEvent:
+    picks = tuple(PickView(marker_id=int(p.cube_marker_id), layer=int(p.layer), center_m=_xyz(p.cube_pose.position),
+                           yaw_rad=_yaw(p.cube_pose.orientation), finger_yaw_rad=float(p.finger_yaw),
+                           box_id=int(p.box_marker_id), place_center_m=_xyz(p.place_position),
+                           place_finger_yaw_rad=float(p.place_finger_yaw), transfer_z_m=float(p.transfer_height))
+                  for p in msg.picks)
+    unsolvable = tuple(UnsolvableView(int(u.cube_marker_id), _xyz(u.position), float(u.yaw), bool(u.is_virtual),
+                                      u.reason) for u in msg.unsolvable)
+    return PickListEvent(stamp_ns=stamp_ns(msg.header.stamp), working_layer=int(msg.working_layer), picks=picks,
+                         unsolvable=unsolvable,
+                         assignment=tuple((int(a.cube_marker_id), int(a.box_marker_id)) for a in msg.assignment),
+                         sorted_count=len(msg.sorted_cube_ids), message=msg.message,
+                         refused=msg.message.startswith(REFUSED_PREFIX))
+
+
+def markers_event(msg: MarkerArray) -> MarkersEvent:
+    """The cubes of one photo (flat ones with their layer, tilted ones refused by the detector)."""
+    cubes = []
+    for m in msg.markers:
+        if m.kind not in (Marker.KIND_CUBE, Marker.KIND_REFUSED_CUBE):
+            continue
+        tilted = m.kind == Marker.KIND_REFUSED_CUBE
+        cubes.append(SeenCube(_xyz(m.pose.position), 0.0 if tilted else _yaw(m.pose.orientation), int(m.layer),
+                              tilted))
+    return MarkersEvent(stamp_ns(msg.header.stamp), tuple(cubes))
+
+
+def gripper_msg(opening_m: float) -> GripperCommand:
+    return GripperCommand(opening=float(opening_m), max_force=0.0)
+
+
+def blocked_msg(cmd: PublishBlocked, stamp) -> PoseArray:
+    msg = PoseArray()
+    msg.header.frame_id = "base_link"
+    msg.header.stamp = stamp
+    for x, y, z in cmd.positions_m:
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
+        pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def state_msg(cmd: PublishState, stamp) -> CoordinatorState:
+    msg = CoordinatorState(state=cmd.state, previous_state=cmd.previous_state, message=cmd.message,
+                           cubes_sorted=cmd.cubes_sorted, cubes_skipped=cmd.cubes_skipped,
+                           cubes_total=cmd.cubes_total, current_cube_id=cmd.current_cube_id)
+    msg.header.stamp = stamp
+    return msg

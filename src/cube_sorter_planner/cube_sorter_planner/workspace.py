@@ -1,0 +1,118 @@
+"""What stands on the table and where a carried cube may go (no rclpy).
+
+* ``CellGeometry``: the sizes of the cell (cube, box walls) and where the boxes are.
+* ``photo_obstacles``: the collision obstacles of the motions planned from one photo.
+* ``park_spots``: free places on the table to set a cube down for later.
+* ``release_height_m``: where the fingers open over a place in a box.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cube_sorter_robot.free_space import clear_points, polar_grid
+from cube_sorter_robot.motion import BoxObstacle, Obstacles
+
+#: The carried cube's bottom this far above the box walls when released [m].
+RELEASE_ABOVE_WALL_M = 0.005
+#: Park spots: on this grid of radii [m] and azimuths [deg], at least PARK_CLEARANCE_M (xy) from
+#: every cube seen and PARK_BOX_CLEARANCE_M from every box centre; the nearest PARK_TRIES are planned.
+PARK_RADII_M = (0.40, 0.44, 0.48, 0.52)
+PARK_AZIMUTHS_DEG = tuple(range(-50, 51, 5))
+PARK_CLEARANCE_M = 0.09
+PARK_BOX_CLEARANCE_M = 0.16
+PARK_TRIES = 8
+
+
+@dataclass(frozen=True)
+class BoxPlace:
+    """A box on the table: the centre of its floor [m] and its yaw [rad] (base_link)."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class CellGeometry:
+    cube_size_m: float
+    box_inner_size_m: tuple[float, float]
+    box_wall_thickness_m: float
+    box_wall_height_m: float
+    boxes: tuple[BoxPlace, ...]
+
+    @classmethod
+    def of_scene(cls, scene) -> "CellGeometry":
+        """From a cube_sorter_robot Scene."""
+        return cls(cube_size_m=scene.cube_size, box_inner_size_m=tuple(scene.box_inner_size),
+                   box_wall_thickness_m=scene.box_wall_thickness, box_wall_height_m=scene.box_wall_height,
+                   boxes=tuple(BoxPlace(b.x, b.y, b.yaw) for b in scene.boxes))
+
+    def box_obstacles(self) -> tuple[BoxObstacle, ...]:
+        return tuple(BoxObstacle(center_xy_m=(b.x_m, b.y_m), yaw_rad=b.yaw_rad, inner_size_m=self.box_inner_size_m,
+                                 wall_thickness_m=self.box_wall_thickness_m, wall_height_m=self.box_wall_height_m)
+                     for b in self.boxes)
+
+
+@dataclass(frozen=True)
+class SeenCube:
+    """A cube in a photo: its centre [m] and yaw [rad] (base_link), layer, and whether it stands
+    tilted (refused by the detector: it is there anyway, its yaw unknown)."""
+
+    center_m: tuple[float, float, float]
+    yaw_rad: float
+    layer: int
+    tilted: bool = False
+
+
+def photo_obstacles(geometry: CellGeometry, seen: list[SeenCube] | None, fallback) -> Obstacles:
+    """What stands on the table according to one photo and the boxes: every cube ``seen`` in it,
+    with the column of cubes a stacked one stands on, which the camera cannot see. Without the
+    photo's cubes (``seen`` None): ``fallback``, the (centre, yaw) of the pick list's cubes."""
+    size = geometry.cube_size_m
+    centres, yaws = [], []
+    if seen is None:
+        for centre, yaw in fallback:
+            centres.append(tuple(centre))
+            yaws.append(yaw)
+    else:
+        for cube in seen:
+            if cube.tilted:
+                centres.append(tuple(cube.center_m))
+                yaws.append(0.0)
+                continue
+            x, y, z = cube.center_m
+            for k in range(max(int(cube.layer), 0) + 1):    # the cube and the column under it
+                centres.append((x, y, z if k == cube.layer else (k + 0.5) * size))
+                yaws.append(cube.yaw_rad)
+    return Obstacles(cube_centers_m=np.array(centres, dtype=float).reshape(-1, 3),
+                     cube_yaws_rad=np.array(yaws, dtype=float), cube_size_m=size,
+                     boxes=geometry.box_obstacles())
+
+
+def park_spots(cube_xy_m, box_xy_m, from_xy_m) -> list[tuple[float, float]]:
+    """Free places on the table to set a cube down for later, nearest to ``from_xy_m`` first:
+    the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M of a box."""
+    free = clear_points(polar_grid(PARK_RADII_M, PARK_AZIMUTHS_DEG), cube_xy_m, PARK_CLEARANCE_M,
+                        box_xy_m, PARK_BOX_CLEARANCE_M)
+    spots = [(float(x), float(y)) for x, y in free]
+    start = np.asarray(from_xy_m, dtype=float)
+    return sorted(spots, key=lambda q: (math.hypot(q[0] - start[0], q[1] - start[1]), q))
+
+
+def release_height_m(place_z_m: float, cube_size_m: float, wall_height_m: float,
+                     floor_thickness_m: float) -> float:
+    """Where the carried cube's centre is when the fingers open over its place in a box.
+
+    The fingers open above the box walls and the cube drops the rest of the way, so open
+    fingers never touch a wall or the cube in the next slot. A place on top of a cube (a
+    second level of slots) may have cubes beside it on its own level, as high as the cube
+    put there will be: the fingers then open above those (the cube's bottom clears the top of
+    its own level), and the cube drops one cube size onto the one below."""
+    release = max(place_z_m, floor_thickness_m + wall_height_m + RELEASE_ABOVE_WALL_M + cube_size_m / 2)
+    on_a_cube = place_z_m - cube_size_m / 2 > floor_thickness_m + cube_size_m / 2
+    if on_a_cube:
+        release = max(release, place_z_m + cube_size_m + RELEASE_ABOVE_WALL_M)
+    return release

@@ -1,0 +1,315 @@
+"""The coordinator's state machine driven by scripted events, without ROS (no rclpy, no DDS).
+
+A small in-test cell answers the machine's commands the way robot_node and camera_node do
+(trajectories reported finished by id on robot/status, gripper openings on joint_states, a
+triggered frame's pick list and markers); the motions are planned by the real MotionPlanner.
+Scenarios: a cube sorted; an empty grasp retried; a blocked placement parked and sorted later;
+a robot error; a photo that never comes; a refused trajectory; a restart while the arm moves.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cube_sorter_planner import cell_events as ev
+from cube_sorter_planner.cell_machine import TRANSITIONS, CellMachine, MachineConfig, State
+from cube_sorter_planner.cube_ledger import Outcome, Reason
+from cube_sorter_planner.run_report import RunRecorder
+from cube_sorter_planner.workspace import BoxPlace, CellGeometry, SeenCube
+from cube_sorter_robot.kinematics import CrsKinematics
+from cube_sorter_robot.motion import MotionConfig, MotionPlanner, Unreachable
+from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING, StatusView
+
+SIZE = 0.04
+GEOMETRY = CellGeometry(cube_size_m=SIZE, box_inner_size_m=(0.14, 0.14), box_wall_thickness_m=0.005,
+                        box_wall_height_m=0.05, boxes=(BoxPlace(0.33, -0.33, -1.5708), BoxPlace(0.33, 0.33, 1.5708)))
+CUBE = (0.45, -0.05, 0.5 * SIZE)
+TICK_S = 0.05
+
+
+def _pick(center=CUBE, box=0, place=(0.33, -0.33, 0.005 + 0.5 * SIZE)) -> ev.PickView:
+    return ev.PickView(marker_id=10, layer=0, center_m=center, yaw_rad=0.3, finger_yaw_rad=0.3, box_id=box,
+                       place_center_m=place, place_finger_yaw_rad=0.3, transfer_z_m=0.12)
+
+
+@pytest.fixture(scope="module")
+def kinematics():
+    return CrsKinematics()
+
+
+class Cell:
+    """Answers the machine as robot_node and camera_node would; ``photos`` is a list of what
+    each photo shows: a tuple of picks (the pick list's order), or None for no answer at all."""
+
+    def __init__(self, kinematics, photos, motion=None, empty_grasps=0, **config):
+        self.t = [0.0, 0.0]                               # node clock, wall clock
+        self.motion = motion or MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
+        self.recorder = RunRecorder("test")
+        self.machine = CellMachine(self.motion, kinematics.q_default_seed, GEOMETRY, MachineConfig(**config),
+                                   self.recorder, clock=lambda: (self.t[0], self.t[1]))
+        self.q = kinematics.q_default_seed.copy()
+        self.q[0] += 0.3                                  # away from the soft home
+        self.opening = 0.08
+        self.finished, self.refused = "", 0
+        self.state = STATE_IDLE
+        self.photos = list(photos)
+        self.empty_grasps = empty_grasps
+        self.commands: list = []
+        self.log: list[str] = []
+        self.pending: list = []                           # events to deliver on the next tick
+        self.refuse_labels: set[str] = set()
+
+    def status(self, state=None, error="") -> ev.RobotStatusEvent:
+        return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
+                                              state_name="error" if state == STATE_ERROR else "idle",
+                                              last_error=error, last_finished_trajectory=self.finished,
+                                              trajectories_refused=self.refused, gripper_target_m=self.opening))
+
+    def joints(self) -> ev.JointsEvent:
+        return ev.JointsEvent(self.t[0], self.q.copy(), self.opening)
+
+    def feed(self, event) -> None:
+        for c in self.machine.step(event):
+            self.commands.append(c)
+            self.answer(c)
+
+    def answer(self, c) -> None:
+        if isinstance(c, ev.SendTrajectory):
+            label = c.trajectory_id.rsplit("-", 1)[1]
+            if label in self.refuse_labels:
+                self.refused += 1
+                self.pending.append(self.status(error=f"trajectory {c.trajectory_id} refused: out of limits"))
+                return
+            self.t[0] += c.points[-1].time_s
+            self.q = c.points[-1].positions_rad.copy()
+            self.finished = c.trajectory_id
+            self.pending.append(self.status())
+        elif isinstance(c, ev.SendGripper):
+            closing = c.opening_m < SIZE
+            if closing and self.empty_grasps > 0:
+                self.empty_grasps -= 1
+                self.opening = 0.0                         # nothing between the fingers
+            else:
+                self.opening = max(c.opening_m, SIZE) if closing else c.opening_m
+        elif isinstance(c, ev.TriggerPhoto):
+            if not self.photos:
+                raise AssertionError("a photo more than the script holds")
+            picks = self.photos[0] if len(self.photos) == 1 else self.photos.pop(0)
+            if picks is None:
+                return                                     # the camera never answers
+            self.pending.append(ev.TriggerAnswer(True, "frame"))
+            stamp_ns = int(round(self.t[0] * 1e9))
+            self.pending.append(ev.MarkersEvent(stamp_ns, tuple(SeenCube(p.center_m, p.yaw_rad, p.layer)
+                                                                for p in picks)))
+            self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), (), ((10, 0),),
+                                                 0, ""))
+        elif isinstance(c, ev.Log):
+            self.log.append(f"{c.level}: {c.text}")
+
+    def start(self) -> None:
+        for c in self.machine.start():
+            self.commands.append(c)
+            self.answer(c)
+
+    def run(self, max_ticks=4000, start=True) -> int:
+        if start:
+            self.start()
+        for _ in range(max_ticks):
+            if self.machine.finished:
+                return self.machine.exit_code
+            self.t[0] += TICK_S
+            self.t[1] += TICK_S
+            events, self.pending = self.pending, []
+            for e in events + [self.status(), self.joints(), ev.Tick(camera_ready=True)]:
+                self.feed(e)
+        raise AssertionError(f"no end after {max_ticks} ticks; state {self.machine.state}")
+
+    def states(self) -> list[str]:
+        return [c.state for c in self.commands if isinstance(c, ev.PublishState)]
+
+
+def test_every_transition_is_from_a_state_on_a_named_trigger():
+    states = {s for s, _ in TRANSITIONS} | set(TRANSITIONS.values())
+    assert states - {None} == set(State)
+    assert TRANSITIONS[(State.ORDER, ev_trigger("CUBE_CHOSEN"))] is State.SORT_CUBE
+
+
+def ev_trigger(name):
+    from cube_sorter_planner.cell_machine import Trigger
+    return Trigger[name]
+
+
+def test_one_cube_is_sorted_and_the_run_ends_done(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()])
+    assert cell.run() == 0
+    states = cell.states()
+    assert states[:6] == ["INIT", "PHOTO", "BOXES", "LAYER", "ORDER", "SORT_CUBE"]
+    assert states[-2:] == ["DONE", "DONE"]
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.SORTED and rec.attempts == 1 and rec.box == 0
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert [s.trajectory_id.rsplit("-", 1)[1] for s in sent][:2] == ["home", "photo"]
+    assert isinstance(cell.commands[-1], ev.Finish) and cell.commands[-1].exit_code == 0
+    assert any(isinstance(c, ev.SaveImage) and c.name == "before" for c in cell.commands)
+    assert cell.recorder.report()["counts"]["sorted"] == 1
+
+
+def test_an_empty_grasp_is_retried_after_a_fresh_photo(kinematics):
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], empty_grasps=1)
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.SORTED and rec.attempts == 2
+    assert cell.recorder.retries == 1
+    assert any("closed on nothing" in line for line in cell.log)
+    i = cell.states().index("SORT_CUBE")
+    assert cell.states()[i + 1] == "PHOTO"            # abandoned: open, lift, a fresh photo
+
+
+def test_two_empty_grasps_fail_the_cube_and_the_run_still_ends(kinematics):
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), (_pick(),)], empty_grasps=2)
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.FAILED and rec.reason is Reason.EMPTY_GRASP
+    assert cell.recorder.report()["counts"]["failed"] == 1
+
+
+class BlockedAtTheBox(MotionPlanner):
+    """The real planner, except that the first ``n`` placements into box 0 find the forearm
+    blocked by a cube (as a tower in front of the box does)."""
+
+    def __init__(self, kinematics, n=1):
+        super().__init__(kinematics, MotionConfig(speed_scale=0.95))
+        self.n = n
+
+    def plan_pick_and_place(self, request, q_start, obstacles=None):
+        if self.n > 0 and request.place_center_m[1] < -0.2:
+            self.n -= 1
+            raise Unreachable("transfer: the forearm would hit the cube at (0.400, -0.250, 0.100)",
+                              phase="transfer", part="forearm", obstacle="the cube at (0.400, -0.250, 0.100)")
+        return super().plan_pick_and_place(request, q_start, obstacles)
+
+
+def test_a_cube_blocked_at_its_box_is_parked_then_sorted(kinematics):
+    planner = BlockedAtTheBox(kinematics)
+    cell = Cell(kinematics, [(_pick(),), None], motion=planner)
+    cell.photos = [(_pick(),)]
+
+    # after the park, the next photo shows the cube where it was set down
+    def after_park(c, answer=cell.answer):
+        if isinstance(c, ev.TriggerPhoto) and cell.machine.ledger.cubes and cell.machine.ledger.cubes[0].parks:
+            rec = cell.machine.ledger.cubes[0]
+            spot = (rec.first_xy_m[0], rec.first_xy_m[1], rec.first_z_m)
+            sorted_yet = rec.outcome is Outcome.SORTED
+            cell.photos = [() if sorted_yet else (_pick(center=spot),)]
+        answer(c)
+
+    cell.answer = after_park
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.parks == 1 and rec.blocks == 1 and rec.outcome is Outcome.SORTED
+    assert rec.first_xy_m != CUBE[:2]
+    assert "SORT_CUBE" in cell.states()
+    assert any("parking it on the table" in line for line in cell.log)
+
+
+def test_a_cube_blocked_at_the_pick_is_sent_to_the_planner_then_tried_again(kinematics):
+    class BlockedPick(MotionPlanner):
+        calls = 0
+
+        def plan_pick_and_place(self, request, q_start, obstacles=None):
+            BlockedPick.calls += 1
+            if BlockedPick.calls == 1:
+                raise Unreachable("descend: the forearm would hit the cube at (0.5, 0, 0.1)", phase="descend",
+                                  part="forearm", obstacle="the cube at (0.5, 0, 0.1)")
+            return super().plan_pick_and_place(request, q_start, obstacles)
+
+    other = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.33, 0.33, 0.005 + 0.5 * SIZE))
+    cell = Cell(kinematics, [(_pick(), other), (_pick(),), ()],
+                motion=BlockedPick(kinematics, MotionConfig(speed_scale=0.95)))
+    assert cell.run() == 0
+    blocked = [c for c in cell.commands if isinstance(c, ev.PublishBlocked)]
+    assert blocked[0].positions_m == ()                    # a new coordinator clears the old list
+    assert blocked[1].positions_m == (CUBE,)               # the planner is told ...
+    assert blocked[2].positions_m == ()                    # ... and released once a cube was placed
+    assert all(r.outcome is Outcome.SORTED for r in cell.machine.ledger.cubes)
+    assert len(cell.machine.ledger.cubes) == 2
+
+
+def test_an_unreachable_cube_is_skipped_and_reported(kinematics):
+    far = _pick(center=(0.78, 0.0, 0.5 * SIZE))
+    cell = Cell(kinematics, [(far,), (far,)])
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.SKIPPED and rec.reason in (Reason.OUT_OF_REACH, Reason.NO_MOTION)
+    assert cell.recorder.report()["cubes"][0]["outcome"] == "skipped"
+
+
+def test_a_robot_error_stops_the_run_with_error(kinematics):
+    cell = Cell(kinematics, [(_pick(),)])
+    original = cell.answer
+
+    def fail_on_descend(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("descend"):
+            cell.state = STATE_ERROR
+            cell.pending.append(cell.status(STATE_ERROR, "joint 2 following error"))
+            return
+        original(c)
+
+    cell.answer = fail_on_descend
+    assert cell.run() == 2
+    assert cell.machine.state is State.ERROR
+    final = [c for c in cell.commands if isinstance(c, ev.PublishState)][-2]
+    assert final.state == "ERROR" and "joint 2 following error" in final.message
+
+
+def test_a_refused_trajectory_stops_the_run_naming_it(kinematics):
+    cell = Cell(kinematics, [(_pick(),)])
+    cell.refuse_labels = {"approach"}
+    assert cell.run() == 2
+    states = [c for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert states[-2].state == "ERROR" and "approach" in states[-2].message and "refused" in states[-2].message
+
+
+def test_a_photo_that_never_comes_times_out_on_the_wall_clock(kinematics):
+    cell = Cell(kinematics, [None], photo_timeout_s=2.0)
+    assert cell.run() == 2
+    states = [c for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert states[-2].state == "ERROR" and "photo_timeout_s" in states[-2].message
+    # asked again while nothing came (a best-effort frame may be lost), not once only
+    assert sum(isinstance(c, ev.TriggerPhoto) for c in cell.commands) >= 1
+    assert cell.t[1] >= 2.0
+
+
+def test_a_restarted_coordinator_waits_for_the_running_motion_then_homes(kinematics):
+    cell = Cell(kinematics, [()])
+    cell.state = STATE_MOVING
+    cell.start()
+    for _ in range(10):
+        cell.t[1] += TICK_S
+        cell.feed(cell.status())
+        cell.feed(cell.joints())
+        cell.feed(ev.Tick())
+    assert not any(isinstance(c, ev.SendTrajectory) for c in cell.commands)
+    assert any("waiting for the arm to finish" in line for line in cell.log)
+    cell.state = STATE_IDLE
+    assert cell.run(start=False) == 0                                # nothing on the table: DONE
+    assert cell.machine.ledger.cubes == []
+    assert [c.state for c in cell.commands if isinstance(c, ev.PublishState)][-1] == "DONE"
+
+
+def test_max_photos_ends_the_run(kinematics):
+    far = _pick(center=(0.78, 0.0, 0.5 * SIZE))
+    cell = Cell(kinematics, [(far,)], max_photos=1)
+    assert cell.run() == 0
+    msgs = [c.message for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert any("max_photos" in m for m in msgs)
+
+
+def test_joint_states_without_the_gripper_stop_the_run_after_the_timeout(kinematics):
+    cell = Cell(kinematics, [(_pick(),)])
+    cell.joints = lambda: ev.JointsEvent(cell.t[0], cell.q.copy(), None)
+    assert cell.run() == 2
+    msgs = [c.message for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert any("gripper reports no opening" in m for m in msgs)
+    assert math.isfinite(cell.t[0])
