@@ -30,9 +30,7 @@ reason in ``message`` with no picks; the node never crashes on input.
 from __future__ import annotations
 
 import math
-import os
 
-import numpy as np
 from geometry_msgs.msg import Point, Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -42,7 +40,9 @@ from std_srvs.srv import Trigger
 from cube_sorter_interfaces.msg import BoxAssignment, Marker, MarkerArray, Pick, PickList, UnsolvableCube
 
 from .planning import BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
+from cube_sorter_robot.files import default_scene_file
 from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.transforms import matrix_from_quat_wxyz, quat_wxyz_of_yaw
 
 ALGORITHM_PARAMS = {
     # name: (default, description, range or None)
@@ -61,26 +61,11 @@ ALGORITHM_PARAMS = {
 }
 
 
-def _default_scene() -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), "scenes", "default.yaml")
-
-
-def quaternion_to_matrix(q) -> np.ndarray:
-    w, x, y, z = q.w, q.x, q.y, q.z
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError("orientation quaternion is zero or not finite")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def yaw_pose(x: float, y: float, z: float, yaw: float) -> Pose:
+def yaw_pose(x: float, y: float, z: float, yaw_rad: float) -> Pose:
+    """A Pose at (x, y, z) [m] turned by ``yaw_rad`` about base z."""
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
-    pose.orientation.z = math.sin(yaw / 2.0)
-    pose.orientation.w = math.cos(yaw / 2.0)
+    pose.orientation.w, _, _, pose.orientation.z = quat_wxyz_of_yaw(yaw_rad)
     return pose
 
 
@@ -91,7 +76,7 @@ def _point(p) -> Point:
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("planner_node", **kwargs)
-        self.declare_parameter("scene_file", _default_scene(), ParameterDescriptor(
+        self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(
             description="scene YAML giving the cell's geometry (cube size, boxes)", read_only=True))
         for name, (default, text, rng) in ALGORITHM_PARAMS.items():
             desc = ParameterDescriptor(description=text)
@@ -163,7 +148,8 @@ class PlannerNode(Node):
             if m.kind == Marker.KIND_REFUSED_CUBE:
                 refused.append(pos)
                 continue
-            R = quaternion_to_matrix(m.pose.orientation)
+            q = m.pose.orientation
+            R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)
             if m.kind == Marker.KIND_BOX:
                 x, y, yaw = box_from_marker_pose(self.scene, pos, R)
                 boxes.append(BoxDetection(int(m.marker_id), (x, y, 0.0), yaw))

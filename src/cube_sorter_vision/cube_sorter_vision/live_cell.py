@@ -39,21 +39,19 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
-ROBOT_HINT = "is robot_node running? ros2 run cube_sorter_robot robot_node"
+from cube_sorter_robot.robot_client import (GRIPPER_SETTLE_S, RESET_HINT, RETRIGGER_S, ROBOT_HINT, MoveResult,
+                                            StatusView, TrajectoryWatch, gripper_acknowledged, gripper_settled,
+                                            stamp_s, trajectory_id)
+from cube_sorter_robot.trajectory import JOINT_NAMES
+
 CAMERA_HINT = ("is camera_node running? ros2 run cube_sorter_vision camera_node "
                "(in simulation: --ros-args -p backend:=sim -p reliable:=true)")
-RESET_HINT = "ros2 service call /robot/reset std_srvs/srv/Trigger"
 DETECTOR_HINT = ("is marker_detector_node running? ros2 run cube_sorter_vision marker_detector_node "
                  "(in simulation: --ros-args -p reliable_images:=true)")
 
 
 class CellError(Exception):
     """The robot or the camera cannot do what was asked; the message says why."""
-
-
-def stamp_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class LiveCell:
@@ -247,34 +245,21 @@ class LiveCell:
             return self.robot_time_s()
         self.check_robot()
         self._traj_count += 1
-        tid = f"{self.node.get_name()}-{os.getpid()}-{self._traj_count}-{label}"
-        msg = trajectory_to_msg(points, tid)
-        refused_before = self.status.trajectories_refused
-        self.traj_pub.publish(msg)
-
-        def outcome():
-            st = self.status
-            if st.last_finished_trajectory == tid:
-                return ("done", stamp_s(st.header.stamp))
-            if st.trajectories_refused > refused_before and tid in st.last_error:
-                return ("refused", st.last_error)
-            if st.state in (self._RobotStatus.STATE_ERROR, self._RobotStatus.STATE_ESTOP):
-                return ("error", f"robot_node went into {st.state_name} ({st.last_error})")
-            return None
-
-        result = self._wait(outcome, timeout_s)
-        if result is None:
+        tid = trajectory_id(f"{self.node.get_name()}-{os.getpid()}", self._traj_count, label)
+        watch = TrajectoryWatch(tid, self.status.trajectories_refused)
+        self.traj_pub.publish(trajectory_to_msg(points, tid))
+        outcome = self._wait(lambda: watch.update(StatusView.of(self.status)), timeout_s)
+        if outcome is None:
             st = self.status
             raise CellError(f"the {label} move did not finish within {timeout_s:g} s (robot_node: "
                             f"{st.state_name}, running '{st.active_trajectory}'); {ROBOT_HINT}")
-        kind, value = result
-        if kind == "refused":
-            raise CellError(f"robot_node refused the {label} move: {value}")
-        if kind == "error":
-            raise CellError(f"during the {label} move {value}; {RESET_HINT}")
-        return value
+        if outcome.result is MoveResult.REFUSED:
+            raise CellError(f"robot_node refused the {label} move: {outcome.detail}")
+        if outcome.result is MoveResult.FAULT:
+            raise CellError(f"during the {label} move {outcome.detail}; {RESET_HINT}")
+        return outcome.stamp_s
 
-    def gripper(self, opening_m: float, max_force_n: float = 0.0, settle_s: float = 0.15,
+    def gripper(self, opening_m: float, max_force_n: float = 0.0, settle_s: float = GRIPPER_SETTLE_S,
                 timeout_s: float = 10.0) -> float:
         """Command the opening [m] and wait until the measured opening (joint_states
         "gripper") stays within 0.3 mm for ``settle_s`` of robot time; returns the opening
@@ -284,9 +269,8 @@ class LiveCell:
         self.grip_pub.publish(self._GripperCommand(opening=float(opening_m), max_force=float(max_force_n)))
         # robot_node publishes its status on every gripper command: its target is the ack
         # (within 0.5 mm: the crs97 backend rounds to its ADC steps)
-        ack = self._wait(lambda: self.status if (abs(self.status.gripper_target - opening_m) < 5e-4
-                                                 or self.status.trajectories_refused > refused_before) else None,
-                         timeout_s)
+        ack = self._wait(lambda: self.status if gripper_acknowledged(StatusView.of(self.status), opening_m,
+                                                                     refused_before) else None, timeout_s)
         if ack is None:
             raise CellError(f"robot_node did not take the gripper command ({opening_m * 1000:.0f} mm) within "
                             f"{timeout_s:g} s: {ROBOT_HINT}")
@@ -295,15 +279,14 @@ class LiveCell:
         t_cmd = stamp_s(ack.header.stamp)
 
         def settled():
-            recent = [(t, g) for t, _, _, g in self._joints if t >= t_cmd]
-            if not recent or recent[-1][0] - t_cmd < settle_s + 0.02:
+            # a little more than settle_s after the command: the ack's stamp may lead the samples
+            samples = [(t, g) for t, _, _, g in self._joints if t >= t_cmd]
+            if not samples or samples[-1][0] - t_cmd < settle_s + 0.02:
                 return None
-            window = [g for t, g in recent if t >= recent[-1][0] - settle_s]
-            if not all(math.isfinite(g) for g in window):
+            done = gripper_settled(samples, t_cmd, settle_s)
+            if done is None:
                 return ("error", "joint_states carries no 'gripper' opening")
-            if max(window) - min(window) < 3e-4:
-                return ("done", recent[-1][0])
-            return None
+            return ("done", samples[-1][0]) if done else None
 
         result = self._wait(settled, timeout_s)
         if result is None:
@@ -377,7 +360,7 @@ class LiveCell:
     def can_trigger(self) -> bool:
         return self._trigger is not None
 
-    def grab_frame(self, not_before_s: float, timeout_s: float, retrigger_s: float = 5.0):
+    def grab_frame(self, not_before_s: float, timeout_s: float, retrigger_s: float = RETRIGGER_S):
         """A frame stamped at or after ``not_before_s`` (robot time) and the camera_info
         sent with it (None when none came): triggered through camera/trigger when the
         camera offers it (again every ``retrigger_s`` while none arrives: a best-effort
