@@ -1,5 +1,5 @@
 """ament_python package cube_sorter_planner; console scripts go to lib/cube_sorter_planner so that `ros2 run` finds them."""
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "cube_sorter_planner"
 
@@ -12,7 +12,7 @@ ENTRY_POINTS = [
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE],
+    packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike
 
 from cube_sorter_robot import limits as _limits
 from cube_sorter_robot.limits import JOINT_COUNT, as_joint_vector
+from cube_sorter_robot.transforms import invert_T, rot_y, rot_z, wrap_angle
 
 #: Default distance [m] from the flange to the tool centre point along the flange z axis.
 #: A placeholder for the gripper model's real value (fingertip centre).
@@ -101,21 +102,6 @@ def _dh_transform(d_m: float, theta_rad: float, a_m: float, alpha_rad: float) ->
     )
 
 
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
-
-
-def _rot_y(angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array(((c, 0.0, s), (0.0, 1.0, 0.0), (-s, 0.0, c)))
-
-
-def _wrap_to_pi(angle_rad: float) -> float:
-    """Map an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % _TWO_PI - math.pi
-
-
 def _unit_sign(value: float, what: str) -> float:
     """+1 or -1 for a value that must be +-1 (a sine or cosine of a multiple of pi/2)."""
     if abs(abs(value) - 1.0) > 1e-9:
@@ -171,7 +157,7 @@ class Tool:
     def __post_init__(self) -> None:
         pose = _read_only(_as_pose(self.T_flange_tcp, "T_flange_tcp"))
         object.__setattr__(self, "T_flange_tcp", pose)
-        object.__setattr__(self, "_T_tcp_flange", _read_only(_inverse_transform(pose)))
+        object.__setattr__(self, "_T_tcp_flange", _read_only(invert_T(pose)))
 
     @classmethod
     def from_offset(cls, tcp_offset_m: float) -> Tool:
@@ -186,13 +172,6 @@ class Tool:
     def T_tcp_flange(self) -> np.ndarray:
         """The flange in the TCP frame, shape (4, 4): the inverse of ``T_flange_tcp``."""
         return self._T_tcp_flange  # type: ignore[attr-defined]
-
-
-def _inverse_transform(T: np.ndarray) -> np.ndarray:
-    inverse = np.eye(4)
-    inverse[:3, :3] = T[:3, :3].T
-    inverse[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return inverse
 
 
 def grasp_pose_down(x_m: float, y_m: float, z_m: float, yaw_rad: float) -> np.ndarray:
@@ -264,6 +243,9 @@ class CrsKinematics:
             as_joint_vector(q_default_seed_rad, "q_default_seed_rad")
         )
         self._check_structure()
+        #: cos and sin of the DH alphas, shape (6,) (the constant entries of the link transforms)
+        self._cos_alpha = _read_only([math.cos(alpha) for alpha in self._dh.alpha_rad])
+        self._sin_alpha = _read_only([math.sin(alpha) for alpha in self._dh.alpha_rad])
 
     # ----------------------------------------------------------------- parameters
     def _check_structure(self) -> None:
@@ -379,11 +361,45 @@ class CrsKinematics:
         after joint i; index 6 is the flange. Joint i rotates about the z axis of frame i-1,
         which passes through frame i-1's origin.
         """
-        q_rad = as_joint_vector(q, "q")
-        frames = np.empty((JOINT_COUNT + 1, 4, 4))
-        frames[0] = np.eye(4)
-        for i, link in enumerate(self._link_transforms(q_rad)):
-            frames[i + 1] = frames[i] @ link
+        return self.fk_all_batch(as_joint_vector(q, "q")[None])[0]
+
+    def fk_all_batch(self, qs: ArrayLike) -> np.ndarray:
+        """``fk_all`` of many configurations at once (vectorised; the same numbers).
+
+        Args:
+            qs: array-like, shape (S, 6), one joint vector [rad] per row; S may be 0.
+
+        Returns:
+            Every DH frame of every row in base_link, shape (S, 7, 4, 4): ``[s, i]`` is
+            ``fk_all(qs[s])[i]`` (index 0 base_link, 6 the flange).
+
+        Raises:
+            ValueError: not numeric, not of shape (S, 6), NaN or infinite entries.
+        """
+        try:
+            q_rad = np.array(qs, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"qs must be rows of 6 joint positions [rad], got {qs!r}") from error
+        if q_rad.ndim != 2 or q_rad.shape[1] != JOINT_COUNT:
+            raise ValueError(f"qs must have shape (S, {JOINT_COUNT}), got shape {q_rad.shape}")
+        if not np.all(np.isfinite(q_rad)):
+            raise ValueError("qs must be finite (no NaN or inf)")
+        dh = self._dh
+        count = q_rad.shape[0]
+        # The link transforms of _dh_transform, every row and joint at once: (S, 6, 4, 4).
+        theta = q_rad + dh.offset_rad
+        ct, st = np.cos(theta), np.sin(theta)
+        ca, sa = self._cos_alpha, self._sin_alpha
+        links = np.zeros((count, JOINT_COUNT, 4, 4))
+        links[..., 0, 0], links[..., 0, 1], links[..., 0, 2] = ct, -st * ca, st * sa
+        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2] = st, ct * ca, -ct * sa
+        links[..., 0, 3], links[..., 1, 3] = dh.a_m * ct, dh.a_m * st
+        links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa, ca, dh.d_m
+        links[..., 3, 3] = 1.0
+        frames = np.empty((count, JOINT_COUNT + 1, 4, 4))
+        frames[:, 0] = np.eye(4)
+        for i in range(JOINT_COUNT):
+            frames[:, i + 1] = frames[:, i] @ links[:, i]
         return frames
 
     def fk_tcp(self, q: ArrayLike) -> np.ndarray:
@@ -562,7 +578,7 @@ class CrsKinematics:
                     )
                 for q_wrist in self._wrist_solutions(T_base_3[:3, :3].T @ rotation, seed):
                     q = np.array((*q_arm, *q_wrist))
-                    solutions.append(np.array([_wrap_to_pi(angle) for angle in q]))
+                    solutions.append(np.array([wrap_angle(angle) for angle in q]))
         return solutions
 
     def _wrist_solutions(
@@ -583,7 +599,7 @@ class CrsKinematics:
         result = []
         for b, theta4 in cases:
             # theta6 from what is left, so that the product is exact even near the singularity.
-            rest = (_rot_z(theta4) @ _rot_y(b)).T @ R_3_6
+            rest = (rot_z(theta4) @ rot_y(b)).T @ R_3_6
             theta6 = math.atan2(rest[1, 0], rest[0, 0])
             theta5 = self._sign_wrist * b
             result.append((theta4 - offset[3], theta5 - offset[4], theta6 - offset[5]))

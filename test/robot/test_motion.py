@@ -29,6 +29,7 @@ from cube_sorter_robot.motion import (
     _obb_separated,
     time_parameterize,
 )
+from cube_sorter_robot.motion.collision import arm_frames
 from cube_sorter_robot import mjcf
 from cube_sorter_robot.kinematics import CrsKinematics
 from cube_sorter_robot.scene import load_scene
@@ -376,7 +377,7 @@ def test_batched_forward_kinematics_matches_the_kinematics():
     planner = MotionPlanner()
     qs = np.random.default_rng(4).uniform(planner.limits.q_min_rad, planner.limits.q_max_rad,
                                           (20, 6))
-    frames = planner._fk_frames(qs)
+    frames = arm_frames(planner.kinematics, qs)
     for q, T in zip(qs, frames["tcp"]):
         assert np.allclose(T, planner.kinematics.fk_tcp(q), atol=1e-12)
     for q, elbow, wrist in zip(qs, frames["elbow"], frames["wrist centre"]):

@@ -1,0 +1,189 @@
+"""Cartesian paths and how the arm follows them: the tool orientations tried at the grasp and
+the place (pointing down, then tilted), the TCP poses of the straight and the transfer
+segments, and the joint path along them, IK solution by IK solution. No ROS.
+
+The rules (configuration choice, tilts, the transfer's cylindrical interpolation) are in the
+docstring of ``cube_sorter_robot.motion``. Positions [m] and rotations in ``base_link``,
+angles [rad]; a pose is ``T_base_tcp``, shape (4, 4).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cube_sorter_robot.kinematics import CrsKinematics, grasp_pose_down
+from cube_sorter_robot.motion.collision import _box_corners, _gripper_parts
+from cube_sorter_robot.motion.types import _Failure, _xyz
+from cube_sorter_robot.transforms import make_T, rotation_about, rotation_log
+
+#: Largest change of any joint [rad] between consecutive Cartesian waypoints; more means the
+#: nearest IK solution lies on another branch (or past a joint limit): the candidate fails.
+MAX_JOINT_STEP_RAD = 0.3
+#: Tilt search step [rad] (seed V.B), from one step up to ``MotionConfig.max_tilt_rad``.
+TILT_STEP_RAD = 0.05
+#: Number of horizontal tilt axes tried at the place, evenly spaced in azimuth starting with
+#: the tangential direction (tilting towards or away from the base axis first).
+PLACE_TILT_AXES = 8
+
+
+class _PathFailure(Exception):
+    """A joint path that breaks off (no IK solution on the way, a jump); ``failure`` says
+    where and why."""
+
+    def __init__(self, phase: str, message: str) -> None:
+        super().__init__(message)
+        self.failure = _Failure(phase, message)
+
+
+class _PosePath:
+    """TCP poses along a straight-line segment and, computed once on demand, the IK branches
+    of each (shared by every candidate that follows the same poses)."""
+
+    def __init__(self, kinematics: CrsKinematics, poses: list[np.ndarray], phase: str) -> None:
+        self.kinematics = kinematics
+        self.poses = poses
+        self.phase = phase
+        self._branches: dict[int, np.ndarray] = {}
+
+    def nearest(self, index: int, q_ref: np.ndarray) -> np.ndarray | None:
+        """The IK solution (within limits) of pose ``index`` nearest ``q_ref``, or None: the
+        nearest entry of ``kinematics.ik_tcp(pose)``, ties to the lexicographically smaller."""
+        if index not in self._branches:
+            self._branches[index] = self.kinematics.ik_tcp_branches(self.poses[index])
+        return self.kinematics.nearest_solution(self._branches[index], q_ref)
+
+
+def _rot_down(yaw_rad: float) -> np.ndarray:
+    """The TCP rotation pointing down with finger yaw ``yaw_rad`` (kinematics.grasp_pose_down)."""
+    return grasp_pose_down(0.0, 0.0, 0.0, yaw_rad)[:3, :3]
+
+
+def tilt_steps(max_tilt_rad: float) -> list[float]:
+    """The tilts [rad] tried after pointing down: every ``TILT_STEP_RAD`` up to
+    ``max_tilt_rad``, the least first."""
+    steps = int(math.floor(max_tilt_rad / TILT_STEP_RAD + 1e-9))
+    return [TILT_STEP_RAD * (k + 1) for k in range(steps)]
+
+
+def grasp_options(yaw: float, max_tilt_rad: float) -> list[list[tuple[np.ndarray, str]]]:
+    """Grasp orientations by tilt level: [[(R_base_tcp, note), ...], ...]; level 0 points
+    down (finger yaw ``yaw`` and yaw + pi [rad]); level k tilts by k * TILT_STEP_RAD about
+    the finger axis, up to ``max_tilt_rad``."""
+    levels = [[(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]]
+    for tilt in tilt_steps(max_tilt_rad):
+        level = []
+        for finger_yaw in (yaw, yaw + math.pi):
+            axis = np.array((math.cos(finger_yaw), math.sin(finger_yaw), 0.0))
+            for sign in (1.0, -1.0):
+                note = (f"grasp with the tool tilted {tilt:.2f} rad about the finger axis "
+                        "(pointing down is out of reach)")
+                level.append((rotation_about(axis, sign * tilt) @ _rot_down(finger_yaw), note))
+        levels.append(level)
+    return levels
+
+
+def place_options(yaw: float, place: np.ndarray,
+                  max_tilt_rad: float) -> list[list[tuple[np.ndarray, str]]]:
+    """Place orientations by tilt level, as ``grasp_options``; tilts about
+    ``PLACE_TILT_AXES`` horizontal axes, the first tangential to the base axis at ``place``."""
+    levels = [[(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]]
+    azimuth = math.atan2(place[1], place[0])
+    for tilt in tilt_steps(max_tilt_rad):
+        level = []
+        for k in range(PLACE_TILT_AXES):
+            angle = azimuth + 0.5 * math.pi + 2.0 * math.pi * k / PLACE_TILT_AXES
+            axis = np.array((math.cos(angle), math.sin(angle), 0.0))
+            for finger_yaw in (yaw, yaw + math.pi):
+                note = (f"place with the tool tilted {tilt:.2f} rad about the horizontal axis "
+                        f"at azimuth {math.atan2(axis[1], axis[0]):.2f} rad (pointing down is "
+                        "out of reach)")
+                level.append((rotation_about(axis, tilt) @ _rot_down(finger_yaw), note))
+        levels.append(level)
+    return levels
+
+
+def place_poses(R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size, open_width_m,
+                release_height_m):
+    """TCP poses at the release and above it at the carry height ``carry_z`` [m], for the
+    rotation R_place, the cube (edge ``size`` [m]) held at ``T_tcp_cube``.
+
+    At the release the cube's centre is above ``place`` and the lowest point of the cube and
+    of the gripper (closed, and open to ``open_width_m``, with its clearance) is
+    ``release_height_m`` above ``rest_bottom_z``; pointing down the cube is the lowest, with
+    a tilted tool the outer finger may be, and the cube drops a little more.
+    """
+    half = 0.5 * size
+    points_tcp = [_box_corners(T_tcp_cube, (half, half, half))]
+    for opening in (size, open_width_m):
+        points_tcp += [_box_corners(T, h) for T, h, _ in _gripper_parts(opening)]
+    drops = (np.vstack(points_tcp) - T_tcp_cube[:3, 3]) @ R_place.T   # from the cube centre
+    lowest = float(np.min(drops[:, 2]))
+    cube_release = np.array((place[0], place[1], rest_bottom_z + release_height_m - lowest))
+    p_tc = T_tcp_cube[:3, 3]
+    release = make_T(R_place, cube_release - R_place @ p_tc)
+    top = release.copy()
+    top[2, 3] += carry_z - cube_release[2]
+    return release, top
+
+
+def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
+    """Joint path along ``path`` from ``q_first`` [rad] (at its first pose): at every further
+    pose the IK solution nearest the previous one (Euclidean in joint space, ties to the
+    lexicographically smaller). Raises _PathFailure where there is none or a joint would
+    jump more than MAX_JOINT_STEP_RAD."""
+    qs = [np.asarray(q_first, dtype=float)]
+    for index in range(1, len(path.poses)):
+        q = path.nearest(index, qs[-1])
+        where = _xyz(path.poses[index][:3, 3])
+        if q is None:
+            raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
+                                           f"{where} (out of reach on the way)")
+        jump = np.abs(q - qs[-1])
+        if np.max(jump) > MAX_JOINT_STEP_RAD:
+            j = int(np.argmax(jump))
+            raise _PathFailure(path.phase, f"{path.phase}: joint {j + 1} would jump "
+                                           f"{jump[j]:.2f} rad between waypoints near the "
+                                           f"TCP at {where} (a configuration flip or a "
+                                           "joint limit)")
+        qs.append(q)
+    return qs
+
+
+def line_poses(kinematics: CrsKinematics, T_from, T_to, phase: str, step_m: float) -> _PosePath:
+    """TCP poses on the straight line T_from -> T_to (same rotation), every ``step_m`` [m]
+    or a little less."""
+    delta = T_to[:3, 3] - T_from[:3, 3]
+    n = max(1, int(math.ceil(np.linalg.norm(delta) / step_m - 1e-9)))
+    poses = []
+    for k in range(n + 1):
+        T = T_from.copy()
+        T[:3, 3] = T_from[:3, 3] + delta * (k / n)
+        poses.append(T)
+    return _PosePath(kinematics, poses, phase)
+
+
+def transfer_poses(kinematics: CrsKinematics, R_grasp, R_place, T_tcp_cube, cube, place,
+                   carry_z, step_m: float) -> _PosePath:
+    """TCP poses that carry the cube's centre on a horizontal path at ``carry_z`` [m],
+    interpolated in cylindrical coordinates about the base axis from above ``cube`` to
+    above ``place``, while the tool turns (slerp) from R_grasp to R_place; waypoints every
+    ``step_m`` [m] of the centre's path and every half MAX_JOINT_STEP_RAD of the turn."""
+    r0, r1 = math.hypot(cube[0], cube[1]), math.hypot(place[0], place[1])
+    a0 = math.atan2(cube[1], cube[0])
+    turn = math.atan2(place[1], place[0]) - a0
+    da = math.atan2(math.sin(turn), math.cos(turn))
+    rotation = rotation_log(R_grasp.T @ R_place)
+    angle = float(np.linalg.norm(rotation))
+    length = math.hypot(r1 - r0, 0.5 * (r0 + r1) * da)
+    n = max(1, int(math.ceil(length / step_m - 1e-9)),
+            int(math.ceil(angle / (0.5 * MAX_JOINT_STEP_RAD))))
+    p_tc = T_tcp_cube[:3, 3]
+    poses = []
+    for k in range(n + 1):
+        s = k / n
+        r, a = r0 + (r1 - r0) * s, a0 + da * s
+        R = R_grasp @ rotation_about(rotation, s * angle) if angle > 1e-12 else R_grasp
+        centre = np.array((r * math.cos(a), r * math.sin(a), carry_z))
+        poses.append(make_T(R, centre - R @ p_tc))
+    return _PosePath(kinematics, poses, "transfer")

@@ -1,0 +1,463 @@
+"""``MotionPlanner``: the arm's motions for one cube (pick, carry, place), a photo and plain
+joint moves, as ``Segment`` lists to send to the robot. No ROS.
+
+How a pick-and-place is put together (its nine segments, the configuration choice, the tilt
+search, the timing and the collision checks): the docstring of ``cube_sorter_robot.motion``.
+Joint vectors shape (6,) [rad]; lengths [m] in ``base_link``; times [s].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from cube_sorter_robot.kinematics import CrsKinematics
+from cube_sorter_robot.mjcf import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.motion.collision import check_move
+from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
+from cube_sorter_robot.motion.paths import (
+    _PathFailure, _rot_down, follow, grasp_options, line_poses, place_options, place_poses,
+    transfer_poses)
+from cube_sorter_robot.motion.timing import time_parameterize
+from cube_sorter_robot.motion.types import (
+    CLOSE_SQUEEZE_M, GRIPPER_SETTLE_S, GRIPPER_SPEED_M_S, MotionConfig, PickRequest, Segment,
+    Unreachable, _Failure, _finite, _xyz)
+from cube_sorter_robot.trajectory import JointLimits, Trajectory, rest_to_rest
+from cube_sorter_robot.transforms import make_T, rot_z
+
+
+@dataclass
+class _Plan:
+    """A candidate: joint paths of the Cartesian segments and the chosen orientations."""
+
+    order: int
+    lift_qs: list[np.ndarray]
+    transfer_qs: list[np.ndarray]
+    lower_qs: list[np.ndarray]
+    R_grasp: np.ndarray
+    R_place: np.ndarray
+    T_tcp_cube: np.ndarray
+    grasp_note: str
+    place_note: str
+    moves: dict = field(default_factory=dict)       # label -> points
+    duration_s: float = 0.0
+
+
+class MotionPlanner:
+    """Plans the arm's motions for one cube, a photo and plain joint moves (docstring of
+    ``cube_sorter_robot.motion``).
+
+    Args:
+        kinematics: the arm's kinematics; default ``CrsKinematics()`` (TCP 0.12 m along the
+            flange z axis). Its joint limits bound every configuration.
+        config: ``MotionConfig()`` by default.
+        obstacles: what to avoid (``Obstacles``); default nothing but the table at z = 0.
+            Replace it between photos through the ``obstacles`` attribute, or pass
+            ``obstacles=`` to ``plan_pick_and_place``.
+    """
+
+    def __init__(self, kinematics: CrsKinematics | None = None,
+                 config: MotionConfig | None = None, obstacles: Obstacles | None = None) -> None:
+        self.kinematics = CrsKinematics() if kinematics is None else kinematics
+        self.config = MotionConfig() if config is None else config
+        if not isinstance(self.kinematics, CrsKinematics):
+            raise ValueError(f"kinematics must be a CrsKinematics, got {type(kinematics).__name__}")
+        if not isinstance(self.config, MotionConfig):
+            raise ValueError(f"config must be a MotionConfig, got {type(config).__name__}")
+        self.obstacles = Obstacles() if obstacles is None else obstacles
+        full = JointLimits.a465()
+        #: the limits robot_node validates against (tolerance 0 here)
+        self.validation_limits = JointLimits(
+            np.maximum(full.q_min_rad, self.kinematics.q_min),
+            np.minimum(full.q_max_rad, self.kinematics.q_max), full.v_max_rad_s, full.a_max_rad_s2)
+        scaled = JointLimits.a465(self.config.speed_scale)
+        #: the limits the planner moves within (speed_scale of the A465's)
+        self.limits = JointLimits(self.validation_limits.q_min_rad,
+                                  self.validation_limits.q_max_rad,
+                                  scaled.v_max_rad_s, scaled.a_max_rad_s2)
+        for angle in self.config.photo_joint1_rad:
+            if not self.limits.q_min_rad[0] <= angle <= self.limits.q_max_rad[0]:
+                raise ValueError(f"MotionConfig.photo_joint1_rad {angle} rad is outside joint 1's "
+                                 f"limits [{self.limits.q_min_rad[0]:.4f}, "
+                                 f"{self.limits.q_max_rad[0]:.4f}] rad")
+
+    @property
+    def obstacles(self) -> Obstacles:
+        """What the motion avoids; assign a new ``Obstacles`` after every photo."""
+        return self._obstacles
+
+    @obstacles.setter
+    def obstacles(self, value: Obstacles) -> None:
+        if not isinstance(value, Obstacles):
+            raise ValueError(f"obstacles must be an Obstacles, got {type(value).__name__}")
+        self._obstacles = value
+
+    # ------------------------------------------------------------------ public API
+    def expected_grip_width_m(self, cube_size_m: float) -> float:
+        """The opening [m] the fingers report while they hold a cube of edge ``cube_size_m``:
+        the cube's size (the pads stop on its faces; the close command is
+        ``CLOSE_SQUEEZE_M`` smaller). Within ``GRIP_WIDTH_TOLERANCE_M`` means held; closing
+        on nothing ends near ``cube_size_m - CLOSE_SQUEEZE_M``."""
+        if not _finite(cube_size_m) or cube_size_m <= 0:
+            raise ValueError(f"cube_size_m must be > 0, got {cube_size_m!r}")
+        return float(cube_size_m)
+
+    def plan_joint_move(self, q_start, q_goal, label: str,
+                        check_collisions: bool = True) -> Segment:
+        """A time-optimal rest-to-rest joint-space move from ``q_start`` to ``q_goal`` [rad].
+
+        With ``check_collisions`` the gripper (at its widest opening, holding nothing) is
+        checked against ``self.obstacles`` along the way (docstring of
+        ``cube_sorter_robot.motion``).
+
+        Raises:
+            ValueError: a malformed joint vector, or ``q_goal`` outside the joint limits.
+            Unreachable: (phase ``label``) the move would collide.
+        """
+        q0 = self._joint_vector(q_start, "q_start")
+        q1 = self._joint_vector(q_goal, "q_goal")
+        if np.any(q1 < self.limits.q_min_rad) or np.any(q1 > self.limits.q_max_rad):
+            raise ValueError(f"q_goal {np.round(q1, 4).tolist()} rad is outside the joint limits")
+        points = tuple(rest_to_rest(q0, q1, self.limits))
+        segment = self._move(label, points, q0, q1)
+        if check_collisions and points:
+            failure = self._check_move(label, q0, points, static_boxes(self.obstacles, None),
+                                       GRIPPER_OPENING_MAX_M, None, self.obstacles.table_z_m)
+            if failure is not None:
+                raise Unreachable(failure.message, failure.phase, failure.part, failure.obstacle)
+        return segment
+
+    def plan_photo(self, q_start) -> Segment:
+        """Rotate joint 1 (rest to rest) to the nearer of ``photo_joint1_rad``, folding joints
+        2, 3 and 5 to ``photo_tuck_rad`` on the way (see MotionConfig).
+
+        Returns a ``"move"`` labelled ``"photo"``; it has no points when the arm is there.
+        Raises ``Unreachable`` (phase ``"photo"``) if the sweep would hit an obstacle.
+        """
+        q0 = self._joint_vector(q_start, "q_start")
+        angles = self.config.photo_joint1_rad
+        target = min(angles, key=lambda a: (abs(a - q0[0]), a))
+        q1 = q0.copy()
+        q1[0] = target
+        tuck = self.config.photo_tuck_rad
+        if tuck is not None:
+            q_tucked = q1.copy()
+            q_tucked[[1, 2, 4]] = tuck
+            q_tucked = np.clip(q_tucked, self.limits.q_min_rad, self.limits.q_max_rad)
+            try:
+                return self.plan_joint_move(q0, q_tucked, "photo")
+            except Unreachable:
+                pass  # joint 1 alone, below
+        return self.plan_joint_move(q0, q1, "photo")
+
+    def plan_pick_and_place(self, request: PickRequest, q_start,
+                            obstacles: Obstacles | None = None) -> list[Segment]:
+        """The segments that move ``request``'s cube into its box (docstring of
+        ``cube_sorter_robot.motion``).
+
+        Args:
+            request: the cube, the place and the carry height.
+            q_start: where the arm is now [rad], shape (6,), at rest.
+            obstacles: overrides ``self.obstacles`` for this call.
+
+        Returns:
+            approach, open, descend, close, lift, transfer, lower, open, retreat: nine
+            segments; each move starts where the previous one ended. When every motion with
+            the fingers open to ``open_width_m`` collides, the same is planned with
+            ``narrow_open_width_m`` (the gripper segments then open that wide).
+
+        Raises:
+            ValueError: malformed input (see ``PickRequest``), or the configuration does not
+                fit the cube (opening not wider than the cube, grasp offset beyond its faces).
+            Unreachable: no collision-free motion; the message names the phase and why.
+        """
+        try:
+            return self._plan_pick_and_place(request, q_start, obstacles)
+        except Unreachable as wide_failure:
+            wide = self.config
+            narrow = wide.narrow_open_width_m
+            size = getattr(request, "cube_size_m", None)
+            if (narrow is None or narrow >= wide.open_width_m or size is None or narrow <= size
+                    or "finger" not in wide_failure.part):
+                raise   # a narrower opening only helps where a finger was in the way
+            # the second try: the fingers open less (a cube beside a box wall)
+            narrow_planner = MotionPlanner(self.kinematics, replace(wide, open_width_m=narrow),
+                                           self.obstacles)
+            try:
+                return narrow_planner._plan_pick_and_place(request, q_start, obstacles)
+            except Unreachable:
+                raise wide_failure from None
+
+    def _plan_pick_and_place(self, request: PickRequest, q_start,
+                             obstacles: Obstacles | None) -> list[Segment]:
+        if not isinstance(request, PickRequest):
+            raise ValueError(f"request must be a PickRequest, got {type(request).__name__}")
+        q0 = self._joint_vector(q_start, "q_start")
+        obstacles = self.obstacles if obstacles is None else obstacles
+        if not isinstance(obstacles, Obstacles):
+            raise ValueError(f"obstacles must be an Obstacles, got {type(obstacles).__name__}")
+        cfg = self.config
+        size = request.cube_size_m
+        half = 0.5 * size
+        if cfg.open_width_m <= size:
+            raise ValueError(f"MotionConfig.open_width_m = {cfg.open_width_m} m is not wider than "
+                             f"the cube ({size} m)")
+        if abs(cfg.grasp_height_offset_m) >= half:
+            raise ValueError(f"MotionConfig.grasp_height_offset_m = {cfg.grasp_height_offset_m} m "
+                             f"puts the TCP outside the cube (half size {half} m)")
+        cube = np.array(request.cube_center_m)
+        place = np.array(request.place_center_m)
+
+        # The obstacles: the cube to pick and the target box are special.
+        others = without_cube(obstacles, cube, half)
+        target_box = next((b for b in obstacles.boxes if b.contains_xy(place[0], place[1])), None)
+        static = static_boxes(others, target_box)
+        target_cube = _Boxes.empty()
+        target_cube.add(cube, rot_z(request.finger_yaw_rad), (half, half, half),
+                        "the cube to pick")
+        rest_bottom_z = place[2] - half
+        if target_box is not None:
+            rest_bottom_z = max(rest_bottom_z, target_box.floor_top_z_m)
+        placed_cube = _Boxes.empty()
+        placed_cube.add((place[0], place[1], rest_bottom_z + half),
+                        rot_z(request.place_finger_yaw_rad), (half, half, half),
+                        "the cube just placed")
+
+        carry_z = max(request.transfer_center_z_m, cube[2] + cfg.approach_clearance_m,
+                      rest_bottom_z + half + cfg.place_release_height_m + cfg.approach_clearance_m)
+
+        grasp_levels = grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad)
+        place_levels = place_options(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
+        failures: list[_Failure] = []
+        grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
+        if not any(self.kinematics.ik_tcp(make_T(R, grasp_tcp))
+                   for level in grasp_levels for R, _ in level):
+            raise Unreachable(
+                f"grasp of the cube at {_xyz(cube)}: no IK solution with the tool pointing down "
+                f"or tilted up to {cfg.max_tilt_rad:.2f} rad about the finger axis "
+                f"({math.hypot(cube[0], cube[1]):.3f} m from the base axis)", "grasp")
+        # Reach of the place with the cube held as by a grasp pointing down (a tilted grasp
+        # turns the cube a little in the fingers; that is ignored here).
+        T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
+            (0.0, 0.0, cfg.grasp_height_offset_m)))) @ make_T(rot_z(request.finger_yaw_rad), cube)
+        place_reachable = any(
+            self.kinematics.ik_tcp(self._place_poses(R, T_tcp_cube_down, place, rest_bottom_z,
+                                                     carry_z, size)[0])
+            for level in place_levels for R, _ in level)
+        if not place_reachable:
+            raise Unreachable(
+                f"place at {_xyz(place)}: no IK solution pointing down or tilted within "
+                f"{cfg.max_tilt_rad:.2f} rad ({math.hypot(place[0], place[1]):.3f} m from the "
+                "base axis)", "place")
+        # The grasp: the least tilt whose options give a continuous lift (tilts only where
+        # pointing down is out of reach, or its straight line up is not continuous).
+        lifts_by_option: list = []
+        for level in grasp_levels:
+            lifts_by_option = self._lift_candidates(level, cube, carry_z, q0, failures)
+            if any(lifts for *_, lifts in lifts_by_option):
+                break
+        else:
+            raise self._unreachable(failures, "no grasp configuration can lift the cube")
+        # The place: the least tilt that gives complete joint paths for some lift.
+        candidates: list[_Plan] = []
+        for level in place_levels:
+            for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
+                if not lifts:
+                    continue
+                for R_place, place_note in level:
+                    release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
+                                                     carry_z, size)
+                    if not self.kinematics.ik_tcp(release):
+                        continue
+                    transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
+                                              cube, place, carry_z, cfg.cartesian_step_m)
+                    lower = line_poses(self.kinematics, top, release, "lower",
+                                       cfg.cartesian_step_m)
+                    for lift_qs in lifts:
+                        try:
+                            transfer_qs = follow(lift_qs[-1], transfer)
+                            lower_qs = follow(transfer_qs[-1], lower)
+                        except _PathFailure as error:
+                            failures.append(error.failure)
+                            continue
+                        candidates.append(_Plan(len(candidates), lift_qs, transfer_qs, lower_qs,
+                                                R_grasp, R_place, T_tcp_cube, grasp_note,
+                                                place_note))
+            if candidates:
+                break
+        else:
+            raise self._unreachable(failures, "no configuration carries the cube to the place")
+        # The fastest candidate without a collision.
+        shared_timings: dict = {}
+        for candidate in candidates:
+            self._time_candidate(candidate, q0, shared_timings)
+        candidates.sort(key=lambda c: (round(c.duration_s, 9), c.order))
+        collisions = []
+        pick_checks: dict = {}
+        for candidate in candidates:
+            failure = self._check_candidate(candidate, q0, static, target_cube, placed_cube,
+                                            request, obstacles.table_z_m, pick_checks)
+            if failure is None:
+                return self._segments(candidate, q0, request)
+            collisions.append(failure)
+        first = collisions[0]
+        raise Unreachable(f"{first.message} (the fastest of {len(candidates)} configurations; "
+                          "every one collides)", first.phase, first.part, first.obstacle)
+
+    @staticmethod
+    def _unreachable(failures: list[_Failure], summary: str) -> Unreachable:
+        """The Unreachable for path failures: the one that got furthest (the first such)."""
+        if not failures:
+            return Unreachable(f"grasp: {summary}", "grasp")
+        best = max(failures, key=lambda f: f.rank)
+        return Unreachable(f"{best.message} ({summary}; {len(failures)} configurations tried)",
+                           best.phase)
+
+    # ------------------------------------------------------------------ candidates
+    def _lift_candidates(self, options, cube, carry_z, q0, failures):
+        """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
+        one lift path per IK solution of the grasp pose (in the kinematics' order: nearest
+        to ``q0`` first) whose straight line up to the carry height is continuous."""
+        offset = self.config.grasp_height_offset_m
+        result = []
+        for R_grasp, note in options:
+            T_grasp = make_T(R_grasp, cube + np.array((0.0, 0.0, offset)))
+            finger_yaw = math.atan2(R_grasp[1, 0], R_grasp[0, 0])
+            T_tcp_cube = np.linalg.inv(T_grasp) @ make_T(rot_z(finger_yaw), cube)
+            T_top = T_grasp.copy()
+            T_top[2, 3] += carry_z - cube[2]
+            line = line_poses(self.kinematics, T_grasp, T_top, "lift", self.config.cartesian_step_m)
+            lifts = []
+            for q_grasp in self.kinematics.ik_tcp(T_grasp, q0):
+                try:
+                    lifts.append(follow(q_grasp, line))
+                except _PathFailure as error:
+                    failures.append(error.failure)
+            result.append((R_grasp, note, T_tcp_cube, lifts))
+        return result
+
+    def _place_poses(self, R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size):
+        """``paths.place_poses`` with this planner's opening and release height."""
+        return place_poses(R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size,
+                           self.config.open_width_m, self.config.place_release_height_m)
+
+    def _time_candidate(self, plan: _Plan, q0: np.ndarray, shared: dict) -> None:
+        """Time the approach, lift, transfer and lower of a candidate, and its total motion
+        duration: the descent and the retreat follow the lift's and the lower's joint paths
+        backwards and take as long (gripper estimates are left out: they do not depend on
+        the candidate). ``shared`` keeps the approach and lift timings per lift path."""
+        lim = self.limits
+        key = id(plan.lift_qs)
+        if key not in shared:
+            shared[key] = (tuple(rest_to_rest(q0, plan.lift_qs[-1], lim)),
+                           tuple(time_parameterize(plan.lift_qs, lim)))
+        approach, lift = shared[key]
+        plan.moves = {"approach": approach, "lift": lift,
+                      "transfer": tuple(time_parameterize(plan.transfer_qs, lim)),
+                      "lower": tuple(time_parameterize(plan.lower_qs, lim))}
+
+        def end(points):
+            return points[-1].time_s if points else 0.0
+
+        plan.duration_s = (end(approach) + 2.0 * end(lift) + end(plan.moves["transfer"])
+                           + 2.0 * end(plan.moves["lower"]))
+
+    def _complete_moves(self, plan: _Plan) -> None:
+        """Add the descent and the retreat to ``plan.moves``."""
+        if "descend" not in plan.moves:
+            plan.moves["descend"] = tuple(time_parameterize(plan.lift_qs[::-1], self.limits))
+            plan.moves["retreat"] = tuple(time_parameterize(plan.lower_qs[::-1], self.limits))
+
+    def _check_candidate(self, plan: _Plan, q0, static: _Boxes, target_cube: _Boxes,
+                         placed_cube: _Boxes, request: PickRequest, table_z: float,
+                         pick_checks: dict) -> _Failure | None:
+        """Collision checks of every move of a candidate; the first failure or None.
+
+        The approach, the descent and the lift depend on the grasp configuration only: their
+        results are kept in ``pick_checks`` (by lift path) for the candidates that share it.
+        """
+        cfg = self.config
+        size = request.cube_size_m
+        carried = (plan.T_tcp_cube, 0.5 * size)
+        self._complete_moves(plan)
+        starts = {"approach": q0, "descend": plan.lift_qs[-1], "lift": plan.lift_qs[0],
+                  "transfer": plan.lift_qs[-1], "lower": plan.transfer_qs[-1],
+                  "retreat": plan.lower_qs[-1]}
+        checks = (("approach", static.plus(target_cube), GRIPPER_OPENING_MAX_M, None),
+                  ("descend", static.plus(target_cube), cfg.open_width_m, None),
+                  ("lift", static, size, carried),
+                  ("transfer", static, size, carried),
+                  ("lower", static, size, carried),
+                  ("retreat", static.plus(placed_cube), cfg.open_width_m, None))
+        for label, boxes, opening, carry in checks:
+            points = plan.moves[label]
+            if not points:
+                continue
+            key = (id(plan.lift_qs), label) if label in ("approach", "descend", "lift") else None
+            if key is not None and key in pick_checks:
+                failure = pick_checks[key]
+            else:
+                failure = self._check_move(label, starts[label], points, boxes, opening, carry,
+                                           table_z)
+                if key is not None:
+                    pick_checks[key] = failure
+            if failure is not None:
+                return failure
+        return None
+
+    def _check_move(self, label, q_start, points, boxes: _Boxes, opening_m: float,
+                    carried, table_z: float) -> _Failure | None:
+        """``collision.check_move`` with this planner's arm and validation limits."""
+        return check_move(self.kinematics, self.validation_limits, label, q_start, points, boxes,
+                          opening_m, carried, table_z)
+
+    # ------------------------------------------------------------------ segments
+    def _segments(self, plan: _Plan, q0, request: PickRequest) -> list[Segment]:
+        cfg = self.config
+        close_width = max(0.0, request.cube_size_m - CLOSE_SQUEEZE_M)
+        ends = {"approach": plan.lift_qs[-1], "descend": plan.lift_qs[0],
+                "lift": plan.lift_qs[-1], "transfer": plan.transfer_qs[-1],
+                "lower": plan.lower_qs[-1], "retreat": plan.lower_qs[0]}
+        starts = {"approach": q0, "descend": plan.lift_qs[-1], "lift": plan.lift_qs[0],
+                  "transfer": plan.lift_qs[-1], "lower": plan.transfer_qs[-1],
+                  "retreat": plan.lower_qs[-1]}
+        notes = {"descend": plan.grasp_note, "lift": plan.grasp_note,
+                 "transfer": "; ".join(n for n in (plan.grasp_note, plan.place_note) if n),
+                 "lower": plan.place_note, "retreat": plan.place_note}
+
+        def move(label):
+            return self._move(label, plan.moves[label], starts[label], ends[label],
+                              notes.get(label, ""))
+
+        def gripper(label, opening, previous, q):
+            duration = GRIPPER_SETTLE_S + abs(opening - previous) / GRIPPER_SPEED_M_S
+            return Segment("gripper", label, opening_m=float(opening), duration_s=duration, q_end=q)
+
+        return [move("approach"),
+                gripper("open", cfg.open_width_m, GRIPPER_OPENING_MAX_M, ends["approach"]),
+                move("descend"),
+                gripper("close", close_width, cfg.open_width_m, ends["descend"]),
+                move("lift"),
+                move("transfer"),
+                move("lower"),
+                gripper("open", cfg.open_width_m, request.cube_size_m, ends["lower"]),
+                move("retreat")]
+
+    def _move(self, label, points, q_start, q_end, note: str = "") -> Segment:
+        """A "move" Segment, validated the way robot_node validates (tolerance 0)."""
+        points = tuple(points)
+        if points:
+            # Never fails for the planner's own output; a failure here is a bug in this package.
+            Trajectory.build(points, q_start, self.validation_limits, tolerance=0.0)
+        duration = points[-1].time_s if points else 0.0
+        return Segment("move", label, points, duration_s=float(duration), q_end=q_end, note=note)
+
+    def _joint_vector(self, q, name: str) -> np.ndarray:
+        try:
+            vector = np.array(q, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be 6 joint positions [rad], got {q!r}") from None
+        if vector.shape != (6,) or not np.all(np.isfinite(vector)):
+            raise ValueError(f"{name} must be 6 finite joint positions [rad], got {q!r}")
+        return vector

@@ -1,0 +1,179 @@
+"""Time parameterisation of a joint path through waypoints (``time_parameterize``). No ROS.
+
+The Cartesian segments of a pick-and-place (descend, lift, transfer, lower, retreat) are joint
+paths sampled along straight lines; the arm moves THROUGH their waypoints without stopping,
+on the cubic Hermite spline robot_node executes (``trajectory.Trajectory``). Joint positions
+[rad], velocities [rad/s], accelerations [rad/s^2], times [s].
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from cube_sorter_robot.trajectory import JointLimits, TrajectoryPoint
+
+#: Share of the acceleration limits the speed cap at a bend leaves to the bend (the rest is
+#: for speeding up and slowing down along the path).
+_BEND_ACCEL_SHARE = 0.5
+#: Fix-up rounds before the final uniform slow-down.
+_TIMING_ROUNDS = 40
+#: Joint changes [rad] below this count as none (repeated waypoints, joints that do not move).
+_EPS = 1e-12
+
+
+def _hermite_peaks(dq: np.ndarray, dt: np.ndarray, v0: np.ndarray, v1: np.ndarray):
+    """Per segment and joint: peak |velocity| and peak |acceleration| of the cubic Hermite
+    segments (positions dq apart, end velocities v0, v1, durations dt), as robot_node
+    computes them (trajectory.Trajectory). Shapes (n, 6)."""
+    dt_col = dt[:, None]
+    a0 = (6.0 * dq - dt_col * (4.0 * v0 + 2.0 * v1)) / dt_col ** 2
+    a1 = (-6.0 * dq + dt_col * (2.0 * v0 + 4.0 * v1)) / dt_col ** 2
+    c2 = -6.0 * dq / dt_col + 3.0 * (v0 + v1)
+    c1 = 6.0 * dq / dt_col - 2.0 * (2.0 * v0 + v1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_star = np.where(np.abs(c2) > 1e-12, -c1 / (2.0 * c2), 0.0)
+    inside = (s_star > 0.0) & (s_star < 1.0)
+    v_vertex = np.where(inside, v0 + c1 * s_star + c2 * s_star ** 2, 0.0)
+    v_peak = np.maximum(np.maximum(np.abs(v0), np.abs(v1)), np.abs(v_vertex))
+    a_peak = np.maximum(np.abs(a0), np.abs(a1))
+    return v_peak, a_peak
+
+
+def _vertex_velocities(dq: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Joint velocities at the waypoints, shape (n + 1, 6): zero at both ends; inside, the
+    three-point finite difference on the non-uniform time grid (exact for a quadratic).
+
+    A joint that turns at a waypoint gets the small velocity the formula gives, not zero:
+    forcing zero there puts an acceleration spike into the turning joint that no slowing
+    down of the rest removes; the overshoot it allows is of the order of the waypoints'
+    rounding (the turn is smooth on these paths).
+    """
+    velocities = np.zeros((dq.shape[0] + 1, dq.shape[1]))
+    if dq.shape[0] < 2:
+        return velocities
+    slopes = dq / dt[:, None]
+    dt_left, dt_right = dt[:-1, None], dt[1:, None]
+    velocities[1:-1] = (slopes[:-1] * dt_right + slopes[1:] * dt_left) / (dt_left + dt_right)
+    return velocities
+
+
+def _limit_ratios(dq, dt, lim: JointLimits):
+    """Per segment, max over joints of peak velocity / limit and of peak acceleration /
+    limit of the Hermite segments, and the vertex velocities used."""
+    velocities = _vertex_velocities(dq, dt)
+    v_peak, a_peak = _hermite_peaks(dq, dt, velocities[:-1], velocities[1:])
+    ratio_v = np.max(v_peak / lim.v_max_rad_s, axis=1)
+    ratio_a = np.max(a_peak / lim.a_max_rad_s2, axis=1)
+    return ratio_v, ratio_a, velocities
+
+
+def _profile_durations(dq, length, path_accel, speed_cap) -> np.ndarray:
+    """Segment durations [s] of the path speed profile (see ``time_parameterize``)."""
+    n = dq.shape[0]
+    speed = np.array(speed_cap, dtype=float)
+    speed[0] = speed[-1] = 0.0
+    for k in range(n):
+        speed[k + 1] = min(speed[k + 1], math.sqrt(speed[k] ** 2 + 2.0 * path_accel[k] * length[k]))
+    for k in range(n - 1, -1, -1):
+        speed[k] = min(speed[k], math.sqrt(speed[k + 1] ** 2 + 2.0 * path_accel[k] * length[k]))
+    dt = np.empty(n)
+    for k in range(n):
+        if speed[k] + speed[k + 1] > 1e-9:
+            dt[k] = 2.0 * length[k] / (speed[k] + speed[k + 1])
+        else:   # one cubic from rest to rest: it peaks at 1.5 dq/dt and 6 dq/dt^2
+            dt[k] = max(1.5 * length[k], math.sqrt(6.0 * length[k] / path_accel[k]))
+    return np.maximum(dt, 1e-6)
+
+
+def time_parameterize(qs: Sequence[np.ndarray], lim: JointLimits) -> list[TrajectoryPoint]:
+    """Times and velocities for a joint path through waypoints, at rest at both ends only.
+
+    The arm passes the interior waypoints without stopping: cubic Hermite segments between
+    them (the spline robot_node executes), velocities at the waypoints from the
+    finite-difference rule of ``_vertex_velocities``. Durations come from a speed profile
+    along the path: path parameter s [s], each segment as long as its slowest joint needs
+    at its velocity limit, so a path speed u = ds/dt <= 1 keeps every joint within its
+    velocity limit on the straight pieces; at a waypoint where the path bends, u is capped
+    so that the sideways acceleration takes at most half the limits; u ramps up from rest
+    and down to rest with the path acceleration each segment's joints allow (a forward and
+    a backward pass). Where a Hermite segment still exceeds a velocity or acceleration
+    limit (the finite differences blend neighbours, the bend estimate is rough), that
+    segment's path acceleration, or the speed cap at its ends, is lowered by the excess
+    (its neighbours' path acceleration by the square root of it) and the profile is
+    recomputed, for up to ``_TIMING_ROUNDS`` rounds; any excess left is removed by a uniform
+    slow-down (by c: velocities / c, accelerations / c**2), so the result is always within
+    ``lim``. On the planner's vertical lines this typically takes 15-20 % longer than the
+    time-optimal rest-to-rest joint move between the two ends (which does not follow the
+    line), more where the joint path bends much.
+
+    Args:
+        qs: waypoints, each array-like shape (6,) [rad]; ``qs[0]`` is the start (where the
+            arm is, at rest). Repeated consecutive waypoints are dropped.
+        lim: the limits to stay within (``v_max_rad_s``, ``a_max_rad_s2``).
+
+    Returns:
+        One ``TrajectoryPoint`` per remaining waypoint after the start: time [s] from the
+        start, positions [rad], velocities [rad/s] (zero at the last point). ``[]`` when
+        nothing moves.
+
+    Raises:
+        ValueError: waypoints that are not finite 6-vectors.
+    """
+    try:
+        raw = [np.asarray(q, dtype=float) for q in qs]
+    except (TypeError, ValueError):
+        raise ValueError("time_parameterize needs waypoints of 6 joint positions [rad]") from None
+    if any(q.shape != (6,) or not np.all(np.isfinite(q)) for q in raw):
+        raise ValueError("time_parameterize needs finite waypoints of 6 joint positions [rad]")
+    path = raw[:1]
+    for q in raw[1:]:
+        if np.max(np.abs(q - path[-1])) > _EPS:
+            path.append(q)
+    if len(path) < 2:
+        return []
+    q = np.array(path)
+    dq = np.diff(q, axis=0)
+    v_max, a_max = np.asarray(lim.v_max_rad_s, float), np.asarray(lim.a_max_rad_s2, float)
+    n = dq.shape[0]
+    length = np.max(np.abs(dq) / v_max, axis=1)
+    with np.errstate(divide="ignore"):
+        path_accel = np.min(np.where(np.abs(dq) > _EPS, a_max[None, :] * length[:, None]
+                                     / np.maximum(np.abs(dq), _EPS), np.inf), axis=1)
+    # Where the path bends, the joints accelerate sideways, u^2 times the change of direction
+    # per unit of s: cap u at each waypoint so that this takes at most _BEND_ACCEL_SHARE of
+    # the acceleration limits.
+    speed_cap = np.ones(n + 1)
+    if n >= 2:
+        bend = np.abs(np.diff(dq / length[:, None], axis=0))                 # (n - 1, 6)
+        mean_length = 0.5 * (length[:-1] + length[1:])
+        allowed = _BEND_ACCEL_SHARE * a_max[None, :] * mean_length[:, None]
+        cap = np.min(np.where(bend > _EPS, allowed / np.maximum(bend, _EPS), np.inf), axis=1)
+        speed_cap[1:-1] = np.minimum(1.0, np.sqrt(cap))
+    for _ in range(_TIMING_ROUNDS):
+        dt = _profile_durations(dq, length, path_accel, speed_cap)
+        ratio_v, ratio_a, velocities = _limit_ratios(dq, dt, lim)
+        too_fast_a = ratio_a > 1.0
+        too_fast_v = ratio_v > 1.0
+        if not (np.any(too_fast_a) or np.any(too_fast_v)):
+            break
+        # The excess of a segment comes from its own path acceleration and from the speeds
+        # its neighbours leave at its ends: lower its own by the excess, theirs by its root.
+        lowered = path_accel.copy()
+        for k in np.flatnonzero(too_fast_a):
+            excess = ratio_a[k] * 1.03
+            lo, hi = max(0, k - 1), min(n, k + 2)
+            lowered[lo:hi] = np.minimum(lowered[lo:hi], path_accel[lo:hi] / math.sqrt(excess))
+            lowered[k] = min(lowered[k], path_accel[k] / excess)
+        path_accel = lowered
+        for k in np.flatnonzero(too_fast_v):
+            speed_cap[k:k + 2] = np.minimum(speed_cap[k:k + 2], 1.0 / (ratio_v[k] * 1.01))
+    ratio_v, ratio_a, velocities = _limit_ratios(dq, dt, lim)
+    worst = max(float(np.max(ratio_v)), math.sqrt(float(np.max(ratio_a))))
+    if worst > 1.0:
+        dt = dt * worst * (1.0 + 1e-9)
+        _, _, velocities = _limit_ratios(dq, dt, lim)
+    times = np.cumsum(dt)
+    return [TrajectoryPoint(float(times[k]), q[k + 1].copy(), velocities[k + 1].copy())
+            for k in range(n)]

@@ -1,0 +1,241 @@
+"""What the motion planner is asked and answers: ``PickRequest`` (one cube to move),
+``MotionConfig`` (how), ``Segment`` (one step of the answer), ``Unreachable`` (no answer) and
+the gripper constants the segments use. No ROS.
+
+Lengths [m], angles [rad], times [s], positions in ``base_link`` (module docstring of
+``cube_sorter_robot.motion``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cube_sorter_robot.mjcf import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.trajectory import TrajectoryPoint
+
+#: The gripper closes to ``cube_size - CLOSE_SQUEEZE_M`` [m], so it squeezes the cube.
+CLOSE_SQUEEZE_M = 0.01
+#: An opening within this [m] of ``expected_grip_width_m`` means a cube is held.
+GRIP_WIDTH_TOLERANCE_M = 0.004
+#: Gripper duration estimate: ``GRIPPER_SETTLE_S + |change of opening| / GRIPPER_SPEED_M_S``.
+GRIPPER_SPEED_M_S = 0.25
+GRIPPER_SETTLE_S = 0.08
+
+#: Path failures are reported by how far the candidate got.
+_PHASE_ORDER = ("grasp", "lift", "transfer", "lower")
+
+
+class Unreachable(ValueError):
+    """No motion exists for a request; the message says which phase and why.
+
+    Attributes:
+        phase: ``"grasp"``, ``"descend"``, ``"lift"``, ``"place"``, ``"transfer"``,
+            ``"lower"``, ``"retreat"``, ``"approach"``, ``"photo"`` or a move's label.
+        part: for a collision, what of the gripper or arm would hit (e.g. ``"finger on TCP
+            +x"``, ``"forearm"``); "" otherwise.
+        obstacle: for a collision, what it would hit (e.g. ``"the cube at (x, y, z)"``,
+            ``"the wall of the box at (x, y)"``); "" otherwise.
+    """
+
+    def __init__(self, message: str, phase: str = "", part: str = "", obstacle: str = "") -> None:
+        super().__init__(message)
+        self.phase = phase
+        self.part = part
+        self.obstacle = obstacle
+
+
+@dataclass
+class _Failure:
+    """Why one candidate motion failed (a path that breaks off, a collision): the phase, the
+    message and, for a collision, the part of the gripper or arm and what it would hit."""
+
+    phase: str
+    message: str
+    part: str = ""
+    obstacle: str = ""
+
+    @property
+    def rank(self) -> int:
+        """How far along the pick-and-place (``_PHASE_ORDER``) the failure came."""
+        return _PHASE_ORDER.index(self.phase) if self.phase in _PHASE_ORDER else len(_PHASE_ORDER)
+
+
+def _finite(value) -> bool:
+    """Whether ``value`` is a finite number."""
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def _finite_floats(value, count: int | None = None) -> tuple[float, ...] | None:
+    """``value`` (an iterable of numbers) as a tuple of finite floats, or None when it is not
+    one, or has not ``count`` entries (given) or at least one (``count`` None)."""
+    try:
+        values = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        return None
+    if not values or (count is not None and len(values) != count):
+        return None
+    return values if all(math.isfinite(v) for v in values) else None
+
+
+def _xyz(p) -> str:
+    """A position [m] for a message: ``"(0.450, 0.000, 0.020)"``."""
+    return "(" + ", ".join(f"{float(v):.3f}" for v in p) + ")"
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """How the arm moves one cube. Lengths [m], angles [rad].
+
+    speed_scale: fraction of the A465's velocity and acceleration limits used, (0, 1].
+    approach_clearance_m: the TCP at least this far above the grasp (and the cube above the
+        place) before the vertical segments; the carry height is raised to it if needed.
+    grasp_height_offset_m: TCP z minus the cube centre z when closing (0: the pads grip the
+        middle of the faces). The fingertips end 12.5 mm below the TCP: a negative offset
+        brings them towards the cube below, which the collision check refuses.
+    open_width_m: finger opening while approaching and releasing (cube 0.04 + margin); the
+        sorting planner keeps neighbours at least 70 mm away along the finger axis.
+    narrow_open_width_m: a second, narrower opening tried when every motion with
+        ``open_width_m`` collides (a cube next to a box wall); ``None``: no second try.
+    place_release_height_m: the cube's lowest corner this far above its resting height when
+        the fingers open.
+    cartesian_step_m: spacing of the waypoints of the straight-line segments.
+    max_tilt_rad: largest tool tilt from pointing down that the search tries (seed V.B).
+    photo_joint1_rad: joint 1 angles that put the arm out of the camera's view; the nearer
+        one is used.
+    photo_tuck_rad: joints 2, 3 and 5 [rad] at the photo pose, reached while joint 1 turns (the
+        move takes as long as joint 1's turn alone): an arm stretched out behind the robot can
+        still reach into the view of a camera above the table, folded it cannot. ``None``:
+        joint 1 alone (the seed's way), as also when the folding move would collide.
+    """
+
+    speed_scale: float = 0.95
+    approach_clearance_m: float = 0.05
+    grasp_height_offset_m: float = 0.0
+    open_width_m: float = 0.065
+    narrow_open_width_m: float | None = 0.05
+    place_release_height_m: float = 0.002
+    cartesian_step_m: float = 0.02
+    max_tilt_rad: float = 0.35
+    photo_joint1_rad: tuple[float, float] = (2.9, -2.9)
+    photo_tuck_rad: tuple[float, float, float] | None = (0.0, -0.25 * math.pi, -0.25 * math.pi)
+
+    def __post_init__(self) -> None:
+        for name in ("speed_scale", "approach_clearance_m", "grasp_height_offset_m",
+                     "open_width_m", "place_release_height_m", "cartesian_step_m",
+                     "max_tilt_rad"):
+            if not _finite(getattr(self, name)):
+                raise ValueError(f"MotionConfig.{name} must be a finite number, got "
+                                 f"{getattr(self, name)!r}")
+        if not 0.0 < self.speed_scale <= 1.0:
+            raise ValueError(f"MotionConfig.speed_scale must be in (0, 1], got {self.speed_scale}")
+        for name in ("approach_clearance_m", "place_release_height_m"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"MotionConfig.{name} must be >= 0 m, got {getattr(self, name)}")
+        if not 0.0 < self.open_width_m <= GRIPPER_OPENING_MAX_M:
+            raise ValueError(f"MotionConfig.open_width_m must be in (0, {GRIPPER_OPENING_MAX_M}]"
+                             f" m, got {self.open_width_m}")
+        if self.narrow_open_width_m is not None and not (
+                _finite(self.narrow_open_width_m) and 0.0 < self.narrow_open_width_m <= self.open_width_m):
+            raise ValueError(f"MotionConfig.narrow_open_width_m must be None or in (0, open_width_m = "
+                             f"{self.open_width_m}] m, got {self.narrow_open_width_m!r}")
+        if not 0.001 <= self.cartesian_step_m <= 0.2:
+            raise ValueError("MotionConfig.cartesian_step_m must be in [0.001, 0.2] m, got "
+                             f"{self.cartesian_step_m}")
+        if not 0.0 <= self.max_tilt_rad < 0.5 * math.pi:
+            raise ValueError(f"MotionConfig.max_tilt_rad must be in [0, pi/2) rad, got "
+                             f"{self.max_tilt_rad}")
+        photo = _finite_floats(self.photo_joint1_rad)
+        if photo is None:
+            raise ValueError("MotionConfig.photo_joint1_rad must be one or more finite joint 1 "
+                             f"angles [rad], got {self.photo_joint1_rad!r}")
+        object.__setattr__(self, "photo_joint1_rad", photo)
+        if self.photo_tuck_rad is not None:
+            tuck = _finite_floats(self.photo_tuck_rad, 3)
+            if tuck is None:
+                raise ValueError("MotionConfig.photo_tuck_rad must be None or three finite angles "
+                                 f"[rad] for joints 2, 3 and 5, got {self.photo_tuck_rad!r}")
+            object.__setattr__(self, "photo_tuck_rad", tuck)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One step of a motion, to be executed in order.
+
+    kind: ``"move"`` (send ``points`` as a joint trajectory) or ``"gripper"`` (command
+        ``opening_m``).
+    label: approach, open, descend, close, lift, transfer, lower, retreat, photo, home, ...
+    points: kind "move": times [s] from 0 at the segment start, positions [rad], velocities
+        [rad/s] (zero at the last point). The first point is NOT the start: the start is
+        where the arm is (the previous segment's ``q_end``), at rest. Empty when the move
+        has nothing to do (send nothing then).
+    opening_m: kind "gripper": the opening to command [m].
+    duration_s: "move": the last point's time [s]; "gripper": an estimate [s].
+    q_end: joint positions [rad] at the end, shape (6,), read-only.
+    note: how the segment was chosen where it matters, e.g. a tilted tool.
+    """
+
+    kind: str
+    label: str
+    points: tuple[TrajectoryPoint, ...] = ()
+    opening_m: float = 0.0
+    duration_s: float = 0.0
+    q_end: np.ndarray = field(kw_only=True)
+    note: str = field(default="", kw_only=True)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("move", "gripper"):
+            raise ValueError(f"Segment.kind must be 'move' or 'gripper', got {self.kind!r}")
+        q_end = np.array(self.q_end, dtype=float)
+        if q_end.shape != (6,) or not np.all(np.isfinite(q_end)):
+            raise ValueError(f"Segment.q_end must be 6 finite joint positions, got {self.q_end!r}")
+        q_end.setflags(write=False)
+        object.__setattr__(self, "q_end", q_end)
+        object.__setattr__(self, "points", tuple(self.points))
+
+
+@dataclass(frozen=True)
+class PickRequest:
+    """One cube to move. Positions [m] in base_link, yaws [rad] about base z.
+
+    cube_center_m: centre of the cube to pick.
+    finger_yaw_rad: direction the fingers close along at the pick (a cube face normal).
+    place_center_m: where the cube centre ends, resting (z: on the box floor or the pile).
+    place_finger_yaw_rad: direction the fingers close along at the place.
+    transfer_center_z_m: z of the carried cube's centre during the horizontal transfer.
+    cube_size_m: the cube edge.
+    """
+
+    cube_center_m: tuple[float, float, float]
+    finger_yaw_rad: float
+    place_center_m: tuple[float, float, float]
+    place_finger_yaw_rad: float
+    transfer_center_z_m: float
+    cube_size_m: float = 0.04
+
+    def __post_init__(self) -> None:
+        for name in ("cube_center_m", "place_center_m"):
+            value = getattr(self, name)
+            xyz = _finite_floats(value, 3)
+            if xyz is None:
+                raise ValueError(f"PickRequest.{name} must be three finite numbers (x, y, z) "
+                                 f"[m], got {value!r}")
+            object.__setattr__(self, name, xyz)
+        for name in ("finger_yaw_rad", "place_finger_yaw_rad", "transfer_center_z_m",
+                     "cube_size_m"):
+            if not _finite(getattr(self, name)):
+                raise ValueError(f"PickRequest.{name} must be a finite number, got "
+                                 f"{getattr(self, name)!r}")
+            object.__setattr__(self, name, float(getattr(self, name)))
+        if not 0.0 < self.cube_size_m < GRIPPER_OPENING_MAX_M:
+            raise ValueError(f"PickRequest.cube_size_m must be in (0, {GRIPPER_OPENING_MAX_M})"
+                             f" m, got {self.cube_size_m}")
+        lowest = max(self.cube_center_m[2], self.place_center_m[2])
+        if self.transfer_center_z_m < lowest:
+            raise ValueError(f"PickRequest.transfer_center_z_m = {self.transfer_center_z_m} m is "
+                             f"below the cube or the place (z {lowest} m); the cube is carried "
+                             "above both")
