@@ -18,7 +18,7 @@ from cube_sorter_planner.cube_ledger import Outcome, Reason
 from cube_sorter_planner.run_report import RunRecorder
 from cube_sorter_planner.workspace import BoxPlace, CellGeometry, SeenCube
 from cube_sorter_robot.kinematics import CrsKinematics
-from cube_sorter_robot.motion import MotionConfig, MotionPlanner, Unreachable
+from cube_sorter_robot.motion import OBSTACLE_CUBE, MotionConfig, MotionPlanner, Unreachable
 from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING, StatusView
 
 SIZE = 0.04
@@ -186,7 +186,8 @@ class BlockedAtTheBox(MotionPlanner):
         if self.n > 0 and request.place_center_m[1] < -0.2:
             self.n -= 1
             raise Unreachable("transfer: the forearm would hit the cube at (0.400, -0.250, 0.100)",
-                              phase="transfer", part="forearm", obstacle="the cube at (0.400, -0.250, 0.100)")
+                              phase="transfer", part="forearm", obstacle="the cube at (0.400, -0.250, 0.100)",
+                              obstacle_kind=OBSTACLE_CUBE)
         return super().plan_pick_and_place(request, q_start, obstacles)
 
 
@@ -221,7 +222,7 @@ def test_a_cube_blocked_at_the_pick_is_sent_to_the_planner_then_tried_again(kine
             BlockedPick.calls += 1
             if BlockedPick.calls == 1:
                 raise Unreachable("descend: the forearm would hit the cube at (0.5, 0, 0.1)", phase="descend",
-                                  part="forearm", obstacle="the cube at (0.5, 0, 0.1)")
+                                  part="forearm", obstacle="the cube at (0.5, 0, 0.1)", obstacle_kind=OBSTACLE_CUBE)
             return super().plan_pick_and_place(request, q_start, obstacles)
 
     other = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.33, 0.33, 0.005 + 0.5 * SIZE))

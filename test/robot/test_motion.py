@@ -13,6 +13,8 @@ import pytest
 
 from cube_sorter_robot.motion import (
     CLOSE_SQUEEZE_M,
+    OBSTACLE_BOX,
+    OBSTACLE_CUBE,
     FINGER_ROOT_Z_M,
     FINGER_THICKNESS_M,
     FINGER_TIP_Z_M,
@@ -197,6 +199,8 @@ def test_a_cube_stacked_on_another_is_picked_with_the_fingertips_above_the_lower
                                           r"0\.020\)") as info:
         low.plan_pick_and_place(_request(cube_center_m=upper, finger_yaw_rad=0.0), HOME_Q)
     assert info.value.phase == "lift"
+    assert info.value.blocked_by_cube and info.value.obstacle_kind == OBSTACLE_CUBE
+    assert not info.value.out_of_reach
 
 
 def test_fingertips_below_the_table_are_refused(photo_q):
@@ -215,6 +219,7 @@ def test_a_cube_out_of_reach_is_reported_with_the_phase(planner, photo_q, x):
         planner.plan_pick_and_place(_request(cube_center_m=(x, 0.0, HALF)), photo_q)
     assert info.value.phase == "grasp"
     assert isinstance(info.value, ValueError)
+    assert info.value.out_of_reach and not info.value.blocked_by_cube
 
 
 def test_a_place_out_of_reach_is_reported_with_the_phase(photo_q):
@@ -223,6 +228,7 @@ def test_a_place_out_of_reach_is_reported_with_the_phase(photo_q):
                                           r"pointing down or tilted within 0\.35 rad") as info:
         planner.plan_pick_and_place(_request(place_center_m=(0.71, 0.10, HALF)), photo_q)
     assert info.value.phase == "place"
+    assert info.value.out_of_reach
 
 
 def test_the_yaw_plus_pi_grip_is_used_when_the_yaw_needs_joint_6_beyond_its_limit():
@@ -318,6 +324,7 @@ def test_the_fingers_must_not_go_through_the_target_box_wall():
             PickRequest(**{**request.__dict__, "finger_yaw_rad": 0.0,
                            "place_finger_yaw_rad": 0.0}), HOME_Q)
     assert info.value.phase == "lower"
+    assert info.value.obstacle_kind == OBSTACLE_BOX and not info.value.blocked_by_cube
     # fingers along y: they stay inside; the cube touches the wall but does not enter it
     segs = planner.plan_pick_and_place(
         PickRequest(**{**request.__dict__, "finger_yaw_rad": 0.5 * math.pi,

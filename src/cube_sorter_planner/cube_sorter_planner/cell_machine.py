@@ -458,7 +458,7 @@ class CellMachine:
         self._run(segments, JobEnd.PLACED, cube=rec)
 
     def _no_motion(self, pick: PickView, req: PickRequest, rec: CubeRecord, exc: Exception, wall0: float) -> None:
-        blocked = isinstance(exc, Unreachable) and exc.obstacle.startswith("the cube")
+        blocked = isinstance(exc, Unreachable) and exc.blocked_by_cube
         if blocked and rec.blocks < MAX_BLOCKS:
             # other cubes are in the way: plan around it now, try again once they have moved
             rec.blocks += 1
@@ -473,7 +473,7 @@ class CellMachine:
             self._go(Trigger.CUBE_BLOCKED, f"cube id {rec.marker_id} blocked by other cubes")
             return
         if isinstance(exc, Unreachable):
-            reason = Reason.OUT_OF_REACH if ("IK" in str(exc) or "reach" in str(exc)) else Reason.NO_MOTION
+            reason = Reason.OUT_OF_REACH if exc.out_of_reach else Reason.NO_MOTION
             why = reason.value if reason is Reason.OUT_OF_REACH else f"no motion ({exc.phase or 'plan'})"
         else:
             reason, why = Reason.IMPOSSIBLE_REQUEST, Reason.IMPOSSIBLE_REQUEST.value

@@ -233,4 +233,4 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
     s, m, k = int(s_i[first]), int(m_i[first]), int(k_i[first])
     return _Failure(label, f"{label}: the {names[m]} would hit {boxes.names[k]} with the "
                            f"TCP at {_xyz(T_tcp[s, :3, 3])}, t = {times[s]:.2f} s",
-                    names[m], boxes.names[k])
+                    names[m], boxes.names[k], boxes.kinds[k])

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from cube_sorter_robot.motion.types import _finite, _finite_floats, _xyz
+from cube_sorter_robot.motion.types import OBSTACLE_BOX, OBSTACLE_CUBE, _finite, _finite_floats, _xyz
 from cube_sorter_robot.transforms import rot_z
 
 
@@ -127,21 +127,24 @@ class _Boxes:
     rotations: np.ndarray
     halves: np.ndarray
     names: list[str]
+    kinds: list[str]          # OBSTACLE_CUBE or OBSTACLE_BOX, one per box
 
     @classmethod
     def empty(cls) -> "_Boxes":
-        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)), [])
+        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)), [], [])
 
-    def add(self, center, rotation, half, name: str) -> None:
+    def add(self, center, rotation, half, name: str, kind: str) -> None:
         self.centers = np.vstack((self.centers, np.asarray(center, float)[None]))
         self.rotations = np.concatenate((self.rotations, np.asarray(rotation, float)[None]))
         self.halves = np.vstack((self.halves, np.asarray(half, float)[None]))
         self.names.append(name)
+        self.kinds.append(kind)
 
     def plus(self, other: "_Boxes") -> "_Boxes":
         return _Boxes(np.vstack((self.centers, other.centers)),
                       np.concatenate((self.rotations, other.rotations)),
-                      np.vstack((self.halves, other.halves)), self.names + other.names)
+                      np.vstack((self.halves, other.halves)), self.names + other.names,
+                      self.kinds + other.kinds)
 
 
 def without_cube(obstacles: Obstacles, cube: np.ndarray, half: float) -> Obstacles:
@@ -160,7 +163,7 @@ def static_boxes(obstacles: Obstacles, target_box: BoxObstacle | None) -> _Boxes
     boxes = _Boxes.empty()
     half = 0.5 * obstacles.cube_size_m
     for center, yaw in zip(obstacles.cube_centers_m, obstacles.cube_yaws_rad):
-        boxes.add(center, rot_z(float(yaw)), (half, half, half), f"the cube at {_xyz(center)}")
+        boxes.add(center, rot_z(float(yaw)), (half, half, half), f"the cube at {_xyz(center)}", OBSTACLE_CUBE)
     for box in obstacles.boxes:
         R = rot_z(box.yaw_rad)
         sx, sy = box.inner_size_m
@@ -169,7 +172,7 @@ def static_boxes(obstacles: Obstacles, target_box: BoxObstacle | None) -> _Boxes
         where = _xyz(box.center_xy_m)
         if box is not target_box:
             boxes.add(base + (0.0, 0.0, 0.5 * h), R, (0.5 * sx + t, 0.5 * sy + t, 0.5 * h),
-                      f"the box at {where}")
+                      f"the box at {where}", OBSTACLE_BOX)
             continue
         parts = [((0.0, 0.0, 0.5 * box.floor_thickness_m),
                   (0.5 * sx + t, 0.5 * sy + t, 0.5 * box.floor_thickness_m), "floor")]
@@ -182,5 +185,5 @@ def static_boxes(obstacles: Obstacles, target_box: BoxObstacle | None) -> _Boxes
             if min(half_size) <= 0.0:
                 continue
             boxes.add(base + R @ np.array(local), R, half_size,
-                      f"the {what} of the box at {where}")
+                      f"the {what} of the box at {where}", OBSTACLE_BOX)
     return boxes

@@ -31,9 +31,9 @@ class _PathFailure(Exception):
     """A joint path that breaks off (no IK solution on the way, a jump); ``failure`` says
     where and why."""
 
-    def __init__(self, phase: str, message: str) -> None:
+    def __init__(self, phase: str, message: str, out_of_reach: bool = False) -> None:
         super().__init__(message)
-        self.failure = _Failure(phase, message)
+        self.failure = _Failure(phase, message, out_of_reach=out_of_reach)
 
 
 class _PosePath:
@@ -138,7 +138,7 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
         where = _xyz(path.poses[index][:3, 3])
         if q is None:
             raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
-                                           f"{where} (out of reach on the way)")
+                                           f"{where} (out of reach on the way)", out_of_reach=True)
         jump = np.abs(q - qs[-1])
         if np.max(jump) > MAX_JOINT_STEP_RAD:
             j = int(np.argmax(jump))

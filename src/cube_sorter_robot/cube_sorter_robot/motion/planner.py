@@ -21,7 +21,7 @@ from cube_sorter_robot.motion.paths import (
     transfer_poses)
 from cube_sorter_robot.motion.timing import time_parameterize
 from cube_sorter_robot.motion.types import (
-    CLOSE_SQUEEZE_M, GRIPPER_SETTLE_S, GRIPPER_SPEED_M_S, MotionConfig, PickRequest, Segment,
+    CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz)
 from cube_sorter_robot.trajectory import JointLimits, Trajectory, rest_to_rest
 from cube_sorter_robot.transforms import make_T, rot_z
@@ -125,7 +125,7 @@ class MotionPlanner:
             failure = self._check_move(label, q0, points, static_boxes(self.obstacles, None),
                                        GRIPPER_OPENING_MAX_M, None, self.obstacles.table_z_m)
             if failure is not None:
-                raise Unreachable(failure.message, failure.phase, failure.part, failure.obstacle)
+                raise failure.error()
         return segment
 
     def plan_photo(self, q_start) -> Segment:
@@ -215,14 +215,14 @@ class MotionPlanner:
         static = static_boxes(others, target_box)
         target_cube = _Boxes.empty()
         target_cube.add(cube, rot_z(request.finger_yaw_rad), (half, half, half),
-                        "the cube to pick")
+                        "the cube to pick", OBSTACLE_CUBE)
         rest_bottom_z = place[2] - half
         if target_box is not None:
             rest_bottom_z = max(rest_bottom_z, target_box.floor_top_z_m)
         placed_cube = _Boxes.empty()
         placed_cube.add((place[0], place[1], rest_bottom_z + half),
                         rot_z(request.place_finger_yaw_rad), (half, half, half),
-                        "the cube just placed")
+                        "the cube just placed", OBSTACLE_CUBE)
 
         carry_z = max(request.transfer_center_z_m, cube[2] + cfg.approach_clearance_m,
                       rest_bottom_z + half + cfg.place_release_height_m + cfg.approach_clearance_m)
@@ -236,7 +236,7 @@ class MotionPlanner:
             raise Unreachable(
                 f"grasp of the cube at {_xyz(cube)}: no IK solution with the tool pointing down "
                 f"or tilted up to {cfg.max_tilt_rad:.2f} rad about the finger axis "
-                f"({math.hypot(cube[0], cube[1]):.3f} m from the base axis)", "grasp")
+                f"({math.hypot(cube[0], cube[1]):.3f} m from the base axis)", "grasp", out_of_reach=True)
         # Reach of the place with the cube held as by a grasp pointing down (a tilted grasp
         # turns the cube a little in the fingers; that is ignored here).
         T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
@@ -249,7 +249,7 @@ class MotionPlanner:
             raise Unreachable(
                 f"place at {_xyz(place)}: no IK solution pointing down or tilted within "
                 f"{cfg.max_tilt_rad:.2f} rad ({math.hypot(place[0], place[1]):.3f} m from the "
-                "base axis)", "place")
+                "base axis)", "place", out_of_reach=True)
         # The grasp: the least tilt whose options give a continuous lift (tilts only where
         # pointing down is out of reach, or its straight line up is not continuous).
         lifts_by_option: list = []
@@ -302,8 +302,7 @@ class MotionPlanner:
                 return self._segments(candidate, q0, request)
             collisions.append(failure)
         first = collisions[0]
-        raise Unreachable(f"{first.message} (the fastest of {len(candidates)} configurations; "
-                          "every one collides)", first.phase, first.part, first.obstacle)
+        raise first.error(f"{first.message} (the fastest of {len(candidates)} configurations; every one collides)")
 
     @staticmethod
     def _unreachable(failures: list[_Failure], summary: str) -> Unreachable:
@@ -311,8 +310,7 @@ class MotionPlanner:
         if not failures:
             return Unreachable(f"grasp: {summary}", "grasp")
         best = max(failures, key=lambda f: f.rank)
-        return Unreachable(f"{best.message} ({summary}; {len(failures)} configurations tried)",
-                           best.phase)
+        return best.error(f"{best.message} ({summary}; {len(failures)} configurations tried)")
 
     # ------------------------------------------------------------------ candidates
     def _lift_candidates(self, options, cube, carry_z, q0, failures):
@@ -431,7 +429,7 @@ class MotionPlanner:
                               notes.get(label, ""))
 
         def gripper(label, opening, previous, q):
-            duration = GRIPPER_SETTLE_S + abs(opening - previous) / GRIPPER_SPEED_M_S
+            duration = GRIPPER_ESTIMATE_BASE_S + abs(opening - previous) / GRIPPER_SPEED_M_S
             return Segment("gripper", label, opening_m=float(opening), duration_s=duration, q_end=q)
 
         return [move("approach"),

@@ -19,12 +19,18 @@ from cube_sorter_robot.trajectory import TrajectoryPoint
 CLOSE_SQUEEZE_M = 0.01
 #: An opening within this [m] of ``expected_grip_width_m`` means a cube is held.
 GRIP_WIDTH_TOLERANCE_M = 0.004
-#: Gripper duration estimate: ``GRIPPER_SETTLE_S + |change of opening| / GRIPPER_SPEED_M_S``.
+#: A gripper segment's planned duration: ``GRIPPER_ESTIMATE_BASE_S + |change of opening| / GRIPPER_SPEED_M_S``
+#: (an estimate for the timeline; when a command is done is robot_client.GRIPPER_SETTLE_S's rule).
 GRIPPER_SPEED_M_S = 0.25
-GRIPPER_SETTLE_S = 0.08
+GRIPPER_ESTIMATE_BASE_S = 0.08
 
 #: Path failures are reported by how far the candidate got.
 _PHASE_ORDER = ("grasp", "lift", "transfer", "lower")
+
+
+#: Unreachable.obstacle_kind of a collision with a cube, and with a box.
+OBSTACLE_CUBE = "cube"
+OBSTACLE_BOX = "box"
 
 
 class Unreachable(ValueError):
@@ -37,13 +43,24 @@ class Unreachable(ValueError):
             +x"``, ``"forearm"``); "" otherwise.
         obstacle: for a collision, what it would hit (e.g. ``"the cube at (x, y, z)"``,
             ``"the wall of the box at (x, y)"``); "" otherwise.
+        obstacle_kind: for a collision, ``OBSTACLE_CUBE`` (a cube: seen, to pick or just
+            placed) or ``OBSTACLE_BOX`` (a box, its floor or a wall); "" otherwise.
+        out_of_reach: no joint configuration reaches a pose the motion needs (no IK solution).
     """
 
-    def __init__(self, message: str, phase: str = "", part: str = "", obstacle: str = "") -> None:
+    def __init__(self, message: str, phase: str = "", part: str = "", obstacle: str = "",
+                 obstacle_kind: str = "", out_of_reach: bool = False) -> None:
         super().__init__(message)
         self.phase = phase
         self.part = part
         self.obstacle = obstacle
+        self.obstacle_kind = obstacle_kind
+        self.out_of_reach = out_of_reach
+
+    @property
+    def blocked_by_cube(self) -> bool:
+        """A collision with a cube: the motion may exist once that cube has moved."""
+        return self.obstacle_kind == OBSTACLE_CUBE
 
 
 @dataclass
@@ -55,6 +72,13 @@ class _Failure:
     message: str
     part: str = ""
     obstacle: str = ""
+    obstacle_kind: str = ""
+    out_of_reach: bool = False
+
+    def error(self, message: str | None = None) -> "Unreachable":
+        """The Unreachable that reports this failure (with ``message`` instead of its own)."""
+        return Unreachable(self.message if message is None else message, self.phase, self.part, self.obstacle,
+                           self.obstacle_kind, self.out_of_reach)
 
     @property
     def rank(self) -> int:
