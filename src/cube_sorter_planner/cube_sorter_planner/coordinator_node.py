@@ -142,9 +142,18 @@ class CoordinatorNode(Node):
                 if self._debug_image is not None:
                     self._on_debug_image(self._debug_image)
             elif isinstance(c, ev.Log):
-                getattr(self.get_logger(), c.level)(c.text)
+                self._log(c)
             elif isinstance(c, ev.Finish):
                 self._finish(c)
+
+    def _log(self, c: ev.Log) -> None:
+        # one call per severity: rclpy refuses a second severity from one call site
+        if c.level == "error":
+            self.get_logger().error(c.text)
+        elif c.level == "warning":
+            self.get_logger().warning(c.text)
+        else:
+            self.get_logger().info(c.text)
 
     def _finish(self, c: ev.Finish) -> None:
         self.exit_code = c.exit_code
