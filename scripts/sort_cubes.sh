@@ -2,7 +2,7 @@
 # The main job: sort every cube of a scene into its box, in simulation.
 #
 #   scripts/sort_cubes.sh [--scene FILE | --random N [--seed S] [--layers L]] [--report DIR]
-#                         [--realtime] [--viewer] [--timeout SECONDS]
+#                         [--params DIR] [--realtime] [--viewer] [--timeout SECONDS]
 #                         [--restart-coordinator-after SECONDS]   (robustness check: stop the
 #                          coordinator mid-run and start it again; the run must still finish)
 #
@@ -13,12 +13,19 @@
 # timeline.png, verdict.json, detections.jsonl (per camera frame: detection time, detections and
 # refusals), camera_truth.jsonl (per frame: the simulator's pose of every cube) and the nodes' logs.
 # Exit 0 only when every reachable cube ends in its box by the simulator's ground truth.
+#
+# Parameters: each node gets `--ros-args --params-file DIR/<node>.yaml` (standard ROS 2 params
+# files), DIR being --params (default config/params); a node whose file DIR lacks takes
+# config/params/<node>.yaml, so a DIR may hold only the files it changes. On top come `-p` flags
+# for what changes per run only: scene file, calibration, report files, use_sim_time, --realtime,
+# --viewer. The files used are copied into the report directory's params/.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 SCENE="$ROOT/config/scenes/default.yaml"
 RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER=""
-usage() { sed -n '2,15p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+DEFAULT_PARAMS="$ROOT/config/params" PARAMS=""
+usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 need() { [ -n "${2:-}" ] || { echo "sort_cubes.sh: $1 needs a value" >&2; exit 2; }; }
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -27,6 +34,7 @@ while [ $# -gt 0 ]; do
         --seed) need "$1" "${2:-}"; SEED=$2; shift 2 ;;
         --layers) need "$1" "${2:-}"; LAYERS=$2; shift 2 ;;
         --report) need "$1" "${2:-}"; REPORT=$2; shift 2 ;;
+        --params) need "$1" "${2:-}"; PARAMS=$2; shift 2 ;;
         --timeout) need "$1" "${2:-}"; TIMEOUT=$2; shift 2 ;;
         --restart-coordinator-after) need "$1" "${2:-}"; RESTART_AFTER=$2; shift 2 ;;
         --realtime) REALTIME=1; shift ;;
@@ -35,6 +43,18 @@ while [ $# -gt 0 ]; do
         *) echo "sort_cubes.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
     esac
 done
+NODES=(robot_node camera_node marker_detector_node planner_node coordinator_node)
+if [ -n "$PARAMS" ]; then
+    [ -d "$PARAMS" ] || { echo "sort_cubes.sh: --params '$PARAMS' is not a directory" >&2; exit 2; }
+    PARAMS=$(cd "$PARAMS" && pwd)
+    for f in "$PARAMS"/*.yaml; do   # a misnamed file would be ignored without a word: refuse it
+        [ -e "$f" ] || continue
+        case " ${NODES[*]} " in
+            *" $(basename "$f" .yaml) "*) ;;
+            *) echo "sort_cubes.sh: --params: $f names no node (files are <node>.yaml for ${NODES[*]})" >&2; exit 2 ;;
+        esac
+    done
+fi
 
 "$ROOT/scripts/setup.sh" >&2 || { echo "sort_cubes.sh: setup failed (see above)" >&2; exit 1; }
 # shellcheck disable=SC1091
@@ -73,8 +93,19 @@ python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT
 INFO="$REPORT/calibration/camera_info/sim.yaml"
 HANDEYE="$REPORT/calibration/hand_eye/sim.yaml"
 
-rtf=0.0; [ $REALTIME = 1 ] && rtf=1.0
-viewer=false; [ $VIEWER = 1 ] && viewer=true
+# the parameter files of this run, --params' where it has one, into the report (the nodes read them there)
+mkdir -p "$REPORT/params"
+from_dir=()
+for node in "${NODES[@]}"; do
+    f="$DEFAULT_PARAMS/$node.yaml"
+    if [ -n "$PARAMS" ] && [ -f "$PARAMS/$node.yaml" ]; then f="$PARAMS/$node.yaml"; from_dir+=("$node.yaml"); fi
+    cp "$f" "$REPORT/params/$node.yaml" || { echo "sort_cubes.sh: cannot copy the parameter file $f" >&2; exit 2; }
+done
+[ -n "$PARAMS" ] && echo "sort_cubes.sh: parameters from $PARAMS: ${from_dir[*]:-none}; the rest from $DEFAULT_PARAMS"
+P="$REPORT/params"
+robot_run=()   # the files' values unless this run's options say otherwise
+[ $REALTIME = 1 ] && robot_run+=(-p real_time_factor:=1.0)
+[ $VIEWER = 1 ] && robot_run+=(-p viewer:=true)
 echo "sort_cubes.sh: scene $SCENE ($(sed -n 3p "$REPORT/scene_summary.txt" | sed 's/^ *//')), report $REPORT"
 
 pids=()
@@ -97,24 +128,19 @@ start() {  # start NAME PKG EXE ARGS...: a node with its log in the report direc
     ros2 run "$@" > "$log" 2>&1 &
     pids+=($!)
 }
-sim=(-p use_sim_time:=true)
-start robot cube_sorter_robot robot_node --ros-args -p scene_file:="$SCENE" -p real_time_factor:=$rtf -p viewer:=$viewer \
-    -p publish_rate_hz:=25.0
-start camera cube_sorter_vision camera_node --ros-args -p backend:=sim -p scene_file:="$SCENE" \
-    -p camera_info_file:="$INFO" -p rate_hz:=0.0 -p reliable:=true -p encoding:=mono8 \
-    -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
-start detector cube_sorter_vision marker_detector_node --ros-args -p scene_file:="$SCENE" \
-    -p hand_eye_file:="$HANDEYE" -p publish_debug_image:=true -p reliable_images:=true \
-    -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
-# slots: cubes go side by side into a box instead of a growing pile (an option of the planner);
-# two levels: a box holds 2 x 9 cubes, the second level standing on the first; relax_when_stuck:
-# a cluster where every cube has neighbours on both axes is still tried (the seed stopped there)
-start planner cube_sorter_planner planner_node --ros-args -p scene_file:="$SCENE" -p use_slots:=true -p slot_layers:=2 \
-    -p relax_when_stuck:=true "${sim[@]}"
+sim=(-p use_sim_time:=true)   # the robot node publishes /clock; every other node runs on it
+start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
+    -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
+start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
+    -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
+start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
+    -p scene_file:="$SCENE" -p hand_eye_file:="$HANDEYE" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
+start planner cube_sorter_planner planner_node --ros-args --params-file "$P/planner_node.yaml" \
+    -p scene_file:="$SCENE" "${sim[@]}"
 coordinator_log="$REPORT/log_coordinator.txt"
 start_coordinator() {
-    ros2 run cube_sorter_planner coordinator_node --ros-args -p scene_file:="$SCENE" -p report_dir:="$REPORT" \
-        -p exit_when_done:=true "${sim[@]}" >> "$coordinator_log" 2>&1 &
+    ros2 run cube_sorter_planner coordinator_node --ros-args --params-file "$P/coordinator_node.yaml" \
+        -p scene_file:="$SCENE" -p report_dir:="$REPORT" "${sim[@]}" >> "$coordinator_log" 2>&1 &
     coord=$!
     pids+=($coord)
 }

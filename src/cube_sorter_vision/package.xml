@@ -7,6 +7,8 @@
   <maintainer email="cube-sorter-dev@example.org">cube_sorter developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>cube_sorter_interfaces</exec_depend>

@@ -1,4 +1,4 @@
-"""End-to-end tests of the CRS97 backend and of ``ctu_crs`` itself against the MARS emulator.
+"""End-to-end tests of ``Crs97Arm`` and of ``ctu_crs`` itself against the MARS emulator.
 
 No serial line exists here: :class:`MarsEmulator` answers on a pty what the MARS 8 unit
 would, and ``ctu_crs.CRS97(tty_dev=emulator.tty_path)`` talks to it unchanged. The emulator
@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from cube_sorter_robot.crs97_backend import Crs97Backend
+from cube_sorter_robot.crs97_backend import Crs97Arm
 from cube_sorter_robot.mars_emulator import IRC_PER_DEG, MarsEmulator
 
 ctu_crs = pytest.importorskip("ctu_crs")
@@ -57,28 +57,28 @@ def driver(emulator):
         robot.close()
 
 
-def make_backend(emulator: MarsEmulator, **kwargs) -> Crs97Backend:
+def make_arm(emulator: MarsEmulator, **kwargs) -> Crs97Arm:
     options = dict(expected_speedup=TIME_SCALE, io_timeout_s=1.0, motion_timeout_margin_s=1.0,
                    poll_period_s=0.005)
     options.update(kwargs)
-    return Crs97Backend(emulator.tty_path, **options)
+    return Crs97Arm(emulator.tty_path, **options)
 
 
 @pytest.fixture
-def backend(emulator):
-    """An initialised (homed) backend on the emulator."""
-    be = make_backend(emulator)
+def arm(emulator):
+    """An initialised (homed) Crs97Arm on the emulator."""
+    arm = make_arm(emulator)
     try:
-        status = be.initialize(home=True, timeout_s=10.0)
+        status = arm.initialize(home=True, timeout_s=10.0)
         assert status.state == "idle" and status.initialized, status
-        yield be
+        yield arm
     finally:
-        be.close()
+        arm.close()
 
 
-def long_trajectory(backend: Crs97Backend, duration_s: float = 25.0):
+def long_trajectory(arm: Crs97Arm, duration_s: float = 25.0):
     """One slow move of joint 1 by 1.2 rad: ``duration_s`` emulated seconds."""
-    q0 = backend.joint_positions()
+    q0 = arm.joint_positions()
     return q0, [(duration_s, q0 + np.array([1.2, 0.0, 0.0, 0.0, 0.0, 0.0]))]
 
 
@@ -116,88 +116,88 @@ def test_unit_refuses_a_target_outside_its_range(emulator, driver):
     np.testing.assert_allclose(driver.get_q(), driver.q_home, atol=HALF_IRC_RAD.max())
 
 
-# ---------------------------------------------------------------------------- the backend
-def test_backend_initialises_with_homing(emulator, backend):
-    status = backend.status()
+# ---------------------------------------------------------------------------- Crs97Arm
+def test_arm_initialises_with_homing(emulator, arm):
+    status = arm.status()
     assert (status.state, status.initialized) == ("idle", True)
     assert emulator.snapshot().homed == (True,) * 6
-    np.testing.assert_allclose(backend.joint_positions(), np.deg2rad([0, 0, -45, 0, -45, 0]),
+    np.testing.assert_allclose(arm.joint_positions(), np.deg2rad([0, 0, -45, 0, -45, 0]),
                                atol=HALF_IRC_RAD.max())
 
 
-def test_backend_executes_a_three_point_trajectory(emulator, backend):
-    q0 = backend.joint_positions()
+def test_arm_executes_a_three_point_trajectory(emulator, arm):
+    q0 = arm.joint_positions()
     points = [
         (1.0, q0 + np.array([0.10, 0.05, -0.05, 0.2, 0.1, -0.3])),
         (2.5, q0 + np.array([0.25, 0.10, -0.10, 0.4, 0.2, -0.6])),
         (4.0, q0 + np.array([0.30, 0.00, 0.10, 0.1, -0.2, 0.5])),
     ]
     t_start_s = emulator.snapshot().emulated_time_s
-    trajectory_id = backend.start(points)
-    assert backend.status().state == "moving"
-    status = backend.wait(timeout_s=10.0)
+    trajectory_id = arm.start(points)
+    assert arm.status().state == "moving"
+    status = arm.wait(timeout_s=10.0)
     assert status.state == "idle", status
     assert status.trajectory_id == trajectory_id and status.trajectory_finished
-    assert np.all(np.abs(backend.joint_positions() - points[-1][1]) <= HALF_IRC_RAD + 1e-12)
+    assert np.all(np.abs(arm.joint_positions() - points[-1][1]) <= HALF_IRC_RAD + 1e-12)
     # point_times: the unit took at least the planned 4 s (emulated).
     assert emulator.snapshot().emulated_time_s - t_start_s >= 4.0
     assert emulator.rejected_commands == []
 
 
-def test_backend_gripper_opens_and_closes(emulator, backend):
-    assert backend.opening_m_to_gripper_adc(0.0) == 48
-    assert backend.opening_m_to_gripper_adc(backend.gripper_opening_max_m) == 1001
-    status = backend.gripper(backend.gripper_opening_max_m, timeout_s=10.0)
+def test_arm_gripper_opens_and_closes(emulator, arm):
+    assert arm.opening_m_to_gripper_adc(0.0) == 48
+    assert arm.opening_m_to_gripper_adc(arm.gripper_opening_max_m) == 1001
+    status = arm.gripper(arm.gripper_opening_max_m, timeout_s=10.0)
     assert status.state == "idle", status
     assert emulator.snapshot().gripper_adc == pytest.approx(1001)
-    status = backend.gripper(0.0, timeout_s=10.0)
+    status = arm.gripper(0.0, timeout_s=10.0)
     assert status.state == "idle", status
     assert emulator.snapshot().gripper_adc == pytest.approx(48)
-    # A cube between the fingers: closing stops on it; the backend still settles.
-    backend.gripper(0.06, timeout_s=10.0)
+    # A cube between the fingers: closing stops on it; the arm still settles.
+    arm.gripper(0.06, timeout_s=10.0)
     emulator.set_gripper_object(520.0)
-    status = backend.gripper(0.0, timeout_s=10.0)
+    status = arm.gripper(0.0, timeout_s=10.0)
     assert status.state == "idle", status
     assert emulator.snapshot().gripper_adc == pytest.approx(520.0)
     assert "ADC 520" in status.message
     with pytest.raises(ValueError, match="outside"):
-        backend.gripper(0.2)
+        arm.gripper(0.2)
     with pytest.raises(ValueError, match="finite"):
-        backend.gripper(float("nan"))
+        arm.gripper(float("nan"))
 
 
-def test_injected_fail_becomes_an_error_status(emulator, backend):
-    _, points = long_trajectory(backend)
-    backend.start(points)
+def test_injected_fail_becomes_an_error_status(emulator, arm):
+    _, points = long_trajectory(arm)
+    arm.start(points)
     emulator.inject_fault("FAIL!", axis="B", delay_s=0.05)
-    status = backend.wait(timeout_s=10.0)
+    status = arm.wait(timeout_s=10.0)
     assert status.state == "error", status
     assert "Check ready: error" in status.message or "FAIL!" in status.message
     assert not status.trajectory_finished
     with pytest.raises(RuntimeError, match="reset"):
-        backend.start(points)
+        arm.start(points)
     # The worker survived: reset clears the error and the arm moves again.
-    assert backend.reset(timeout_s=5.0).state == "idle"
-    q0 = backend.joint_positions()
-    status = backend.execute([(0.5, q0 + 0.05)], timeout_s=10.0)
+    assert arm.reset(timeout_s=5.0).state == "idle"
+    q0 = arm.joint_positions()
+    status = arm.execute([(0.5, q0 + 0.05)], timeout_s=10.0)
     assert status.state == "idle" and status.trajectory_finished, status
 
 
-def test_fail_while_idle_is_reported_at_the_next_start(emulator, backend):
+def test_fail_while_idle_is_reported_at_the_next_start(emulator, arm):
     emulator.inject_fault("FAIL!", axis="D")
-    q0 = backend.joint_positions()
-    status = backend.execute([(0.5, q0 + 0.05)], timeout_s=10.0)
+    q0 = arm.joint_positions()
+    status = arm.execute([(0.5, q0 + 0.05)], timeout_s=10.0)
     assert status.state == "error" and "error" in status.message, status
 
 
-def test_target_beyond_limits_is_refused(emulator, backend):
+def test_target_beyond_limits_is_refused(emulator, arm):
     q_before = emulator.q_irc()
     moves_before = sum(line.startswith("COORDMV") for line in emulator.command_log)
-    q = backend.joint_positions()
-    q[1] = backend.q_max_rad[1] + 0.01
+    q = arm.joint_positions()
+    q[1] = arm.q_max_rad[1] + 0.01
     with pytest.raises(ValueError, match="joint 2 .* outside its limits"):
-        backend.start([(1.0, q)])
-    assert backend.status().state == "idle"
+        arm.start([(1.0, q)])
+    assert arm.status().state == "idle"
     np.testing.assert_array_equal(emulator.q_irc(), q_before)
     assert sum(line.startswith("COORDMV") for line in emulator.command_log) == moves_before
 
@@ -215,53 +215,53 @@ def test_target_beyond_limits_is_refused(emulator, backend):
 )
 def test_malformed_trajectories_are_refused(emulator, points, match):
     # Checked before anything else, so no initialisation is needed.
-    with make_backend(emulator) as be:
+    with make_arm(emulator) as arm:
         with pytest.raises(ValueError, match=match):
-            be.start(points)
-        assert be.status().state == "idle"
+            arm.start(points)
+        assert arm.status().state == "idle"
     assert emulator.command_log == collections.deque()
 
 
-def test_stop_halts_at_once(emulator, backend):
-    q0, points = long_trajectory(backend)
-    backend.start(points)
-    assert wait_for(lambda: backend.joint_positions()[0] > q0[0] + 0.01)
-    backend.stop()
-    status = backend.wait(timeout_s=5.0)
+def test_stop_halts_at_once(emulator, arm):
+    q0, points = long_trajectory(arm)
+    arm.start(points)
+    assert wait_for(lambda: arm.joint_positions()[0] > q0[0] + 0.01)
+    arm.stop()
+    status = arm.wait(timeout_s=5.0)
     assert status.state == "idle" and "stopped" in status.message, status
     assert not status.trajectory_finished
     halted = emulator.q_irc()
     time.sleep(0.1)  # 5 emulated seconds: a moving arm would have gone on
     np.testing.assert_array_equal(emulator.q_irc(), halted)
-    assert backend.joint_positions()[0] < points[-1][1][0] - 0.1
-    # Not latched in the backend: the next trajectory runs.
-    status = backend.execute([(0.5, backend.joint_positions() + 0.02)], timeout_s=10.0)
+    assert arm.joint_positions()[0] < points[-1][1][0] - 0.1
+    # Not latched in Crs97Arm: the next trajectory runs.
+    status = arm.execute([(0.5, arm.joint_positions() + 0.02)], timeout_s=10.0)
     assert status.state == "idle" and status.trajectory_finished, status
 
 
-def test_stalled_motion_times_out(emulator, backend):
-    q0 = backend.joint_positions()
-    backend.start([(0.5, q0 + 0.2)])
+def test_stalled_motion_times_out(emulator, arm):
+    q0 = arm.joint_positions()
+    arm.start([(0.5, q0 + 0.2)])
     emulator.inject_fault("stall")
-    status = backend.wait(timeout_s=10.0)
+    status = arm.wait(timeout_s=10.0)
     assert status.state == "error" and "did not stop within" in status.message, status
     emulator.clear_faults()
-    assert backend.reset(timeout_s=5.0).state == "idle"
+    assert arm.reset(timeout_s=5.0).state == "idle"
 
 
 def test_silent_unit_gives_an_error_status_not_a_hang(emulator):
     emulator.inject_fault("silent")
-    with make_backend(emulator, io_timeout_s=0.3) as be:
-        status = be.initialize(timeout_s=5.0)
+    with make_arm(emulator, io_timeout_s=0.3) as arm:
+        status = arm.initialize(timeout_s=5.0)
         assert status.state == "error" and "no answer" in status.message, status
         assert not status.initialized
         with pytest.raises(RuntimeError, match="not initialised"):
-            be.start([(1.0, np.zeros(6))])
+            arm.start([(1.0, np.zeros(6))])
 
 
 def test_missing_device_gives_an_error_status(tmp_path):
-    with Crs97Backend(str(tmp_path / "no-such-tty"), io_timeout_s=0.3) as be:
-        status = be.initialize(timeout_s=5.0)
+    with Crs97Arm(str(tmp_path / "no-such-tty"), io_timeout_s=0.3) as arm:
+        status = arm.initialize(timeout_s=5.0)
         assert status.state == "error" and "no-such-tty" in status.message, status
 
 

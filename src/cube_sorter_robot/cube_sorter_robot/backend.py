@@ -10,6 +10,7 @@ import abc
 
 import numpy as np
 
+from .limits import GRIPPER_OPENING_MAX_M
 from .trajectory import JOINT_NAMES, Trajectory
 
 
@@ -23,7 +24,7 @@ class RobotBackend(abc.ABC):
     name: str = "abstract"
     joint_names = JOINT_NAMES
     #: largest gripper opening [m] the backend accepts
-    gripper_max_opening_m: float = 0.08
+    gripper_max_opening_m: float = GRIPPER_OPENING_MAX_M
 
     @abc.abstractmethod
     def joint_positions(self) -> np.ndarray:

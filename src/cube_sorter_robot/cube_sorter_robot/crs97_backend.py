@@ -1,12 +1,12 @@
-"""Backend for the real CRS97 arm (CRS A465 on a MARS 8 control unit) through ``ctu_crs``. No ROS.
+"""The real CRS97 arm (CRS A465 on a MARS 8 control unit) through ``ctu_crs``, on a worker thread. No ROS.
 
-:class:`Crs97Backend` wraps ``ctu_crs.CRS97(tty_dev=...)`` (1.0.6) behind the small interface a
+:class:`Crs97Arm` wraps ``ctu_crs.CRS97(tty_dev=...)`` (1.0.6) behind the small interface a
 robot node needs: initialise (hard and soft home, as ``CRS97.initialize`` does them), read the
 joints, run a joint trajectory, move the gripper, stop at once. Every job that talks to the
-controller for longer than one query runs on the backend's worker thread, so a node calls
-:meth:`~Crs97Backend.start` and polls :meth:`~Crs97Backend.status` (``"idle"``, ``"moving"``,
-``"error"`` and a message); the blocking forms (:meth:`~Crs97Backend.initialize`,
-:meth:`~Crs97Backend.execute`, :meth:`~Crs97Backend.gripper`) submit the same job and wait.
+controller for longer than one query runs on the object's worker thread, so a node calls
+:meth:`~Crs97Arm.start` and polls :meth:`~Crs97Arm.status` (``"idle"``, ``"moving"``,
+``"error"`` and a message); the blocking forms (:meth:`~Crs97Arm.initialize`,
+:meth:`~Crs97Arm.execute`, :meth:`~Crs97Arm.gripper`) submit the same job and wait.
 Whatever goes wrong in a job (the controller's ``FAIL!``, an error bit in its status word, a
 time-out, a driver assertion, a serial exception) ends the job with status ``"error"`` and the
 message; no exception leaves the worker thread. Bad input (a point outside the joint limits,
@@ -17,7 +17,7 @@ Trajectories
     ``points`` is a list of ``(t_s, q_rad)``: time from the start of the trajectory [s] and six
     joint positions [rad] in ``ctu_crs`` order. Each point becomes one coordinated move of the
     MARS unit, all streamed at once into the unit's queue (the driver throttles when it is
-    full), then the backend polls the driver's in-motion state until the arm stops, confirms
+    full), then :class:`Crs97Arm` polls the driver's in-motion state until the arm stops, confirms
     with the unit's ready handshake (``R:`` -> ``R!``, not ``FAIL!``) and checks that the arm
     ended within ``target_tolerance_irc`` of the last point. ``timing="point_times"`` (default)
     sends ``COORDMVT`` with each segment's duration, so the arm moves no faster than planned
@@ -27,7 +27,7 @@ Trajectories
     blend them (``COORDISCONT:5``).
 
 Stop
-    :meth:`~Crs97Backend.stop` sends the unit's ``STOP:`` at once from the calling thread (the
+    :meth:`~Crs97Arm.stop` sends the unit's ``STOP:`` at once from the calling thread (the
     command ``CRS97.initialize`` itself sends to halt every axis and empty the coordinated
     queue), then the worker abandons its job: its next read or write to the unit raises
     internally, so no further move of that job can be sent after the ``STOP:``. The arm keeps
@@ -39,24 +39,25 @@ Gripper (``ctu_crs.gripper.Gripper``, axis H, position control on a 10-bit ADC v
     relative(0)`` goes to 1001, ``(1)`` to 48; user code of the CRS arms opens with large values
     and closes with small ones, so 1001 is open and 48 closed. The mapping from an opening [m]
     is linear: ``adc = 48 + (1001 - 48) * opening_m / gripper_opening_max_m``, rounded, with
-    ``gripper_opening_max_m`` = 0.08 m by default (the MuJoCo gripper's largest opening, so the
-    two backends take the same commands). ASSUMPTION: the real gripper's stroke in metres and
-    the linearity of its position sensor are not known here; measure the opening at 48 and 1001
-    and pass ``gripper_opening_max_m`` (and check that 48 is about 0 m). ``control_position(48)``
-    waits for the gripper and then releases it (unpowers the motor), as the driver does.
+    ``gripper_opening_max_m`` = ``limits.GRIPPER_OPENING_MAX_M`` (0.08 m) by default (the
+    MuJoCo gripper's largest opening, so the two backends take the same commands). ASSUMPTION:
+    the real gripper's stroke in metres and the linearity of its position sensor are not known
+    here; measure the opening at 48 and 1001 and pass ``gripper_opening_max_m`` (and check that
+    48 is about 0 m). ``control_position(48)`` waits for the gripper and then releases it
+    (unpowers the motor), as the driver does.
 
 Workarounds of driver behaviour (``ctu_crs`` 1.0.6, ``ctu_mars_control_unit`` 0.1.3)
     - The driver waits for every answer for ever (``read_response`` with a 10 ms serial time-out
       inside ``while True`` loops): an unresponsive unit or a joint that never stops hangs it.
-      The backend replaces the ``read_response`` and ``send_cmd`` of its ``MarsControlUnit``
+      :class:`Crs97Arm` replaces the ``read_response`` and ``send_cmd`` of its ``MarsControlUnit``
       instance with guarded versions: a read that returns nothing after the job's deadline
       raises :class:`Crs97Timeout`; a read or write of a job that :meth:`stop` abandoned raises
       :class:`Crs97Aborted`. Before it constructs ``CRS97`` (whose constructor already waits for
-      the unit), the backend probes the line with a ``STAMP`` of its own and a deadline.
+      the unit), it probes the line with a ``STAMP`` of its own and a deadline.
     - ``CRSRobot.wait_for_motion_stop`` drops the result of ``wait_ready``, so a ``FAIL!`` there
-      passes unnoticed; the backend calls ``MarsControlUnit.wait_ready`` and checks it.
+      passes unnoticed; :class:`Crs97Arm` calls ``MarsControlUnit.wait_ready`` and checks it.
     - ``move_to_q`` and ``initialize`` check with ``assert`` (gone under ``python -O``); the
-      backend checks the limits itself, before sending.
+      limits are checked here, before sending.
     - The driver is not thread-safe; every call goes through one lock.
     Private driver members used: ``CRS97._mars`` (the unit, for ``coordmv(min_time=...)``,
     ``wait_ready``, ``query``, ``sync_cmd_fifo`` and the guards), ``_joint_values_to_irc``,
@@ -76,19 +77,19 @@ from typing import Callable, Final, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-JOINT_COUNT: Final[int] = 6
+from .limits import GRIPPER_OPENING_MAX_M
+from .trajectory import TrajectoryError, TrajectoryPoint, check_points
+
 STATES: Final[tuple[str, ...]] = ("idle", "moving", "error")
 TIMINGS: Final[tuple[str, ...]] = ("point_times", "fastest")
 
 #: Gripper ADC values of ``params_crs97.yaml`` (``gripper.bounds``): open, closed.
 GRIPPER_OPEN_ADC: Final[int] = 1001
 GRIPPER_CLOSED_ADC: Final[int] = 48
-#: Default largest opening [m], that of the MuJoCo gripper (``mjcf.GRIPPER_OPENING_MAX_M``).
-GRIPPER_OPENING_MAX_M: Final[float] = 0.08
 
 
 class Crs97Error(RuntimeError):
-    """A failure the backend detected itself (not an exception of the driver)."""
+    """A failure :class:`Crs97Arm` detected itself (not an exception of the driver)."""
 
 
 class Crs97Timeout(Crs97Error):
@@ -96,16 +97,16 @@ class Crs97Timeout(Crs97Error):
 
 
 class Crs97Aborted(Crs97Error):
-    """The job was abandoned by :meth:`Crs97Backend.stop`."""
+    """The job was abandoned by :meth:`Crs97Arm.stop`."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Crs97Status:
-    """What the backend is doing.
+    """What :class:`Crs97Arm` is doing.
 
     Attributes:
         state: ``"idle"``, ``"moving"`` (a job runs: initialise, trajectory, gripper, reset)
-            or ``"error"`` (the last job failed; :meth:`Crs97Backend.reset` clears it).
+            or ``"error"`` (the last job failed; :meth:`Crs97Arm.reset` clears it).
         message: what happened last, in words (the error's text in state ``"error"``).
         activity: the job running or last run: ``""``, ``"initialize"``, ``"trajectory"``,
             ``"gripper"``, ``"reset"``.
@@ -134,7 +135,7 @@ def _offline_robot():
     return CRS97(tty_dev=None)  # opens no serial line: limits and unit conversions only
 
 
-class Crs97Backend:
+class Crs97Arm:
     """The real CRS97 arm behind a worker thread.
 
     Args:
@@ -229,7 +230,7 @@ class Crs97Backend:
         self._trajectory_count = 0
         self._q_cache_rad: np.ndarray | None = None
         self._closed = False
-        self._worker = threading.Thread(target=self._work, name="crs97-backend", daemon=True)
+        self._worker = threading.Thread(target=self._work, name="crs97-arm", daemon=True)
         self._worker.start()
 
     # ------------------------------------------------------------------ properties
@@ -410,7 +411,7 @@ class Crs97Backend:
             except Exception:  # noqa: BLE001 - closing a dead line must not raise
                 pass
 
-    def __enter__(self) -> "Crs97Backend":
+    def __enter__(self) -> "Crs97Arm":
         return self
 
     def __exit__(self, *exc_info) -> None:
@@ -420,48 +421,26 @@ class Crs97Backend:
     def validate_trajectory(self, points: Sequence[tuple[float, ArrayLike]]) -> list[tuple[float, np.ndarray]]:
         """Check ``points`` and return them as ``[(t_s, q_rad ndarray(6,))]``.
 
-        Raises ``ValueError`` naming the point: empty list, a point that is not (t, q), a time
-        that is negative, not finite or not increasing, a q that is not 6 finite numbers, or a
-        q outside ``[q_min_rad, q_max_rad]``.
+        Raises ``TrajectoryError`` (a ``ValueError``) naming the point: a point that is not
+        (t, q), or what ``trajectory.check_points`` refuses for every arm (empty list, a time
+        that is negative, not finite or not increasing, a q that is not 6 finite numbers or
+        outside ``[q_min_rad, q_max_rad]``, with no slack: the driver asserts the same).
         """
-        if points is None or len(points) == 0:
-            raise ValueError("a trajectory needs at least one point")
-        checked: list[tuple[float, np.ndarray]] = []
-        previous_t = -math.inf
-        for i, point in enumerate(points):
+        as_points = []
+        for i, point in enumerate(() if points is None else points):
             try:
                 t_s, q = point
             except (TypeError, ValueError):
-                raise ValueError(f"point {i} must be (t_s, q_rad), got {point!r}") from None
-            try:
-                t_s = float(t_s)
-                q_rad = np.array(q, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"point {i}: t_s and q_rad must be numbers") from None
-            if not math.isfinite(t_s) or t_s < 0.0:
-                raise ValueError(f"point {i}: time {t_s} s must be finite and >= 0")
-            if t_s <= previous_t:
-                raise ValueError(f"point {i}: time {t_s} s does not increase (previous {previous_t} s)")
-            if q_rad.shape != (JOINT_COUNT,):
-                raise ValueError(f"point {i}: q_rad must have {JOINT_COUNT} values, got shape {q_rad.shape}")
-            if not np.all(np.isfinite(q_rad)):
-                raise ValueError(f"point {i}: q_rad has NaN or infinite values: {q_rad}")
-            outside = np.flatnonzero((q_rad < self._q_min_rad) | (q_rad > self._q_max_rad))
-            if outside.size:
-                j = int(outside[0])
-                raise ValueError(
-                    f"point {i}: joint {j + 1} at {q_rad[j]:.6f} rad is outside its limits "
-                    f"[{self._q_min_rad[j]:.6f}, {self._q_max_rad[j]:.6f}] rad"
-                )
-            checked.append((t_s, q_rad))
-            previous_t = t_s
-        return checked
+                raise TrajectoryError(f"point {i} must be (t_s, q_rad), got {point!r}") from None
+            as_points.append(TrajectoryPoint(t_s, q))
+        checked = check_points(as_points, self._q_min_rad, self._q_max_rad, slack_rad=0.0)
+        return [(p.time_s, p.positions_rad) for p in checked]
 
     # ------------------------------------------------------------------ worker
     def _submit(self, activity: str, job: Callable[[], str], message: str, trajectory_id: int | None = None) -> None:
         with self._cond:
             if self._closed:
-                raise RuntimeError("the backend is closed")
+                raise RuntimeError("this Crs97Arm is closed")
             if self._busy:
                 raise RuntimeError(f"busy ({self._status.activity}): wait, or stop() first")
             if self._status.state == "error" and activity not in ("reset", "initialize"):

@@ -1,6 +1,6 @@
 """The real CRS97 behind robot_node's RobotBackend interface (no rclpy).
 
-Wraps ``Crs97Backend`` (the ctu_crs driver on a worker thread): one job at a time (initialise,
+Wraps ``Crs97Arm`` (the ctu_crs driver on a worker thread): one job at a time (initialise,
 trajectory, gripper, reset); every controller failure becomes an error that ``take_error``
 reports once; ``reset`` clears it on the controller.
 """
@@ -11,15 +11,15 @@ import threading
 import numpy as np
 
 from .backend import BackendError, RobotBackend
-from .crs97_backend import Crs97Backend
+from .crs97_backend import Crs97Arm
 from .trajectory import Trajectory
 
 
 class Crs97RobotBackend(RobotBackend):
     name = "crs97"
 
-    def __init__(self, tty_dev: str, home: bool = True, init_timeout_s: float = 300.0, **backend_kwargs):
-        self.hw = Crs97Backend(tty_dev, **backend_kwargs)
+    def __init__(self, tty_dev: str, home: bool = True, init_timeout_s: float = 300.0, **arm_kwargs):
+        self.hw = Crs97Arm(tty_dev, **arm_kwargs)
         self.gripper_max_opening_m = self.hw.gripper_opening_max_m
         status = self.hw.initialize(home=home, timeout_s=init_timeout_s)
         if status.state != "idle" or not status.initialized:

@@ -71,6 +71,11 @@ joint_acceleration_limits_rad_s2: Final[np.ndarray] = _read_only(
     np.deg2rad(JOINT_ACCELERATION_LIMITS_DEG_S2)
 )
 
+#: Largest gripper opening, the distance between the finger pads [m]: the 40 mm cube plus
+#: 40 mm of margin. The MuJoCo gripper opens this far, and every backend takes openings in
+#: 0 .. this (the crs97 backend maps it to the driver's open value, ADC 1001).
+GRIPPER_OPENING_MAX_M: Final[float] = 0.08
+
 
 def as_joint_vector(q_rad: ArrayLike, name: str = "q_rad") -> np.ndarray:
     """Return ``q_rad`` as a new float array of shape (6,), or raise ``ValueError``.

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import limits
 
@@ -76,6 +77,54 @@ def reorder(joint_names: Sequence[str], rows: Sequence[Sequence[float]], what: s
     return out
 
 
+def check_points(points: Sequence[TrajectoryPoint], q_min_rad: ArrayLike, q_max_rad: ArrayLike,
+                 slack_rad: float = 1e-9) -> list[TrajectoryPoint]:
+    """The checks every trajectory of the arm passes, simulated or real, before it moves.
+
+    ``points`` must be at least one, each with a time [s] that is finite, >= 0 and larger than
+    the previous point's, six finite positions [rad] within ``[q_min_rad - slack_rad,
+    q_max_rad + slack_rad]`` and, when given, six finite velocities [rad/s]. Returns the
+    points as floats and float arrays (copies); raises TrajectoryError (a ValueError) naming
+    the first bad point. Rates are not checked here (``Trajectory.build`` checks its spline).
+    """
+    if points is None or len(points) == 0:
+        raise TrajectoryError("the trajectory has no points: it needs at least one point")
+    q_min = np.asarray(q_min_rad, dtype=float)
+    q_max = np.asarray(q_max_rad, dtype=float)
+    checked: list[TrajectoryPoint] = []
+    previous_s = -math.inf
+    for k, p in enumerate(points):
+        try:
+            t = float(p.time_s)
+            q = np.array(p.positions_rad, dtype=float)
+            v = None if p.velocities_rad_s is None else np.array(p.velocities_rad_s, dtype=float)
+        except (TypeError, ValueError):
+            raise TrajectoryError(f"point {k}: time, positions and velocities must be numbers") from None
+        if not math.isfinite(t):
+            raise TrajectoryError(f"point {k}: NaN or infinite time")
+        if t < 0:
+            raise TrajectoryError(f"point {k}: time {t} s is negative (it must be >= 0)")
+        if t <= previous_s:
+            raise TrajectoryError(f"point {k}: time {t} s does not increase (previous {previous_s} s)")
+        for what, values in (("positions", q), ("velocities", v)):
+            if values is None:
+                continue
+            if values.shape != (len(JOINT_NAMES),):
+                raise TrajectoryError(f"point {k}: {what} must have {len(JOINT_NAMES)} values, "
+                                      f"got shape {values.shape}")
+            if not np.all(np.isfinite(values)):
+                raise TrajectoryError(f"point {k}: NaN or infinite {what}: {values}")
+        outside = np.flatnonzero((q < q_min - slack_rad) | (q > q_max + slack_rad))
+        if outside.size:
+            j = int(outside[0])
+            raise TrajectoryError(
+                f"point {k}: joint {j + 1} out of range: {JOINT_NAMES[j]} = {q[j]:.4f} rad is "
+                f"outside its limits [{q_min[j]:.4f}, {q_max[j]:.4f}] rad")
+        checked.append(TrajectoryPoint(t, q, v))
+        previous_s = t
+    return checked
+
+
 def _auto_velocities(times: np.ndarray, q: np.ndarray) -> np.ndarray:
     n = len(times)
     v = np.zeros_like(q)
@@ -109,43 +158,24 @@ class Trajectory:
               joint_limits: JointLimits, tolerance: float = 0.02,
               start_tolerance_rad: float = 1e-2) -> "Trajectory":
         """Validate ``points`` from the arm's ``current_q_rad`` at rest; raise TrajectoryError."""
-        if not points:
-            raise TrajectoryError("the trajectory has no points")
+        checked = check_points(points, joint_limits.q_min_rad, joint_limits.q_max_rad)
         current = np.asarray(current_q_rad, dtype=float)
         times = [0.0]
         qs = [current]
         vs: list[np.ndarray | None] = [np.zeros(6)]
-        for k, p in enumerate(points):
-            t = float(p.time_s)
-            q = np.asarray(p.positions_rad, dtype=float)
-            if not math.isfinite(t) or not np.all(np.isfinite(q)):
-                raise TrajectoryError(f"point {k}: NaN or infinite time or position")
-            if p.velocities_rad_s is not None and not np.all(np.isfinite(p.velocities_rad_s)):
-                raise TrajectoryError(f"point {k}: NaN or infinite velocity")
-            low = q < joint_limits.q_min_rad - 1e-9
-            high = q > joint_limits.q_max_rad + 1e-9
-            if low.any() or high.any():
-                j = int(np.flatnonzero(low | high)[0])
-                raise TrajectoryError(
-                    f"point {k}: {JOINT_NAMES[j]} = {q[j]:.4f} rad is outside its limits "
-                    f"[{joint_limits.q_min_rad[j]:.4f}, {joint_limits.q_max_rad[j]:.4f}]")
-            if t < 0:
-                raise TrajectoryError(f"point {k}: time_from_start {t} s is negative")
-            if k == 0 and t == 0.0:
-                if np.max(np.abs(q - current)) > start_tolerance_rad:
+        for k, p in enumerate(checked):
+            if k == 0 and p.time_s == 0.0:
+                gap = float(np.max(np.abs(p.positions_rad - current)))
+                if gap > start_tolerance_rad:
                     raise TrajectoryError(
-                        "point 0 is at t = 0 but not where the arm is "
-                        f"(max joint difference {np.max(np.abs(q - current)):.4f} rad): "
-                        "start at the current position or give point 0 a time > 0")
-                vs[0] = np.zeros(6) if p.velocities_rad_s is None else np.asarray(p.velocities_rad_s, float)
-                qs[0] = q
+                        f"point 0 is at t = 0 but not where the arm is (max joint difference "
+                        f"{gap:.4f} rad): start at the current position or give point 0 a time > 0")
+                vs[0] = np.zeros(6) if p.velocities_rad_s is None else p.velocities_rad_s
+                qs[0] = p.positions_rad
                 continue
-            if t <= times[-1]:
-                raise TrajectoryError(f"point {k}: time_from_start {t} s does not increase "
-                                      f"(previous {times[-1]} s)")
-            times.append(t)
-            qs.append(q)
-            vs.append(None if p.velocities_rad_s is None else np.asarray(p.velocities_rad_s, float))
+            times.append(p.time_s)
+            qs.append(p.positions_rad)
+            vs.append(p.velocities_rad_s)
         t_arr = np.array(times)
         q_arr = np.array(qs)
         auto = _auto_velocities(t_arr, q_arr)

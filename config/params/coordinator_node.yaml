@@ -1,0 +1,13 @@
+# coordinator_node (cube_sorter_planner): photo, plan, pick and place until every cube is sorted.
+# The values scripts/sort_cubes.sh runs it with:
+#   ros2 run cube_sorter_planner coordinator_node --ros-args \
+#       --params-file config/params/coordinator_node.yaml
+# Set per run, not here: scene_file (the cell's geometry), report_dir (run_report.json, images,
+# timeline) and use_sim_time:=true.
+coordinator_node:
+  ros__parameters:
+    speed_scale: 0.95            # fraction (0.05..1) of the A465 velocity and acceleration limits planned with
+    photo_timeout_s: 30.0        # wall seconds to wait for a photo's pick list [s]
+    move_timeout_s: 60.0         # seconds (node clock) a move may take beyond its planned duration [s]
+    exit_when_done: true         # end the process after DONE (exit 0) or ERROR (exit 2), report written
+    max_photos: 200              # stop (DONE with a warning) after this many photos (1..100000)
