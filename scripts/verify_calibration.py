@@ -76,6 +76,7 @@ def main() -> int:
     from cube_sorter_robot.mujoco_backend import MujocoSim
     from cube_sorter_robot.scene import SceneError, load_scene
     from cube_sorter_robot.trajectory import JointLimits
+    from cube_sorter_robot.transforms import yaw_of_quat_wxyz
     from cube_sorter_vision import verify
     from cube_sorter_vision.camera_info import CameraInfoError, load_camera_info
     from cube_sorter_vision.detection import MarkerDetector
@@ -105,7 +106,7 @@ def main() -> int:
     def photo():
         run_segments(sim, [planner.plan_joint_move(sim.hold_q, out_of_view, "photo", check_collisions=False)], lim)
         seen = detect(sim, camera, detector)
-        truth = [CubePose(c.marker_id, c.position_m, verify.yaw_of_quaternion(*c.quaternion_wxyz), c.name)
+        truth = [CubePose(c.marker_id, c.position_m, yaw_of_quat_wxyz(*c.quaternion_wxyz), c.name)
                  for c in sim.cube_poses()]
         return seen, [CubePose(d.marker_id, d.position_m, d.yaw_rad) for d in seen], truth
 

@@ -14,10 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
+from cube_sorter_robot.transforms import invert_T, make_T
 from cube_sorter_vision import calibrate_camera as cc
 from cube_sorter_vision import calibrate_hand_eye as che
 from cube_sorter_vision import charuco
 from cube_sorter_vision import hand_eye_calibration as he
+from cube_sorter_vision import hand_eye_marker as hem
+from cube_sorter_vision.marker_corners import marker_corners_m
 from cube_sorter_vision.camera_info import load_camera_info, save_camera_info
 from cube_sorter_vision.charuco import BoardView, CalibrationRefused, CharucoBoardSpec
 from cube_sorter_vision.hand_eye import load_hand_eye
@@ -195,7 +198,7 @@ def test_outlier_views_are_dropped(board_rig, sim_views):
 
 # =========================================================================== hand-eye, synthetic
 def _random_T(rng, rotation_scale=1.0, translation_scale_m=0.5):
-    return he.make_T(rng.normal(size=3) * rotation_scale, rng.normal(size=3) * translation_scale_m)
+    return make_T(rng.normal(size=3) * rotation_scale, rng.normal(size=3) * translation_scale_m)
 
 
 @pytest.mark.parametrize("method", ["shah", "li", "best"])
@@ -203,7 +206,7 @@ def test_hand_eye_recovers_x_and_y_from_noiseless_data(method):
     rng = np.random.default_rng(7)
     X, Y = _random_T(rng), _random_T(rng)            # T_flange_marker, T_base_camera
     A = [_random_T(rng) for _ in range(12)]           # T_base_flange
-    B = [he.invert(Y) @ a @ X for a in A]             # T_camera_marker
+    B = [invert_T(Y) @ a @ X for a in A]             # T_camera_marker
     Y_est, X_est, res = he.solve_robot_world_hand_eye(A, B, method)
     assert np.max(np.abs(Y_est - Y)) < 1e-6 and np.max(np.abs(X_est - X)) < 1e-6
     assert res.max_position_mm < 1e-6 and res.max_rotation_deg < 1e-4
@@ -225,23 +228,23 @@ def test_hand_eye_refuses_bad_input():
 def test_outlier_rejection_and_reprojection_refinement_on_synthetic_corners():
     rng = np.random.default_rng(3)
     K = _K((1920, 1200))
-    Y = he.make_T(cv2.Rodrigues(np.array([math.pi, 0.0, 0.0]))[0], (0.5, 0.0, 1.35))
-    X = che.tcp_cube_marker_pose(0.04, 0.12)
-    corners = che.marker_corners_m(0.03)
+    Y = make_T(cv2.Rodrigues(np.array([math.pi, 0.0, 0.0]))[0], (0.5, 0.0, 1.35))
+    X = hem.tcp_cube_marker_pose(0.04, 0.12)
+    corners = marker_corners_m(0.03)
     A, B, images = [], [], []
     for _ in range(15):
-        T_camera_marker = he.make_T(np.array([math.pi, 0, 0]) + rng.normal(size=3) * 0.4,
+        T_camera_marker = make_T(np.array([math.pi, 0, 0]) + rng.normal(size=3) * 0.4,
                                     (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(0.9, 1.2)))
-        A.append(Y @ T_camera_marker @ he.invert(X))
+        A.append(Y @ T_camera_marker @ invert_T(X))
         B.append(T_camera_marker)
         images.append(he.project_points(T_camera_marker, corners, K, None))
     flipped = list(B)
-    flipped[5] = B[5] @ he.make_T(np.array([0.5, 0.0, 0.0]), (0.0, 0.0, 0.0))   # a wrong marker pose
+    flipped[5] = B[5] @ make_T(np.array([0.5, 0.0, 0.0]), (0.0, 0.0, 0.0))   # a wrong marker pose
     Y_est, X_est, res, kept = he.solve_rejecting_outliers(A, flipped)
     assert 5 not in kept and len(kept) == 14
     assert he.pose_error(Y_est, Y)[0] < 1e-6
-    start_Y = Y @ he.make_T(np.array([0.01, -0.01, 0.02]), (0.005, -0.003, 0.004))
-    start_X = X @ he.make_T(np.array([-0.02, 0.01, 0.0]), (0.002, 0.001, -0.003))
+    start_Y = Y @ make_T(np.array([0.01, -0.01, 0.02]), (0.005, -0.003, 0.004))
+    start_X = X @ make_T(np.array([-0.02, 0.01, 0.0]), (0.002, 0.001, -0.003))
     Y_ref, X_ref, rms_px = he.refine_by_reprojection(A, [corners] * len(A), images, K, None, start_Y, start_X)
     assert rms_px < 1e-6
     assert he.pose_error(Y_ref, Y)[0] < 1e-7 and he.pose_error(Y_ref, Y)[1] < 1e-5
@@ -254,7 +257,7 @@ def test_planned_poses_are_reachable_diverse_and_in_view(scene):
     kinematics = CrsKinematics()
     T_base_camera = np.array(scene.camera.T_base_optical())
     K = np.array(scene.camera.camera_matrix())
-    X = che.tcp_cube_marker_pose(scene.cube_size, 0.12)
+    X = hem.tcp_cube_marker_pose(scene.cube_size, 0.12)
     poses = he.plan_poses(kinematics, T_base_camera, K, (1920, 1200), X, 0.03, 20, seed=0)
     assert len(poses) == 20
     camera = T_base_camera[:3, 3]
@@ -298,19 +301,19 @@ def test_hand_eye_marker_corners_are_unbiased_on_renders(scene):
     renderer = cc.SimTargetRenderer(scene, face, 0.04, 0.04)
     try:
         kinematics = CrsKinematics()
-        X = che.tcp_cube_marker_pose(0.04, 0.12)
+        X = hem.tcp_cube_marker_pose(0.04, 0.12)
         K = renderer.intrinsics().K
         poses = he.plan_poses(kinematics, renderer.T_base_camera(), K, (1920, 1200), X, 0.03, 6, seed=1)
-        detector = che.make_detector(scene.dictionary)
+        detector = hem.make_detector(scene.dictionary)
         errors, inward_px = [], []
         for pose in poses:
             renderer.set_arm(pose.q_rad)
             renderer.set_target(renderer.flange_pose() @ X)
             gray = cv2.cvtColor(renderer.render(), cv2.COLOR_BGR2GRAY)
-            corners, why = che.detect_marker(gray, detector, 49)
+            corners, why = hem.detect_marker(gray, detector, 49)
             assert corners is not None, why
-            truth = he.project_points(he.invert(renderer.T_base_camera()) @ kinematics.fk(pose.q_rad) @ X,
-                                      che.marker_corners_m(0.03), K, None)
+            truth = he.project_points(invert_T(renderer.T_base_camera()) @ kinematics.fk(pose.q_rad) @ X,
+                                      marker_corners_m(0.03), K, None)
             inwards = truth.mean(axis=0) - truth
             inwards /= np.linalg.norm(inwards, axis=1, keepdims=True)
             errors.append(corners - truth)

@@ -12,19 +12,15 @@ import pytest
 
 from cube_sorter_robot.scene import (CubeSpec, box_from_marker_pose, load_scene, random_scene,
                                      validate_scene)
+from cube_sorter_robot.transforms import quat_wxyz_of_yaw, rot_z
 from cube_sorter_vision.camera_info import pinhole_intrinsics
 from cube_sorter_vision.detection import (FACE_SIDE, FACE_TOP, KIND_BOX, KIND_CUBE, Detection,
                                           MarkerDetector, MultiFrameAverager,
-                                          choose_plane_solution, draw_detections, fit_square,
-                                          rot_z)
+                                          choose_plane_solution, draw_detections, fit_square)
 from cube_sorter_vision.sim_camera import SimCamera
 
 ARM_OUT_OF_VIEW_RAD = [1.2, 0.0, 0.0, 0.0, 0.0, 0.0]
 HALF_RES = (960, 600)
-
-
-def _quat_wxyz(yaw_rad):
-    return (math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0))
 
 
 def render(scene, size=None, cubes=None):
@@ -33,7 +29,7 @@ def render(scene, size=None, cubes=None):
     camera = SimCamera(scene, *(size or (None, None)))
     try:
         if cubes is None:
-            cubes = [(c.name, scene.cube_center(c), _quat_wxyz(c.yaw)) for c in scene.cubes]
+            cubes = [(c.name, scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in scene.cubes]
         camera.set_state(ARM_OUT_OF_VIEW_RAD, 0.05, cubes)
         gray = cv2.cvtColor(camera.render(), cv2.COLOR_BGR2GRAY)
         return gray, camera.intrinsics(), camera.T_base_camera()
@@ -174,8 +170,8 @@ def test_cube_in_a_box_is_measured_from_the_box_floor(default_scene, default_hal
     box = default_scene.box(2)
     first = default_scene.cubes[0]
     z = default_scene.box_wall_thickness + default_scene.cube_size / 2.0
-    cubes = [(c.name, default_scene.cube_center(c), _quat_wxyz(c.yaw)) for c in default_scene.cubes]
-    cubes[0] = (first.name, (box.x + 0.02, box.y - 0.01, z), _quat_wxyz(0.4))
+    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in default_scene.cubes]
+    cubes[0] = (first.name, (box.x + 0.02, box.y - 0.01, z), quat_wxyz_of_yaw(0.4))
     gray, intrinsics, T = render(default_scene, HALF_RES, cubes=cubes)
     detections = detector_for(default_scene, intrinsics, T).detect(gray)
     [d] = [d for d in detections if d.face == FACE_TOP and d.marker_id == first.marker_id
@@ -385,7 +381,7 @@ def test_a_tilted_cube_is_refused_with_where_it_stands(default_scene):
     tilt = math.radians(35.0)
     centre = np.array(default_scene.cube_center(lone)) + (0.0, 0.0, 0.012)
     q_tilt = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)          # about base x
-    cubes = [(c.name, default_scene.cube_center(c), _quat_wxyz(c.yaw)) for c in default_scene.cubes
+    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in default_scene.cubes
              if c.name != lone.name] + [(lone.name, tuple(centre), q_tilt)]
     gray, intrinsics, T = render(default_scene, cubes=cubes)
     frame = detector_for(default_scene, intrinsics, T).detect_frame(gray)

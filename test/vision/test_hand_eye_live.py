@@ -9,9 +9,10 @@ import pytest
 from cube_sorter_robot.kinematics import CrsKinematics
 from cube_sorter_robot.scene import load_scene
 from cube_sorter_robot.trajectory import JointLimits
+from cube_sorter_robot.transforms import invert_T
 from cube_sorter_vision import hand_eye_calibration as he
 from cube_sorter_vision import hand_eye_live as hl
-from cube_sorter_vision.calibrate_hand_eye import tcp_cube_marker_pose
+from cube_sorter_vision.hand_eye_marker import tcp_cube_marker_pose
 
 CUBE_M = 0.04
 
@@ -53,7 +54,7 @@ def test_select_face_keeps_the_face_along_tcp_y_and_skips_ambiguity(kin, camera)
     T_base_tcp = kin.fk_tcp(q)
     faces = _face_poses(T_base_tcp)
     expected = kin.fk(q) @ tcp_cube_marker_pose(CUBE_M, 0.12)
-    seen = [he.invert(Y) @ faces[k] for k in ("+z", "+y", "+x")]          # as the camera measures them
+    seen = [invert_T(Y) @ faces[k] for k in ("+z", "+y", "+x")]          # as the camera measures them
     index, why, matches = hl.select_face(seen, Y, expected)
     assert index == 1 and why == "", why
     assert matches[1].normal_deg < 1e-6 and matches[0].normal_deg == pytest.approx(90.0)
@@ -65,11 +66,11 @@ def test_select_face_keeps_the_face_along_tcp_y_and_skips_ambiguity(kin, camera)
     # another cube of the id, its face turned the same way: 20 cm away it is left out ...
     elsewhere = faces["+y"].copy()
     elsewhere[:3, 3] -= (0.0, 0.0, 0.20)
-    assert hl.select_face([he.invert(Y) @ elsewhere, seen[1]], Y, expected)[0] == 1
+    assert hl.select_face([invert_T(Y) @ elsewhere, seen[1]], Y, expected)[0] == 1
     # ... 3 cm away it makes the sample ambiguous
     near = faces["+y"].copy()
     near[:3, 3] += (0.03, 0.0, 0.0)
-    index, why, _ = hl.select_face([seen[1], he.invert(Y) @ near], Y, expected)
+    index, why, _ = hl.select_face([seen[1], invert_T(Y) @ near], Y, expected)
     assert index is None and "ambiguous" in why
     # only the other faces: none matches, and the message says what was seen
     index, why, _ = hl.select_face([seen[0], seen[2]], Y, expected)
@@ -84,7 +85,7 @@ def test_find_cube_top_gives_id_and_yaw_and_names_what_it_saw(camera):
     top[:3, 3] = (0.45, 0.05, 0.04)
     other = top.copy()
     other[:3, 3] = (0.30, -0.20, 0.04)
-    detections = [(11, he.invert(Y) @ other), (10, he.invert(Y) @ top)]
+    detections = [(11, invert_T(Y) @ other), (10, invert_T(Y) @ top)]
     found = hl.find_cube_top(detections, Y, (0.452, 0.048))
     assert found.marker_id == 10 and found.yaw_rad == pytest.approx(yaw)
     assert found.distance_xy_m == pytest.approx(math.hypot(0.002, 0.002))

@@ -6,7 +6,6 @@ renames it over the target: a reader sees the old file or the new one, never a p
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 
@@ -25,23 +24,30 @@ def default_scene_file() -> str:
 
 
 def write_text_atomic(path: str | os.PathLike, text: str, make_parents: bool = True) -> Path:
-    p = Path(path)
-    if make_parents:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    elif not p.parent.is_dir():
-        raise OSError(f"directory {p.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    """``text`` written atomically as UTF-8 (``write_bytes_atomic``)."""
+    return write_bytes_atomic(path, text.encode("utf-8"), make_parents)
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, make_parents: bool = True) -> Path:
+    """``data`` (an encoded image, say) written as ``write_text_atomic`` writes text: into a
+    temporary file in the target's folder, flushed to disk, then renamed over the target. The
+    file gets the mode a plain ``open`` gives (0666 less the umask, as ``cv2.imwrite``'s)."""
+    target = Path(path)
+    if not target.parent.is_dir():
+        if not make_parents:
+            raise OSError(f"directory {target.parent} does not exist")
+        target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_name(f".{target.name}.{os.urandom(6).hex()}.tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with open(partial, "xb") as fh:   # x: a new file, never someone else's
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, p)
+        partial.replace(target)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        partial.unlink(missing_ok=True)
         raise
-    return p
+    return target
 
 
 def read_yaml_file(path: str | os.PathLike, error: type[Exception], missing_hint: str):

@@ -134,3 +134,10 @@ def quat_wxyz_of_yaw(yaw_rad: float) -> tuple[float, float, float, float]:
 def wrap_angle(angle_rad: float) -> float:
     """The angle mapped to [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def wrap_angle_incl_pi(angle_rad: float) -> float:
+    """The angle mapped to (-pi, pi] (``wrap_angle`` gives [-pi, pi)): the atan2 of its sine
+    and cosine, -pi made pi. The vision package's yaws (detections, verification) use it."""
+    wrapped = math.atan2(math.sin(angle_rad), math.cos(angle_rad))
+    return math.pi if wrapped == -math.pi else wrapped

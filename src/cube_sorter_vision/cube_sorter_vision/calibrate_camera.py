@@ -40,17 +40,20 @@ import os
 import sys
 import tempfile
 import time
-from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
+
+from cube_sorter_robot.files import default_scene_file
+from cube_sorter_robot.transforms import quat_wxyz_from_matrix, rot_z, rotation_about
 
 from . import charuco
 from .camera_info import CameraInfoError, CameraIntrinsics, save_camera_info
 from .charuco import BoardView, CalibrationRefused, CalibrationResult, CharucoBoardSpec
 from .cli_types import non_negative_float as _non_negative_float, pair as _pair
 from .cli_types import positive_float as _positive_float, positive_int as _positive_int
+from .image_files import write_image_atomic
 
 PROG = "calibrate_camera"
 
@@ -64,23 +67,7 @@ class CliError(Exception):
     """A failure to report in one line with exit status 1."""
 
 
-def _default_scene() -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), "scenes", "default.yaml")
-
-
 # =========================================================================== the simulated rig
-def _rot_from_axis_angle(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    return cv2.Rodrigues(np.asarray(axis, float).reshape(3) * float(angle_rad))[0]
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    import mujoco
-
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    return q / np.linalg.norm(q)
-
-
 class SimTargetRenderer:
     """The simulated cage camera's view of the scene's world plus one calibration target.
 
@@ -181,7 +168,7 @@ class SimTargetRenderer:
         """Place the target: its face centre frame in base_link, shape (4, 4)."""
         T = np.asarray(T_base_target, float)
         self.data.mocap_pos[self._mocap] = T[:3, 3]
-        self.data.mocap_quat[self._mocap] = _quat_wxyz(T[:3, :3])
+        self.data.mocap_quat[self._mocap] = quat_wxyz_from_matrix(T[:3, :3])
         self._update()
 
     def render(self) -> np.ndarray:
@@ -246,8 +233,8 @@ def sim_board_poses(renderer: SimTargetRenderer, board: CharucoBoardSpec, count:
         # tilt directions spread evenly (golden angle steps), the tilt itself random
         phi = math.radians(137.508 * i) + rng.uniform(-0.3, 0.3)
         tilt = math.radians(rng.uniform(min_tilt_deg, max_tilt_deg))
-        R = _rot_from_axis_angle(np.array([math.cos(phi), math.sin(phi), 0.0]), tilt) @ R
-        R = R @ _rot_from_axis_angle(np.array([0.0, 0.0, 1.0]), math.radians(rng.uniform(-30.0, 30.0)))
+        R = rotation_about((math.cos(phi), math.sin(phi), 0.0), tilt) @ R
+        R = R @ rot_z(math.radians(rng.uniform(-30.0, 30.0)))
         T_camera_target = np.eye(4)
         T_camera_target[:3, :3] = R
         T_camera_target[:3, 3] = centre
@@ -304,12 +291,11 @@ def _calibrate(views: list[BoardView], size: tuple[int, int], board: CharucoBoar
 
 
 def _save_view(folder: str | None, index: int, image: np.ndarray) -> str:
+    """--save-views: the view written (atomically) into ``folder``; its path ("" without one)."""
     if not folder:
         return ""
-    os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, f"view_{index:03d}.png")
-    if not cv2.imwrite(path, image):
-        raise CliError(f"could not write {path}")
+    write_image_atomic(path, image)
     return path
 
 
@@ -545,16 +531,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.min_coverage > 1.0:
         parser.error(f"--min-coverage must be within 0..1, got {args.min_coverage}")
     if args.scene is None:
-        args.scene = _default_scene()
+        args.scene = default_scene_file()
     if args.views is None:
         args.views = 30 if args.sim else 20
     try:
         if args.print_board:
             image = charuco.board_image(board, args.pixels_per_square)
-            path = Path(args.print_board)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            if not cv2.imwrite(str(path), image):
-                raise CliError(f"could not write {path} (use a .png file name)")
+            path = write_image_atomic(args.print_board, image)
             dpi = args.pixels_per_square / (board.square_size_m / 0.0254)
             print(f"wrote {path} ({image.shape[1]}x{image.shape[0]} px): {board.describe()}; print it at "
                   f"{dpi:.1f} dpi so that a square measures {board.square_size_m * 1000:g} mm, and measure it")

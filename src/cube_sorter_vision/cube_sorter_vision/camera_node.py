@@ -30,8 +30,6 @@ frame is wanted (timer or trigger), never at every physics step.
 """
 from __future__ import annotations
 
-import os
-
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -41,14 +39,11 @@ from std_srvs.srv import Trigger
 from .camera_info import CameraInfoError, load_camera_info
 from .image_sources import BaslerSource, DeviceSource, FileSource, SourceError
 from .ros_image import image_to_msg, intrinsics_to_msg, to_gray
+from cube_sorter_robot.files import config_path, default_scene_file
 from cube_sorter_robot.node_main import run_node
 
 BACKENDS = ("files", "device", "basler", "sim")
 ENCODINGS = ("bgr8", "mono8")
-
-
-def _default_scene() -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), "scenes", "default.yaml")
 
 
 class SimSource:
@@ -104,18 +99,14 @@ class SimSource:
         self.camera.close()
 
 
-def _default_camera_info() -> str:
-    config = os.environ.get("CUBE_SORTER_CONFIG", "config")
-    return os.path.join(config, "camera_info", "sim_default.yaml")
-
-
 class CameraNode(Node):
     def __init__(self, **kwargs):
         super().__init__("camera_node", **kwargs)
         self.declare_parameter("backend", "files", ParameterDescriptor(
             description="Frame source: " + " | ".join(BACKENDS), read_only=True))
-        self.declare_parameter("camera_info_file", _default_camera_info(), ParameterDescriptor(
-            description="camera_calibration YAML with the intrinsics", read_only=True))
+        self.declare_parameter("camera_info_file", config_path("camera_info", "sim_default.yaml"),
+                               ParameterDescriptor(description="camera_calibration YAML with the intrinsics",
+                                                   read_only=True))
         self.declare_parameter("rate_hz", 1.0, ParameterDescriptor(
             description="Frames per second; 0 = only when camera/trigger is called",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)]))
@@ -132,7 +123,7 @@ class CameraNode(Node):
             description="files backend: start over after the last image", read_only=True))
         self.declare_parameter("device", "0", ParameterDescriptor(
             description="device backend: cv2.VideoCapture index or URL", read_only=True))
-        self.declare_parameter("scene_file", _default_scene(), ParameterDescriptor(
+        self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(
             description="sim backend: the scene YAML the robot node simulates", read_only=True))
         self.declare_parameter("truth_log", "", ParameterDescriptor(
             description="sim backend: JSON-lines file that gets, per published frame, its stamp and "

@@ -67,6 +67,11 @@ from typing import Collection, Iterable, Sequence
 import cv2
 import numpy as np
 
+from cube_sorter_robot.transforms import rot_z, wrap_angle_incl_pi
+
+from .marker_corners import (UNIT_SQUARE, refine_corners_by_edges, side_lengths_px, solve_marker_pnp,
+                             unit_depth_points)
+
 KIND_CUBE = "cube"
 KIND_BOX = "box"
 FACE_TOP = "top"
@@ -74,11 +79,6 @@ FACE_SIDE = "side"
 
 BOX_MARKER_HEIGHT_M = 0.002
 """Height of a box marker above the table: the top of the flat tab it is printed on."""
-
-_UNIT_SQUARE = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
-"""A marker's corners in its own frame (x right, y up), side 1, in OpenCV's ArUco order:
-top-left, top-right, bottom-right, bottom-left."""
-
 
 # ==========================================================================================
 # Data
@@ -173,18 +173,6 @@ class FrameResult:
 # ==========================================================================================
 
 
-def rot_z(yaw_rad: float) -> np.ndarray:
-    """Rotation about +z by ``yaw_rad``, shape (3, 3)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """``angle_rad`` wrapped into (-pi, pi]."""
-    wrapped = math.atan2(math.sin(angle_rad), math.cos(angle_rad))
-    return math.pi if wrapped == -math.pi else wrapped
-
-
 def fit_square(points: np.ndarray, model: np.ndarray) -> tuple[np.ndarray, float, float, float]:
     """Least-squares 2-D similarity fit ``points ~ centre + scale * R(theta) @ model``.
 
@@ -234,85 +222,6 @@ def choose_plane_solution(R_base_camera: np.ndarray, rvecs: Sequence[np.ndarray]
     if best is None:
         raise ValueError("choose_plane_solution: no PnP solution given")
     return best[1], best[2], best[0]
-
-
-def refine_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, search_px: float = 2.0,
-                            samples_per_side: int = 24, min_contrast: float = 30.0
-                            ) -> tuple[np.ndarray, bool]:
-    """Refine a marker's four corners by fitting lines to sub-pixel points of its four edges.
-
-    Along each side (its middle 64 %, away from the corners) ``samples_per_side`` intensity
-    profiles are taken across the edge (bilinear, 0.25 px steps, +-``search_px``); the edge
-    point is where a profile crosses the mid level between its darkest and brightest sample,
-    nearest the current side. A total-least-squares line through each side's points, and the
-    corners are the intersections of adjacent lines.
-
-    Args:
-        gray: 2-D uint8 image.
-        corners_px: shape (4, 2), the corners to refine, in order around the marker.
-        search_px: half-width of the search across each edge, pixels.
-        samples_per_side: profiles per side.
-        min_contrast: a profile whose brightest and darkest samples differ by less (grey
-            levels) is ignored.
-
-    Returns:
-        ``(corners, ok)``: the refined corners, shape (4, 2), and True; or the input corners and
-        False when a side has too few edge points or a corner would move more than
-        ``search_px``.
-    """
-    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
-    start, end = corners, np.roll(corners, -1, axis=0)
-    along = end - start
-    lengths = np.linalg.norm(along, axis=1)
-    if np.any(lengths < 4.0):
-        return corners, False
-    along /= lengths[:, None]
-    normals = np.stack([-along[:, 1], along[:, 0]], axis=1)
-    outward = np.einsum("ij,ij->i", (start + end) / 2.0 - corners.mean(axis=0), normals) < 0.0
-    normals[outward] *= -1.0
-    step = 0.25
-    offsets = np.arange(-search_px, search_px + 1e-9, step)
-    t = np.linspace(0.18, 0.82, samples_per_side)
-    bases = start[:, None, :] + t[None, :, None] * (end - start)[:, None, :]          # (4, n, 2)
-    points = bases[:, :, None, :] + offsets[None, None, :, None] * normals[:, None, None, :]
-    n_rows = 4 * samples_per_side
-    map_x = points[..., 0].reshape(n_rows, -1).astype(np.float32)
-    map_y = points[..., 1].reshape(n_rows, -1).astype(np.float32)
-    profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-    low, high = profiles.min(axis=1), profiles.max(axis=1)
-    mid = (low + high) / 2.0
-    # profiles run from inside (black) to outside (white): look for rising mid-level crossings
-    rising = (profiles[:, :-1] < mid[:, None]) & (profiles[:, 1:] >= mid[:, None])
-    distance = np.where(rising, np.abs(offsets[:-1] + step / 2.0)[None, :], np.inf)
-    index = np.argmin(distance, axis=1)
-    rows = np.arange(n_rows)
-    valid = np.isfinite(distance[rows, index]) & ((high - low) >= min_contrast)
-    before, after = profiles[rows, index], profiles[rows, index + 1]
-    fraction = (mid - before) / np.maximum(after - before, 1e-6)
-    offset = offsets[index] + fraction * step
-    edge_points = (bases.reshape(-1, 2) + offset[:, None] * np.repeat(normals, samples_per_side, 0))
-    edge_points = edge_points.reshape(4, samples_per_side, 2)
-    valid = valid.reshape(4, samples_per_side)
-    lines = []
-    for side in range(4):
-        pts = edge_points[side][valid[side]]
-        if len(pts) < max(4, samples_per_side // 3):
-            return corners, False
-        centre = pts.mean(axis=0)
-        _, _, vt = np.linalg.svd(pts - centre)
-        lines.append((centre, vt[0]))
-    refined = np.empty((4, 2))
-    for i in range(4):
-        (p1, d1), (p2, d2) = lines[i - 1], lines[i]
-        system = np.column_stack([d1, -d2])
-        if abs(float(np.linalg.det(system))) < 1e-3:
-            return corners, False
-        s = np.linalg.solve(system, p2 - p1)
-        refined[i] = p1 + s[0] * d1
-    if float(np.max(np.linalg.norm(refined - corners, axis=1))) > search_px:
-        return corners, False
-    return refined, True
 
 
 def _check_transform(T: np.ndarray, name: str) -> np.ndarray:
@@ -548,30 +457,18 @@ class MarkerDetector:
         """Edge search half-width: 0.8 marker cells (the white margin and the first inner bit
         are one cell away), 1..3 px."""
         cells = self.dictionary.markerSize + 2
-        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+        side = float(np.mean(side_lengths_px(corners)))
         return float(np.clip(0.8 * side / cells, 1.0, 3.0))
 
-    def _pnp(self, corners: np.ndarray, size_m: float):
-        """Both IPPE solutions; returns (rvec, tvec, face, deviation_deg) of the chosen one."""
-        half = size_m / 2.0
-        object_points = np.array([[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0],
-                                  [-half, -half, 0.0]])
-        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(object_points, corners.reshape(4, 1, 2), self.K,
-                                                 self.D, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        if not n:
-            return None
-        index, face, deviation = choose_plane_solution(self.R_base_camera, rvecs[:n])
-        return rvecs[index].reshape(3), tvecs[index].reshape(3), face, deviation
-
-    def _unit_depth_points(self, corners: np.ndarray) -> np.ndarray | None:
-        """``q_i``, shape (4, 2): where the corner rays meet a horizontal plane one metre below
-        the camera centre, relative to the point under it (base_link x, y); None when a ray
-        does not point down."""
-        normalized = cv2.undistortPoints(corners.reshape(-1, 1, 2), self.K, self.D).reshape(-1, 2)
-        rays = np.column_stack([normalized, np.ones(len(normalized))]) @ self.R_base_camera.T
-        if np.any(rays[:, 2] > -1e-6):
-            return None
-        return rays[:, :2] / -rays[:, 2:3]
+    def _pnp(self, marker_id: int, corners: np.ndarray, size_m: float):
+        """Both IPPE solutions; returns (rvec, face, deviation_deg, marker centre in base_link)
+        of the chosen one, or a Rejection when there is none."""
+        rvecs, tvecs, _ = solve_marker_pnp(corners, size_m, self.K, self.D)
+        if not rvecs:
+            return Rejection(marker_id, corners, "solvePnP found no pose")
+        index, face, deviation = choose_plane_solution(self.R_base_camera, rvecs)
+        position = self.R_base_camera @ tvecs[index].reshape(3) + self.camera_position_m
+        return rvecs[index].reshape(3), face, deviation, position
 
     def _project(self, points_base: np.ndarray) -> np.ndarray:
         in_camera = points_base @ self.T_camera_base[:3, :3].T + self.T_camera_base[:3, 3]
@@ -589,17 +486,17 @@ class MarkerDetector:
             the focal length: exact for a camera looking straight down, within ~20 % for rays
             up to 25 deg off the vertical, which is all a threshold needs).
         """
-        q = self._unit_depth_points(corners)
+        q = unit_depth_points(corners, self.K, self.D, self.R_base_camera)   # q_i
         if q is None:
             return None, (), math.inf
-        offset, sigma, yaw, rms = fit_square(q, _UNIT_SQUARE)
+        offset, sigma, yaw, rms = fit_square(q, UNIT_SQUARE)
         rms_px = rms * self.focal_px
         if rms_px <= self.max_square_error_px and sigma > 0:
             return (offset, sigma, yaw), (0, 1, 2, 3), rms_px
         best = None
         for drop in range(4):
             keep = [i for i in range(4) if i != drop]
-            sub_offset, sub_sigma, sub_yaw, sub_rms = fit_square(q[keep], _UNIT_SQUARE[keep])
+            sub_offset, sub_sigma, sub_yaw, sub_rms = fit_square(q[keep], UNIT_SQUARE[keep])
             if best is None or sub_rms * self.focal_px < best[2]:
                 best = ((sub_offset, sub_sigma, sub_yaw), tuple(keep), sub_rms * self.focal_px)
         # three corners leave two degrees of freedom to check the fit with: ask for more
@@ -609,11 +506,10 @@ class MarkerDetector:
 
     def _box(self, marker_id: int, corners: np.ndarray) -> Detection | Rejection:
         size = self.box_marker_size_m
-        pnp = self._pnp(corners, size)
-        if pnp is None:
-            return Rejection(marker_id, corners, "solvePnP found no pose")
-        rvec, tvec, face, deviation = pnp
-        pnp_position = self.R_base_camera @ tvec + self.camera_position_m
+        pnp = self._pnp(marker_id, corners, size)
+        if isinstance(pnp, Rejection):
+            return pnp
+        rvec, face, deviation, pnp_position = pnp
         if face != FACE_TOP or deviation > self.max_tilt_deg:
             return Rejection(marker_id, corners, f"box id {marker_id} is not lying flat (its "
                              f"normal is {deviation:.0f} deg from a {face} face): a cube carrying "
@@ -636,7 +532,7 @@ class MarkerDetector:
         T[:3, :3] = rot_z(yaw)
         T[:3, 3] = position
         return Detection(marker_id=marker_id, kind=KIND_BOX, face=FACE_TOP, position_m=position,
-                         yaw_rad=wrap_angle(yaw), T_base_marker=T, layer=-1, corners_px=corners,
+                         yaw_rad=wrap_angle_incl_pi(yaw), T_base_marker=T, layer=-1, corners_px=corners,
                          reprojection_error_px=self._reprojection_error(T, size, corners),
                          layer_offset=(height_from_size - z) / self.cube_size_m,
                          corners_used=len(used), pnp_position_m=pnp_position)
@@ -666,11 +562,10 @@ class MarkerDetector:
 
     def _cube(self, marker_id: int, corners: np.ndarray, floors) -> Detection | Rejection:
         size = self.cube_marker_size_m
-        pnp = self._pnp(corners, size)
-        if pnp is None:
-            return Rejection(marker_id, corners, "solvePnP found no pose")
-        rvec, tvec, face, deviation = pnp
-        pnp_position = self.R_base_camera @ tvec + self.camera_position_m
+        pnp = self._pnp(marker_id, corners, size)
+        if isinstance(pnp, Rejection):
+            return pnp
+        rvec, face, deviation, pnp_position = pnp
         if deviation > self.max_tilt_deg:
             return Rejection(marker_id, corners, f"cube id {marker_id}: its face is tilted "
                              f"{deviation:.0f} deg from a resting cube's {face} face", pnp_position)
@@ -704,7 +599,7 @@ class MarkerDetector:
         T[:3, 3] = [xy[0], xy[1], top_z]
         centre = np.array([xy[0], xy[1], top_z - self.cube_size_m / 2.0])
         return Detection(marker_id=marker_id, kind=KIND_CUBE, face=FACE_TOP, position_m=centre,
-                         yaw_rad=wrap_angle(yaw), T_base_marker=T, layer=layer,
+                         yaw_rad=wrap_angle_incl_pi(yaw), T_base_marker=T, layer=layer,
                          corners_px=corners,
                          reprojection_error_px=self._reprojection_error(T, size, corners),
                          layer_offset=layer_float - layer, corners_used=len(used),
@@ -717,7 +612,7 @@ class MarkerDetector:
         Refused when seen too obliquely (its narrowest side shorter than
         ``min_side_face_px``: PnP is then meaningless) or when its cube would not stand on
         the table or a whole layer."""
-        narrowest = float(np.min(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+        narrowest = float(np.min(side_lengths_px(corners)))
         if narrowest < self.min_side_face_px:
             return Rejection(marker_id, corners, f"cube id {marker_id}: side face seen too "
                              f"obliquely ({narrowest:.1f} px wide) for a pose")
@@ -738,7 +633,7 @@ class MarkerDetector:
         T[:3, :3] = np.column_stack([x_axis, np.cross(normal, x_axis), normal])
         T[:3, 3] = pnp_position
         return Detection(marker_id=marker_id, kind=KIND_CUBE, face=FACE_SIDE, position_m=centre,
-                         yaw_rad=wrap_angle(math.atan2(normal[1], normal[0])), T_base_marker=T,
+                         yaw_rad=wrap_angle_incl_pi(math.atan2(normal[1], normal[0])), T_base_marker=T,
                          layer=layer, corners_px=corners,
                          reprojection_error_px=self._reprojection_error(
                              T, self.cube_marker_size_m, corners),
@@ -765,7 +660,7 @@ class MarkerDetector:
 
     def _reprojection_error(self, T_base_marker: np.ndarray, size_m: float,
                             corners: np.ndarray) -> float:
-        model = np.column_stack([_UNIT_SQUARE * size_m, np.zeros(4), np.ones(4)])
+        model = np.column_stack([UNIT_SQUARE * size_m, np.zeros(4), np.ones(4)])
         points = (T_base_marker @ model.T).T[:, :3]
         projected = self._project(points)
         return float(np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=1))))
@@ -846,7 +741,7 @@ class MultiFrameAverager:
                 T[:3, :3] = members[-1].T_base_marker[:3, :3]
             T[3] = [0.0, 0.0, 0.0, 1.0]
             out.append(replace(
-                members[-1], position_m=position, yaw_rad=wrap_angle(yaw), T_base_marker=T,
+                members[-1], position_m=position, yaw_rad=wrap_angle_incl_pi(yaw), T_base_marker=T,
                 layer=layer, corners_px=np.mean([d.corners_px for d in members], axis=0),
                 reprojection_error_px=float(np.mean([d.reprojection_error_px for d in members])),
                 layer_offset=float(np.mean([d.layer_offset for d in members])),

@@ -34,6 +34,10 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from cube_sorter_robot.transforms import invert_T, make_T
+
+from .marker_corners import marker_corners_m
+
 #: cv2 method constants by name.
 METHODS = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}
 
@@ -43,26 +47,6 @@ class HandEyeCalibrationError(ValueError):
 
 
 # =========================================================================== small helpers
-def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid transform, shape (4, 4)."""
-    T = np.asarray(T, float)
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
-
-
-def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """A 4x4 transform from a rotation (3x3, or a rotation vector of 3) and a translation [m]."""
-    R = np.asarray(R, float)
-    if R.size == 3:
-        R = cv2.Rodrigues(R.reshape(3, 1))[0]
-    T = np.eye(4)
-    T[:3, :3] = R.reshape(3, 3)
-    T[:3, 3] = np.asarray(t, float).ravel()
-    return T
-
-
 def rotation_angle_deg(R: np.ndarray) -> float:
     """The angle [deg] of a rotation matrix (0..180)."""
     cos = (float(np.trace(np.asarray(R, float)[:3, :3])) - 1.0) / 2.0
@@ -71,7 +55,7 @@ def rotation_angle_deg(R: np.ndarray) -> float:
 
 def pose_error(T_estimate: np.ndarray, T_truth: np.ndarray) -> tuple[float, float]:
     """(translation error [m], rotation error [deg]) between two poses of the same frame."""
-    E = invert(T_truth) @ np.asarray(T_estimate, float)
+    E = invert_T(T_truth) @ np.asarray(T_estimate, float)
     return float(np.linalg.norm(np.asarray(T_estimate)[:3, 3] - np.asarray(T_truth)[:3, 3])), rotation_angle_deg(E[:3, :3])
 
 
@@ -239,7 +223,7 @@ def reprojection_errors_px(T_base_flange_list, object_points_list, image_points_
                            T_base_camera: np.ndarray, T_flange_marker: np.ndarray) -> np.ndarray:
     """Distances [px] between detected points and points predicted through the robot
     (``Y^-1 A_i X``), all samples concatenated."""
-    T_camera_base = invert(T_base_camera)
+    T_camera_base = invert_T(T_base_camera)
     errors = [np.linalg.norm(project_points(T_camera_base @ A @ T_flange_marker, obj, K, D) - np.asarray(img, float).reshape(-1, 2), axis=1)
               for A, obj, img in zip(T_base_flange_list, object_points_list, image_points_list)]
     return np.concatenate(errors) if errors else np.zeros(0)
@@ -269,7 +253,7 @@ def refine_by_reprojection(T_base_flange_list: Sequence[np.ndarray], object_poin
     Y, X = np.asarray(T_base_camera, float), np.asarray(T_flange_marker, float)
 
     def residual_vector(Y_, X_):
-        T_camera_base = invert(Y_)
+        T_camera_base = invert_T(Y_)
         return np.concatenate([(project_points(T_camera_base @ a @ X_, obj, K, D) - np.asarray(img, float).reshape(-1, 2)).ravel()
                                for a, obj, img in zip(A, object_points_list, image_points_list)])
 
@@ -380,11 +364,10 @@ def plan_poses(kinematics, T_base_camera: np.ndarray, K: np.ndarray, image_size:
         up to ``count`` poses (fewer when ``attempts`` candidates do not give enough).
     """
     rng = np.random.default_rng(seed)
-    T_camera_base = invert(T_base_camera)
+    T_camera_base = invert_T(T_base_camera)
     camera_centre = np.asarray(T_base_camera, float)[:3, 3]
-    half = 0.5 * float(marker_size_m)
-    corners_m = np.array([[-half, half, 0.0], [half, half, 0.0], [half, -half, 0.0], [-half, -half, 0.0]])
-    T_marker_flange = invert(T_flange_marker)
+    corners_m = marker_corners_m(marker_size_m)
+    T_marker_flange = invert_T(T_flange_marker)
     width, height = image_size
     seed_q = np.asarray(kinematics.q_default_seed, float)
     kept: list[PlannedPose] = []

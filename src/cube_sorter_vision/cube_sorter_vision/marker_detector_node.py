@@ -45,8 +45,6 @@ malformed scene or hand-eye file stops the node at start with exit status 1 and 
 """
 from __future__ import annotations
 
-import math
-import os
 import re
 
 import numpy as np
@@ -62,13 +60,11 @@ from .detection import (FACE_TOP, KIND_BOX, FrameResult, MarkerDetector, MultiFr
                         draw_detections)
 from .hand_eye import load_hand_eye
 from .ros_image import ImageEncodingError, image_to_msg, msg_to_image, msg_to_intrinsics, to_gray
+from cube_sorter_robot.files import config_path, default_scene_file
 from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.transforms import quat_wxyz_of_yaw
 
 THROTTLE_S = 5.0
-
-
-def _config_path(*parts: str) -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), *parts)
 
 
 def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
@@ -84,8 +80,7 @@ def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
         m.marker_id = int(d.marker_id)
         m.kind = Marker.KIND_BOX if d.kind == KIND_BOX else Marker.KIND_CUBE
         m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in d.position_m)
-        m.pose.orientation.z = math.sin(d.yaw_rad / 2.0)
-        m.pose.orientation.w = math.cos(d.yaw_rad / 2.0)
+        m.pose.orientation.w, _, _, m.pose.orientation.z = quat_wxyz_of_yaw(d.yaw_rad)
         m.layer = -1 if d.kind == KIND_BOX else int(d.layer)
         m.image_corners = [float(v) for v in np.asarray(d.corners_px, dtype=float).ravel()]
         m.reprojection_error_px = float(d.reprojection_error_px)
@@ -105,11 +100,11 @@ def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
 class MarkerDetectorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("marker_detector_node", **kwargs)
-        self.declare_parameter("scene_file", _config_path("scenes", "default.yaml"),
+        self.declare_parameter("scene_file", default_scene_file(),
                                ParameterDescriptor(description="scene YAML: dictionary, cube and "
                                                    "marker sizes [m], box ids and geometry",
                                                    read_only=True))
-        self.declare_parameter("hand_eye_file", _config_path("hand_eye", "sim_default.yaml"),
+        self.declare_parameter("hand_eye_file", config_path("hand_eye", "sim_default.yaml"),
                                ParameterDescriptor(description="hand-eye YAML with T_base_camera "
                                                    "(camera_optical_frame in base_link)",
                                                    read_only=True))

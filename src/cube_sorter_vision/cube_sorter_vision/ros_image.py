@@ -1,4 +1,5 @@
-"""numpy <-> sensor_msgs/Image and CameraIntrinsics -> sensor_msgs/CameraInfo (no cv_bridge on PyPI).
+"""numpy <-> sensor_msgs/Image, CameraIntrinsics <-> sensor_msgs/CameraInfo (no cv_bridge on PyPI),
+geometry_msgs/Pose -> 4x4.
 
 Messages only, no rclpy: usable from nodes and tests alike.
 """
@@ -6,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
+
+from cube_sorter_robot.transforms import make_T, matrix_from_quat_wxyz
 
 from .camera_info import CameraIntrinsics
 
@@ -85,3 +88,10 @@ def msg_to_intrinsics(msg: CameraInfo) -> CameraIntrinsics:
     return CameraIntrinsics(width=int(msg.width), height=int(msg.height), K=K,
                             D=np.array(msg.d, dtype=float), distortion_model=msg.distortion_model or "plumb_bob",
                             R=np.array(msg.r, dtype=float).reshape(3, 3), P=np.array(msg.p, dtype=float).reshape(3, 4))
+
+
+def pose_to_matrix(pose) -> np.ndarray:
+    """A geometry_msgs/Pose as a 4x4 transform (its quaternion normalised); ValueError when the
+    quaternion is zero or not finite."""
+    q, p = pose.orientation, pose.position
+    return make_T(matrix_from_quat_wxyz(q.w, q.x, q.y, q.z), (p.x, p.y, p.z))

@@ -41,11 +41,11 @@ from typing import Sequence
 import numpy as np
 
 from cube_sorter_robot.free_space import clear_points, polar_grid
+from cube_sorter_robot.transforms import wrap_angle_incl_pi
 
-from .detection import fit_square, wrap_angle
+from .detection import fit_square
+from .marker_corners import UNIT_SQUARE, unit_depth_points
 
-#: A marker's corners in its own frame, side 1, in OpenCV's ArUco order (as detection.py).
-_UNIT_SQUARE = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
 #: What a place keeps clear of by default: other cubes' centres [m] (a cube and the open
 #: fingers beside it) and box centres [m] (a box's half diagonal, its marker tab and a cube).
 CUBE_CLEARANCE_M = 0.08
@@ -152,15 +152,10 @@ def free_places(grid: Grid, occupied_xy_m, box_xy_m, start_xy_m, cube_clearance_
     return [(float(free[i][0]), float(free[i][1])) for i in order]
 
 
-def yaw_of_quaternion(w: float, x: float, y: float, z: float) -> float:
-    """The yaw [rad] of a rotation's x axis about base z, from its unit quaternion (w, x, y, z)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def place_yaw_rad(start_yaw_rad: float, index: int, turn_rad: float) -> float:
     """The yaw to put the cube down with at place ``index`` (0, 1, ...): its first yaw turned
     by +turn, -turn, +turn, ... (check A sees the yaw, check B turns of 2 * turn)."""
-    return wrap_angle(start_yaw_rad + (turn_rad if index % 2 == 0 else -turn_rad))
+    return wrap_angle_incl_pi(start_yaw_rad + (turn_rad if index % 2 == 0 else -turn_rad))
 
 
 # =========================================================================== measurements
@@ -178,15 +173,12 @@ def marker_top_height_m(corners_px, K, D, T_base_camera, marker_size_m: float) -
     Raises:
         ValueError: a ray does not point down, or the corners do not form a square.
     """
-    import cv2
-
-    corners = np.asarray(corners_px, dtype=float).reshape(4, 1, 2)
     T = np.asarray(T_base_camera, dtype=float)
-    normalised = cv2.undistortPoints(corners, np.asarray(K, float), np.asarray(D, float).ravel()).reshape(4, 2)
-    rays = np.column_stack([normalised, np.ones(4)]) @ T[:3, :3].T
-    if np.any(rays[:, 2] > -1e-6):
+    q = unit_depth_points(np.asarray(corners_px, dtype=float).reshape(4, 2), np.asarray(K, float),
+                          np.asarray(D, float).ravel(), T[:3, :3])
+    if q is None:
         raise ValueError("a corner ray does not point down to the table: is T_base_camera the camera's pose?")
-    _, scale, _, _ = fit_square(rays[:, :2] / -rays[:, 2:3], _UNIT_SQUARE)
+    _, scale, _, _ = fit_square(q, UNIT_SQUARE)
     if not scale > 0.0:
         raise ValueError("the marker corners do not form a square")
     return float(T[2, 3] - marker_size_m / scale)
@@ -203,8 +195,8 @@ def commanded_yaw_rad(cube_yaw_rad: float, T_base_tcp_grasp, T_base_tcp_release)
         return math.atan2(T[1, 0], T[0, 0])
 
     quarter = 0.5 * math.pi
-    face = round(wrap_angle(cube_yaw_rad - finger_yaw(T_base_tcp_grasp)) / quarter) * quarter
-    return wrap_angle(finger_yaw(T_base_tcp_release) + face)
+    face = round(wrap_angle_incl_pi(cube_yaw_rad - finger_yaw(T_base_tcp_grasp)) / quarter) * quarter
+    return wrap_angle_incl_pi(finger_yaw(T_base_tcp_release) + face)
 
 
 def _xy_between(a: CubePose | None, b: CubePose | None) -> float | None:
@@ -244,7 +236,7 @@ class PlaceCheck:
 
     @property
     def error_yaw_rad(self) -> float | None:
-        return None if self.measured is None else wrap_angle(self.measured.yaw_rad - self.commanded.yaw_rad)
+        return None if self.measured is None else wrap_angle_incl_pi(self.measured.yaw_rad - self.commanded.yaw_rad)
 
     @property
     def landing_error_xy_m(self) -> float | None:
@@ -300,7 +292,7 @@ class RelativeCheck:
 
     @property
     def error_yaw_rad(self) -> float:
-        return wrap_angle(self.measured_yaw_rad - self.commanded_yaw_rad)
+        return wrap_angle_incl_pi(self.measured_yaw_rad - self.commanded_yaw_rad)
 
     def to_dict(self) -> dict:
         return {"from": self.from_index, "to": self.to_index,
@@ -322,8 +314,9 @@ def relative_checks(places: Sequence[PlaceCheck]) -> list[RelativeCheck]:
         dc = b.commanded.xyz[:2] - a.commanded.xyz[:2]
         dm = b.measured.xyz[:2] - a.measured.xyz[:2]
         out.append(RelativeCheck(a.index, b.index, (float(dc[0]), float(dc[1])),
-                                 wrap_angle(b.commanded.yaw_rad - a.commanded.yaw_rad),
-                                 (float(dm[0]), float(dm[1])), wrap_angle(b.measured.yaw_rad - a.measured.yaw_rad)))
+                                 wrap_angle_incl_pi(b.commanded.yaw_rad - a.commanded.yaw_rad),
+                                 (float(dm[0]), float(dm[1])),
+                                 wrap_angle_incl_pi(b.measured.yaw_rad - a.measured.yaw_rad)))
     return out
 
 

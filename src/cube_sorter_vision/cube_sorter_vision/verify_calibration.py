@@ -74,6 +74,8 @@ from typing import Sequence
 
 import numpy as np
 
+from cube_sorter_robot.transforms import yaw_of_quat_wxyz
+
 from . import verify
 from .cli_types import fraction as _fraction, non_negative_float as _non_negative_float
 from .cli_types import positive_float as _positive_float, positive_int as _positive_int
@@ -85,15 +87,6 @@ DETECTOR_NODE = "marker_detector_node"
 
 class CliError(Exception):
     """A failure to report in one line with exit status 1."""
-
-
-def _config(*parts: str) -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), *parts)
-
-
-def _yaw_of(q) -> float:
-    """Yaw [rad] of the x axis of a geometry_msgs/Quaternion about base z."""
-    return verify.yaw_of_quaternion(q.w, q.x, q.y, q.z)
 
 
 @dataclass(frozen=True)
@@ -227,9 +220,8 @@ class LiveVerification:
 
         from cube_sorter_interfaces.msg import Marker
 
-        from .calibrate_hand_eye import _pose_matrix
-        from .live_cell import stamp_s
-        from .ros_image import msg_to_intrinsics
+        from cube_sorter_robot.robot_client import stamp_s
+        from .ros_image import msg_to_intrinsics, pose_to_matrix
 
         try:
             seg = self.motion.plan_photo(self.q_ref)
@@ -249,10 +241,11 @@ class LiveVerification:
             if m.kind == Marker.KIND_REFUSED_CUBE:
                 refused.append((p.x, p.y, p.z))
             elif m.kind == Marker.KIND_BOX:
-                x, y, yaw = box_from_marker_pose(self.scene, (p.x, p.y, p.z), _pose_matrix(m.pose)[:3, :3])
+                x, y, yaw = box_from_marker_pose(self.scene, (p.x, p.y, p.z), pose_to_matrix(m.pose)[:3, :3])
                 boxes.append((int(m.marker_id), x, y, yaw))
             elif m.kind == Marker.KIND_CUBE:
-                cubes.append(SeenCube(CubePose(m.marker_id, (p.x, p.y, p.z), _yaw_of(m.pose.orientation)),
+                q = m.pose.orientation
+                cubes.append(SeenCube(CubePose(m.marker_id, (p.x, p.y, p.z), yaw_of_quat_wxyz(q.w, q.x, q.y, q.z)),
                                       int(m.layer), np.array(m.image_corners, float).reshape(4, 2)))
         K_D = None
         if info is not None:
@@ -264,8 +257,10 @@ class LiveVerification:
         sim = None
         world = self.cell.world_state_near(t)
         if world is not None and abs(world[0] - t) < 0.5:   # the scene is at rest: near enough
-            sim = [CubePose(c.marker_id, (c.pose.position.x, c.pose.position.y, c.pose.position.z),
-                            _yaw_of(c.pose.orientation), c.name) for c in world[1].cubes]
+            sim = []
+            for c in world[1].cubes:
+                q, p = c.pose.orientation, c.pose.position
+                sim.append(CubePose(c.marker_id, (p.x, p.y, p.z), yaw_of_quat_wxyz(q.w, q.x, q.y, q.z), c.name))
         print(f"photo {self.photos} ({label}): {len(cubes)} cubes, {len(refused)} refused, {len(boxes)} boxes seen "
               f"(frame at robot time {t:.2f} s)", flush=True)
         return Photo(t, cubes, refused, boxes, K_D, sim)
