@@ -11,7 +11,7 @@ import threading
 import numpy as np
 
 from .backend import BackendError, RobotBackend
-from .crs97_backend import Crs97Arm
+from .crs97_arm import Crs97Arm
 from .trajectory import Trajectory
 
 

@@ -35,7 +35,6 @@ Parameters:
 from __future__ import annotations
 
 import math
-import os
 import threading
 
 from builtin_interfaces.msg import Time
@@ -50,6 +49,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cube_sorter_interfaces.msg import GripperCommand, RobotStatus
 
 from .backend import BackendError, RobotBackend
+from .files import default_scene_file
 from .trajectory import JOINT_NAMES, JointLimits, Trajectory, TrajectoryError
 from .trajectory_ros import trajectory_from_msg, trajectory_id
 from .node_main import run_node
@@ -60,17 +60,13 @@ STATE_NAMES = {RobotStatus.STATE_IDLE: "idle", RobotStatus.STATE_MOVING: "moving
                RobotStatus.STATE_ERROR: "error", RobotStatus.STATE_ESTOP: "estop"}
 
 
-def _default_scene() -> str:
-    return os.path.join(os.environ.get("CUBE_SORTER_CONFIG", "config"), "scenes", "default.yaml")
-
-
 class RobotNode(Node):
     def __init__(self, **kwargs):
         super().__init__("robot_node", **kwargs)
         ro = dict(read_only=True)
         self.declare_parameter("backend", "mujoco", ParameterDescriptor(
             description="mujoco | crs97", **ro))
-        self.declare_parameter("scene_file", _default_scene(), ParameterDescriptor(
+        self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(
             description="mujoco: scene YAML (config/scenes/*.yaml)", **ro))
         self.declare_parameter("real_time_factor", 1.0, ParameterDescriptor(
             description="mujoco: sim seconds per wall second; 0 = as fast as possible",

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from cube_sorter_robot.crs97_backend import Crs97Arm
+from cube_sorter_robot.crs97_arm import Crs97Arm
 from cube_sorter_robot.mars_emulator import IRC_PER_DEG, MarsEmulator
 
 ctu_crs = pytest.importorskip("ctu_crs")
