@@ -13,7 +13,8 @@ import math
 import pytest
 
 from cube_sorter_planner import cell_events as ev
-from cube_sorter_planner.cell_machine import TRANSITIONS, CellMachine, MachineConfig, State
+from cube_sorter_planner.cell_events import TRANSITIONS, State, Trigger
+from cube_sorter_planner.cell_machine import CellMachine, MachineConfig
 from cube_sorter_planner.cube_ledger import Outcome, Reason
 from cube_sorter_planner.run_report import RunRecorder
 from cube_sorter_planner.workspace import BoxPlace, CellGeometry, SeenCube
@@ -132,12 +133,7 @@ class Cell:
 def test_every_transition_is_from_a_state_on_a_named_trigger():
     states = {s for s, _ in TRANSITIONS} | set(TRANSITIONS.values())
     assert states - {None} == set(State)
-    assert TRANSITIONS[(State.ORDER, ev_trigger("CUBE_CHOSEN"))] is State.SORT_CUBE
-
-
-def ev_trigger(name):
-    from cube_sorter_planner.cell_machine import Trigger
-    return Trigger[name]
+    assert TRANSITIONS[(State.ORDER, Trigger.CUBE_CHOSEN)] is State.SORT_CUBE
 
 
 def test_one_cube_is_sorted_and_the_run_ends_done(kinematics):

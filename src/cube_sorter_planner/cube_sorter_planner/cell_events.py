@@ -1,4 +1,5 @@
-"""The events the coordinator's state machine takes and the commands it gives (no rclpy).
+"""The coordinator's state machine's vocabulary: its states and transition table, the events it
+takes and the commands it gives (no rclpy).
 
 Events are what the node reads from messages (cube_sorter_planner.coordinator_io builds them);
 commands are what it must send, call or write. Units are in the names: metres, radians,
@@ -6,6 +7,7 @@ seconds; stamps in nanoseconds (``*_ns``) where a stamp identifies a photo.
 """
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +15,60 @@ import numpy as np
 from cube_sorter_robot.robot_client import StatusView
 
 from .workspace import SeenCube
+
+
+class State(enum.Enum):
+    INIT = "INIT"
+    PHOTO = "PHOTO"
+    BOXES = "BOXES"
+    LAYER = "LAYER"
+    ORDER = "ORDER"
+    SORT_CUBE = "SORT_CUBE"
+    DONE = "DONE"
+    ERROR = "ERROR"
+
+
+class Trigger(enum.Enum):
+    START = "start"
+    HOME_REACHED = "home reached"
+    PHOTO_LIMIT = "max_photos reached"
+    FIRST_PHOTO = "first photo"
+    BOXES_FIXED = "boxes fixed"
+    PICK_LIST = "pick list"
+    NOTHING_LEFT = "nothing left"
+    ORDERED = "ordered"
+    ORDER_DONE = "order done"
+    CUBE_CHOSEN = "cube chosen"
+    CUBE_PLACED = "cube placed"
+    CUBE_SKIPPED = "cube skipped"
+    CUBE_BLOCKED = "cube blocked"
+    CUBE_PARKING = "cube parking"
+    CUBE_PARKED = "cube parked"
+    GRASP_FAILED = "grasp failed"
+    FAULT = "fault"
+
+
+_RUNNING = (State.INIT, State.PHOTO, State.BOXES, State.LAYER, State.ORDER, State.SORT_CUBE)
+#: (state, trigger) -> next state: every transition the machine makes.
+TRANSITIONS: dict[tuple[State | None, Trigger], State] = {
+    (None, Trigger.START): State.INIT,
+    (State.INIT, Trigger.HOME_REACHED): State.PHOTO,
+    (State.PHOTO, Trigger.PHOTO_LIMIT): State.DONE,
+    (State.PHOTO, Trigger.FIRST_PHOTO): State.BOXES,
+    (State.BOXES, Trigger.BOXES_FIXED): State.LAYER,
+    (State.PHOTO, Trigger.PICK_LIST): State.LAYER,
+    (State.LAYER, Trigger.NOTHING_LEFT): State.DONE,
+    (State.LAYER, Trigger.ORDERED): State.ORDER,
+    (State.ORDER, Trigger.ORDER_DONE): State.PHOTO,
+    (State.ORDER, Trigger.CUBE_CHOSEN): State.SORT_CUBE,
+    (State.SORT_CUBE, Trigger.CUBE_PLACED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_SKIPPED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_BLOCKED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_PARKING): State.SORT_CUBE,
+    (State.SORT_CUBE, Trigger.CUBE_PARKED): State.ORDER,
+    (State.SORT_CUBE, Trigger.GRASP_FAILED): State.PHOTO,
+    **{(s, Trigger.FAULT): State.ERROR for s in _RUNNING},
+}
 
 
 # -- events: what the node hands in -------------------------------------------------------------

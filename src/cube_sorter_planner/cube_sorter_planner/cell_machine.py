@@ -38,9 +38,9 @@ from cube_sorter_robot.motion import PickRequest, Unreachable
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
-from .cell_events import (Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
+from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
-                          TriggerAnswer, TriggerPhoto)
+                          State, Trigger, TriggerAnswer, TriggerPhoto)
 from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
 from .run_report import RunRecorder
 from .workspace import PARK_TRIES, CellGeometry, park_spots, photo_obstacles, release_height_m
@@ -55,60 +55,6 @@ GRIPPER_TIMEOUT_S = 10.0
 MARKERS_GRACE_S = 1.0
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
-
-
-class State(enum.Enum):
-    INIT = "INIT"
-    PHOTO = "PHOTO"
-    BOXES = "BOXES"
-    LAYER = "LAYER"
-    ORDER = "ORDER"
-    SORT_CUBE = "SORT_CUBE"
-    DONE = "DONE"
-    ERROR = "ERROR"
-
-
-class Trigger(enum.Enum):
-    START = "start"
-    HOME_REACHED = "home reached"
-    PHOTO_LIMIT = "max_photos reached"
-    FIRST_PHOTO = "first photo"
-    BOXES_FIXED = "boxes fixed"
-    PICK_LIST = "pick list"
-    NOTHING_LEFT = "nothing left"
-    ORDERED = "ordered"
-    ORDER_DONE = "order done"
-    CUBE_CHOSEN = "cube chosen"
-    CUBE_PLACED = "cube placed"
-    CUBE_SKIPPED = "cube skipped"
-    CUBE_BLOCKED = "cube blocked"
-    CUBE_PARKING = "cube parking"
-    CUBE_PARKED = "cube parked"
-    GRASP_FAILED = "grasp failed"
-    FAULT = "fault"
-
-
-_RUNNING = (State.INIT, State.PHOTO, State.BOXES, State.LAYER, State.ORDER, State.SORT_CUBE)
-#: (state, trigger) -> next state: every transition the machine makes.
-TRANSITIONS: dict[tuple[State | None, Trigger], State] = {
-    (None, Trigger.START): State.INIT,
-    (State.INIT, Trigger.HOME_REACHED): State.PHOTO,
-    (State.PHOTO, Trigger.PHOTO_LIMIT): State.DONE,
-    (State.PHOTO, Trigger.FIRST_PHOTO): State.BOXES,
-    (State.BOXES, Trigger.BOXES_FIXED): State.LAYER,
-    (State.PHOTO, Trigger.PICK_LIST): State.LAYER,
-    (State.LAYER, Trigger.NOTHING_LEFT): State.DONE,
-    (State.LAYER, Trigger.ORDERED): State.ORDER,
-    (State.ORDER, Trigger.ORDER_DONE): State.PHOTO,
-    (State.ORDER, Trigger.CUBE_CHOSEN): State.SORT_CUBE,
-    (State.SORT_CUBE, Trigger.CUBE_PLACED): State.ORDER,
-    (State.SORT_CUBE, Trigger.CUBE_SKIPPED): State.ORDER,
-    (State.SORT_CUBE, Trigger.CUBE_BLOCKED): State.ORDER,
-    (State.SORT_CUBE, Trigger.CUBE_PARKING): State.SORT_CUBE,
-    (State.SORT_CUBE, Trigger.CUBE_PARKED): State.ORDER,
-    (State.SORT_CUBE, Trigger.GRASP_FAILED): State.PHOTO,
-    **{(s, Trigger.FAULT): State.ERROR for s in _RUNNING},
-}
 
 
 class JobEnd(enum.Enum):
