@@ -10,7 +10,7 @@ whenever whole pixels allow it (otherwise within half a pixel per side, see
 Orientation: row 0 of the image is the marker's +y side ("up"), column 0 its -x side, the
 way ``cv2.aruco.generateImageMarker`` draws it. A texture mapped so that image right is the
 face's local +x and image up its local +y makes OpenCV's marker frame (x right, y up, z out
-of the face) equal to the face frame; scene.py defines the face frames
+of the face) equal to the face frame; cube_sorter_robot.scene defines the face frames
 (``cube_top_marker_pose``, ``box_marker_pose``).
 """
 

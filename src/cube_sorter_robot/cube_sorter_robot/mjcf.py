@@ -81,6 +81,7 @@ from numpy.typing import ArrayLike
 from cube_sorter_robot import limits as _limits
 from cube_sorter_robot import markers
 from cube_sorter_robot import scene as _scene
+from cube_sorter_robot.transforms import rot_x, rot_z
 
 # --------------------------------------------------------------------------- public names
 #: Arm joint names, joint 1 (waist) .. joint 6 (tool roll), in ctu_crs order.
@@ -141,8 +142,8 @@ ARM_ARMATURE_KG_M2: Final[tuple[float, ...]] = (0.3, 0.3, 0.3, 0.05, 0.05, 0.03)
 ARM_DAMPING_NMS_PER_RAD: Final[tuple[float, ...]] = (5.0, 5.0, 5.0, 0.5, 0.5, 0.3)
 
 # --------------------------------------------------------------------------- gripper geometry
-#: Largest opening between the pads [m] (the 40 mm cube plus 40 mm of margin).
-GRIPPER_OPENING_MAX_M: Final[float] = 0.08
+#: Largest opening between the pads [m] (the 40 mm cube plus 40 mm of margin): the arm's, in limits.
+GRIPPER_OPENING_MAX_M: Final[float] = _limits.GRIPPER_OPENING_MAX_M
 #: Squeeze limit of the gripper actuator [N].
 GRIPPER_FORCE_MAX_N: Final[float] = 30.0
 GRIPPER_KP_N_PER_M: Final[float] = 1500.0
@@ -187,18 +188,12 @@ def _v(values: ArrayLike) -> str:
     return " ".join(_f(x) for x in np.asarray(values, dtype=float).ravel())
 
 
-def _rot_x(angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array(((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c)))
-
-
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
-
-
 def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
+    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0, as MuJoCo computes it.
+
+    Not ``transforms.quat_wxyz_from_matrix``: that one differs in the last bit for some
+    rotations (about 6 % of random yaws), which would change the MJCF text and the keyframe
+    of random scenes; this keeps the generated worlds to the bit."""
     import mujoco
 
     quat = np.empty(4)
@@ -413,16 +408,16 @@ def _robot_parts() -> _RobotParts:
     # Build the chain from the innermost body outwards, as nested XML.
     inner = (
         f'<site name="{FLANGE_SITE_NAME}" pos="{_v((dh.a_m[5], 0.0, dh.d_m[5]))}" '
-        f'quat="{_q(_rot_x(dh.alpha_rad[5]))}" size="0.005" rgba="0 1 0 1" group="4"/>'
-        + _gripper_xml(pos=(dh.a_m[5], 0.0, dh.d_m[5]), R=_rot_x(dh.alpha_rad[5]))
+        f'quat="{_q(rot_x(dh.alpha_rad[5]))}" size="0.005" rgba="0 1 0 1" group="4"/>'
+        + _gripper_xml(pos=(dh.a_m[5], 0.0, dh.d_m[5]), R=rot_x(dh.alpha_rad[5]))
     )
     for i in reversed(range(6)):
         mass, shapes = links[i]
         if i == 0:
-            R_parent_body = _rot_z(dh.offset_rad[0])
+            R_parent_body = rot_z(dh.offset_rad[0])
             pos = np.zeros(3)
         else:  # body i+1 in body i: Tz(d_i) Tx(a_i) Rx(alpha_i) Rz(offset_{i+1})
-            R_parent_body = _rot_x(dh.alpha_rad[i - 1]) @ _rot_z(dh.offset_rad[i])
+            R_parent_body = rot_x(dh.alpha_rad[i - 1]) @ rot_z(dh.offset_rad[i])
             pos = np.array((dh.a_m[i - 1], 0.0, dh.d_m[i - 1]))
         geoms = "".join(s.geom_xml(_ROBOT_CONTACT) for s in shapes)
         inner = (
@@ -587,7 +582,7 @@ def camera_pose(scene) -> np.ndarray:
     Optical frame (REP 103): z forward along the line from ``scene.camera.position`` to
     ``look_at``, x to the image right, y to the image bottom; image up is base +z projected
     onto the image plane (base +x for a camera looking straight down). This is
-    ``scene.camera.T_base_optical()`` (scene.py defines it; the world's camera is built from
+    ``scene.camera.T_base_optical()`` (cube_sorter_robot.scene defines it; the world's camera is built from
     it). The MuJoCo camera has the same origin and looks along its own -z with y up: its
     axes are (x, -y, -z) of the optical frame.
     """
@@ -669,7 +664,7 @@ def _box_xml(scene, box, marker_material: str) -> str:
     sx, sy = (float(v) for v in scene.box_inner_size)
     t, h = float(scene.box_wall_thickness), float(scene.box_wall_height)
     yaw = float(box.yaw)
-    R_base_box = _rot_z(yaw)
+    R_base_box = rot_z(yaw)
     p_base_box = np.array((float(box.x), float(box.y), 0.0))
     name = f"box_{int(box.marker_id)}"
     geoms = [
@@ -687,7 +682,7 @@ def _box_xml(scene, box, marker_material: str) -> str:
             f'pos="0 {_f(sign * (sy + t) / 2)} {_f(h / 2)}" '
             f'size="{_f(sx / 2)} {_f(t / 2)} {_f(h / 2)}" material="box"/>'
         )
-    # The marker tab (scene.py, "Box marker placement"): a thin static plate lying on the
+    # The marker tab (cube_sorter_robot.scene, "Box marker placement"): a thin static plate lying on the
     # table whose top face is the marker plane of ``scene.box_marker_pose``.
     p_marker, R_marker = _box_marker_pose(scene, box)
     tab_half = 0.5 * float(scene.box_tab_size)
@@ -705,7 +700,7 @@ def _box_xml(scene, box, marker_material: str) -> str:
 
 
 def _box_tab_thickness(p_marker: np.ndarray, R_marker: np.ndarray) -> float:
-    """Thickness [m] of the tab: from the table up to the marker plane (scene.py's
+    """Thickness [m] of the tab: from the table up to the marker plane (the scene's
     BOX_TAB_THICKNESS_M for a marker lying flat on its tab)."""
     if abs(R_marker[2, 2] - 1.0) > 1e-9 or not p_marker[2] > 0.0:
         raise ValueError("box_marker_pose must give a marker lying face up above the table, got "
@@ -725,7 +720,7 @@ def _cube_xml(scene, cube) -> str:
     name = str(cube.name)
     return (
         f'<body name={quoteattr(name)} pos="{_f(cube.x)} {_f(cube.y)} {_f(z)}" '
-        f'quat="{_q(_rot_z(float(cube.yaw)))}">'
+        f'quat="{_q(rot_z(float(cube.yaw)))}">'
         f"<freejoint name={quoteattr(name)}/>"
         f'<geom name={quoteattr(name)} type="box" size="{_f(s / 2)} {_f(s / 2)} {_f(s / 2)}" '
         f'mass="{_f(scene.cube_mass)}" material="cube_marker_{int(cube.marker_id)}" class="cube"/>'
@@ -812,7 +807,7 @@ def world_mjcf(scene, asset_dir: str) -> str:
     cube_qpos = []
     for cube in scene.cubes:
         z = int(cube.layer) * s + 0.5 * s
-        quat = _quat_from_matrix(_rot_z(float(cube.yaw)))
+        quat = _quat_from_matrix(rot_z(float(cube.yaw)))
         cube_qpos.extend((float(cube.x), float(cube.y), z, *quat))
     qpos = np.concatenate((robot_qpos, cube_qpos))
     keyframe = _keyframe_xml(qpos, ctrl)

@@ -28,6 +28,7 @@ from .backend import BackendError, RobotBackend
 from .files import write_text_atomic
 from .scene import Scene, SceneError, load_scene
 from .trajectory import Trajectory
+from .transforms import quat_wxyz_from_matrix, quat_wxyz_of_yaw
 
 #: a trajectory has ended when sim time passed its duration and every joint is this close to
 #: its last point (or ``SETTLE_TIMEOUT_S`` more passed)
@@ -38,12 +39,8 @@ SETTLE_TIMEOUT_S = 0.5
 IDLE_AFTER_S = 0.5
 
 
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    import mujoco
-
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=float).ravel())
-    return q
+#: sim_ros.pose_from_matrix imports this name; it is the shared conversion (w >= 0)
+_quat_wxyz = quat_wxyz_from_matrix
 
 
 @dataclass(frozen=True)
@@ -154,7 +151,7 @@ class MujocoSim:
     def box_poses(self) -> tuple[BodyPose, ...]:
         out = []
         for box in self.scene.boxes:
-            q = np.array([math.cos(box.yaw / 2), 0.0, 0.0, math.sin(box.yaw / 2)])
+            q = np.array(quat_wxyz_of_yaw(box.yaw))
             out.append(BodyPose(f"box_{box.marker_id}", box.marker_id, np.array([box.x, box.y, 0.0]), q))
         return tuple(out)
 

@@ -18,7 +18,7 @@ from cube_sorter_robot.transforms import rot_z
 
 @dataclass(frozen=True)
 class BoxObstacle:
-    """A box on the table, as ``scene.py`` and ``mjcf.py`` build it: a floor of
+    """A box on the table, as ``cube_sorter_robot.scene`` and ``mjcf.py`` build it: a floor of
     ``floor_thickness_m`` (default: the wall thickness) on the table and four walls of
     ``wall_thickness_m`` around ``inner_size_m`` (local x, y), ``wall_height_m`` high.
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cube_sorter_robot.mjcf import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.trajectory import TrajectoryPoint
 
 #: The gripper closes to ``cube_size - CLOSE_SQUEEZE_M`` [m], so it squeezes the cube.
