@@ -63,7 +63,8 @@ class Cell:
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
-                                              state_name="error" if state == STATE_ERROR else "idle",
+                                              state_name={STATE_ERROR: "error", STATE_MOVING: "moving"}.get(
+                                                  self.state if state is None else state, "idle"),
                                               last_error=error, last_finished_trajectory=self.finished,
                                               trajectories_refused=self.refused, gripper_target_m=self.opening))
 
@@ -310,3 +311,118 @@ def test_joint_states_without_the_gripper_stop_the_run_after_the_timeout(kinemat
     msgs = [c.message for c in cell.commands if isinstance(c, ev.PublishState)]
     assert any("gripper reports no opening" in m for m in msgs)
     assert math.isfinite(cell.t[0])
+
+
+def test_a_refused_photo_is_taken_again_and_the_run_goes_on(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()])
+    original = cell.answer
+    refusals = [1]
+
+    def refuse_first(c):
+        if isinstance(c, ev.TriggerPhoto) and refusals:
+            refusals.pop()
+            stamp_ns = int(round(cell.t[0] * 1e9))
+            cell.pending += [ev.TriggerAnswer(True), ev.MarkersEvent(stamp_ns, ()),
+                             ev.PickListEvent(stamp_ns, -1, (), (), (), 0, "refused: marker 10 pose is NaN", True)]
+            return
+        original(c)
+
+    cell.answer = refuse_first
+    assert cell.run() == 0
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+    msgs = [c.message for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert any("refused the photo" in m and "taking it again (1/3)" in m for m in msgs)
+
+
+def test_a_photo_refused_every_time_ends_the_run_after_the_retakes(kinematics):
+    cell = Cell(kinematics, [(_pick(),)], max_photo_retakes=2)
+
+    def refuse(c):
+        if isinstance(c, ev.TriggerPhoto):
+            stamp_ns = int(round(cell.t[0] * 1e9))
+            cell.pending += [ev.TriggerAnswer(True), ev.MarkersEvent(stamp_ns, ()),
+                             ev.PickListEvent(stamp_ns, -1, (), (), (), 0, "refused: frame_id camera", True)]
+        elif not isinstance(c, ev.Log):
+            Cell.answer(cell, c)
+
+    cell.answer = refuse
+    assert cell.run() == 2
+    assert sum(isinstance(c, ev.TriggerPhoto) for c in cell.commands) == 3
+    states = [c for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert states[-2].state == "ERROR" and "2 times retaken" in states[-2].message
+
+
+def test_robot_node_gone_is_noticed_within_two_seconds_of_wall_time(kinematics):
+    cell = Cell(kinematics, [(_pick(),)])
+    silent = []
+    original_status = cell.status
+
+    def dies_on_transfer(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("transfer"):
+            silent.append(cell.t[1])                       # robot_node killed: nothing more comes
+            cell.status = lambda *a, **k: None
+            cell.joints = lambda: None
+            return
+        Cell.answer(cell, c)
+
+    cell.answer = dies_on_transfer
+    cell.feed = lambda e, feed=cell.feed: None if e is None else feed(e)
+    assert cell.run() == 2
+    states = [c for c in cell.commands if isinstance(c, ev.PublishState)]
+    assert states[-2].state == "ERROR" and "no robot/status" in states[-2].message
+    error_at = next(r["wall_s"] for r in cell.recorder.timeline if r["state"] == "ERROR")
+    assert error_at - silent[0] <= 2.0 + TICK_S + 1e-9
+    assert original_status is not None
+
+
+def test_after_an_estop_and_a_reset_the_run_resumes_from_home_and_a_fresh_photo(kinematics):
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], recover_timeout_s=30.0)
+    stopped = []
+
+    def estop_on_lift(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("lift") and not stopped:
+            stopped.append(cell.t[1])
+            cell.state = STATE_ERROR                       # e-stop: the arm stops where it is
+            return
+        Cell.answer(cell, c)
+
+    cell.answer = estop_on_lift
+    for c in cell.machine.start():
+        cell.answer(c)
+    for _ in range(400):                                   # until ERROR, then a while in it
+        cell.t[0] += TICK_S
+        cell.t[1] += TICK_S
+        events, cell.pending = cell.pending, []
+        for e in events + [cell.status(), cell.joints(), ev.Tick()]:
+            cell.feed(e)
+        if stopped and cell.t[1] - stopped[0] > 3.0:
+            break
+    assert cell.machine.state is State.ERROR and not cell.machine.finished
+    n_sent = len([c for c in cell.commands if isinstance(c, ev.SendTrajectory)])
+    assert not any(isinstance(c, (ev.SendTrajectory, ev.SendGripper))
+                   for c in cell.commands[[i for i, c in enumerate(cell.commands)
+                                           if isinstance(c, ev.PublishState) and c.state == "ERROR"][0]:])
+    cell.state = STATE_IDLE                                # robot/reset
+    assert cell.run(start=False) == 0
+    states = cell.states()
+    i = states.index("ERROR")
+    assert states[i + 1:i + 3] == ["INIT", "PHOTO"]
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+    after = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)][n_sent:]
+    # the fingers opened where the arm stopped, it rose clear of the cubes, then went home
+    assert [a.trajectory_id.rsplit("-", 1)[1] for a in after[:2]] == ["rise", "home"]
+    assert after[0].points[-1].positions_rad is not None
+
+
+def test_without_a_reset_the_run_ends_after_recover_timeout(kinematics):
+    cell = Cell(kinematics, [(_pick(),)], recover_timeout_s=3.0)
+
+    def estop(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("approach"):
+            cell.state = STATE_ERROR
+            return
+        Cell.answer(cell, c)
+
+    cell.answer = estop
+    assert cell.run() == 2
+    assert any("did not come back within recover_timeout_s" in line for line in cell.log)

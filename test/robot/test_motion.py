@@ -607,3 +607,22 @@ def test_the_forearm_is_checked_against_a_tower_in_front_of_the_box():
     low = Obstacles(tower[:3], np.zeros(3), SIZE, (box,))
     segments = MotionPlanner(obstacles=low).plan_pick_and_place(request, start)
     assert [s.label for s in segments] == LABELS
+
+
+def test_plan_rise_lifts_the_tcp_straight_up_keeping_its_rotation():
+    planner = MotionPlanner()
+    kin = planner.kinematics
+    grasp = _by_label(planner.plan_pick_and_place(_request(), HOME_Q), "descend").q_end
+    T0 = kin.fk_tcp(grasp)
+    seg = planner.plan_rise(grasp, T0[2, 3] + 0.12)
+    assert seg.kind == "move" and seg.label == "rise" and seg.points
+    for p in seg.points:
+        T = kin.fk_tcp(p.positions_rad)
+        assert np.allclose(T[:2, 3], T0[:2, 3], atol=2e-3)      # on the vertical line
+        assert np.allclose(T[:3, :3], T0[:3, :3], atol=1e-3)    # the same rotation
+    assert kin.fk_tcp(seg.q_end)[2, 3] == pytest.approx(T0[2, 3] + 0.12, abs=1e-6)
+    high = planner.plan_rise(seg.q_end, T0[2, 3])                 # already above: nothing to do
+    assert high.points == () and np.allclose(high.q_end, seg.q_end)
+    with pytest.raises(Unreachable) as info:
+        planner.plan_rise(grasp, 2.0)                             # far above the arm's reach
+    assert info.value.out_of_reach and info.value.phase == "rise"

@@ -45,7 +45,9 @@ class Trigger(enum.Enum):
     CUBE_PARKING = "cube parking"
     CUBE_PARKED = "cube parked"
     GRASP_FAILED = "grasp failed"
+    PHOTO_RETAKE = "photo retaken"
     FAULT = "fault"
+    ROBOT_BACK = "robot back"
 
 
 _RUNNING = (State.INIT, State.PHOTO, State.BOXES, State.LAYER, State.ORDER, State.SORT_CUBE)
@@ -67,6 +69,8 @@ TRANSITIONS: dict[tuple[State | None, Trigger], State] = {
     (State.SORT_CUBE, Trigger.CUBE_PARKING): State.SORT_CUBE,
     (State.SORT_CUBE, Trigger.CUBE_PARKED): State.ORDER,
     (State.SORT_CUBE, Trigger.GRASP_FAILED): State.PHOTO,
+    (State.PHOTO, Trigger.PHOTO_RETAKE): State.PHOTO,
+    (State.ERROR, Trigger.ROBOT_BACK): State.INIT,
     **{(s, Trigger.FAULT): State.ERROR for s in _RUNNING},
 }
 

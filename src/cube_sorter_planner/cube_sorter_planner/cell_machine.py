@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from cube_sorter_robot.motion import PickRequest, Unreachable
+from cube_sorter_robot.motion import PickRequest, Segment, Unreachable
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
@@ -53,6 +53,8 @@ EMPTY_GRASP_MARGIN_M = 0.006
 GRIPPER_TIMEOUT_S = 10.0
 #: Wall seconds after the pick list to wait for the markers it was planned from.
 MARKERS_GRACE_S = 1.0
+#: After a robot fault the TCP rises this far above the highest cube seen before homing [m].
+RISE_CLEARANCE_M = 0.08
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
 
@@ -94,6 +96,10 @@ class MachineConfig:
     move_timeout_s: float = 60.0       # node clock, beyond a move's planned duration
     max_photos: int = 200
     trajectory_prefix: str = "coord"
+    robot_silence_s: float = 2.0       # wall seconds without robot/status: robot_node is gone (0: never)
+    recover_timeout_s: float = 0.0     # wall seconds to wait in ERROR for the robot to come back
+                                       # (reset after an e-stop, restarted); 0: the run ends at once
+    max_photo_retakes: int = 3         # a refused or empty photo is taken again this many times
 
 
 @dataclass
@@ -105,6 +111,9 @@ class _Inputs:
     pick_lists: int = 0
     markers: dict = field(default_factory=dict)        # stamp ns -> MarkersEvent, the last 8
     camera_ready: bool = False
+    status_wall_s: float | None = None                 # wall time the last robot/status came
+    tick_gap_s: float = 0.0                            # wall seconds between the last two ticks
+    last_tick_wall_s: float | None = None
 
 
 def _throttled(last: dict, key: str, now_s: float, every_s: float = 5.0) -> bool:
@@ -138,6 +147,9 @@ class CellMachine:
         self.q_ref: np.ndarray | None = None      # where the last move ended (the robot holds it)
         self.last_finish_stamp_s = 0.0            # robot time when the arm last stopped
         self.exit_code: int | None = None
+        self.recovering_since_s: float | None = None  # wall time of a robot fault we wait out
+        self.photo_retakes = 0
+        self.resuming = False                        # INIT after a robot fault: open, rise, home
         self._traj_count = 0
         self._photo_t0 = (0.0, 0.0)
         self._cube_t0 = (0.0, 0.0)
@@ -196,10 +208,48 @@ class CellMachine:
                                 self.ledger.count(Outcome.SKIPPED, Outcome.FAILED), len(self.ledger.cubes),
                                 self.current.marker_id if self.current is not None else -1))
 
-    def _fail(self, why: str) -> None:
-        if self.state in _RUNNING:
-            self._go(Trigger.FAULT, why)
+    def _fail(self, why: str, robot_fault: bool = False) -> None:
+        """The run cannot go on: ERROR. A fault of the robot (error, e-stop, robot_node gone) is
+        waited out for ``recover_timeout_s`` (no command is sent meanwhile); anything else, or
+        no recovery time, ends the run."""
+        if self.state not in _RUNNING:
+            return
+        self._go(Trigger.FAULT, why)
+        if robot_fault and self.config.recover_timeout_s > 0:
+            self.recovering_since_s = self.clock()[1]
+            self.job = self.photo = self.current = self.q_ref = None
+            self.queue = []
+            self._log("warning", f"waiting up to {self.config.recover_timeout_s:g} s for the robot to come back "
+                                 f"(reset it: ros2 service call /robot/reset std_srvs/srv/Trigger)")
+            return
+        self._finish()
+
+    def _robot_alive(self) -> bool:
+        """robot/status keeps coming (judged only when this machine itself was not starved)."""
+        inp, limit = self.inputs, self.config.robot_silence_s
+        if limit <= 0 or inp.status_wall_s is None or inp.tick_gap_s > 0.5:
+            return True
+        return self.clock()[1] - inp.status_wall_s <= limit
+
+    def _advance_error(self) -> bool:
+        """In ERROR after a robot fault: back to INIT (home, then a fresh photo) once the robot
+        answers again, idle and without a fault; the end of the run after recover_timeout_s."""
+        if self.recovering_since_s is None:
+            return False
+        st = self.inputs.status
+        if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
+                self.clock()[1] - self.inputs.status_wall_s < 1.0:
+            self.recovering_since_s = None
+            self.resuming = True
+            self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
+            return True
+        if self.clock()[1] - self.recovering_since_s > self.config.recover_timeout_s:
+            self.recovering_since_s = None
+            self._log("error", f"the robot did not come back within recover_timeout_s "
+                               f"({self.config.recover_timeout_s:g} s)")
             self._finish()
+            return True
+        return False
 
     def _finish(self) -> None:
         self.exit_code = 0 if self.state is State.DONE else 2
@@ -215,6 +265,7 @@ class CellMachine:
         inp = self.inputs
         if isinstance(event, RobotStatusEvent):
             inp.status = event.status
+            inp.status_wall_s = self.clock()[1]
         elif isinstance(event, JointsEvent):
             if event.q_rad is not None:
                 inp.q_rad = np.asarray(event.q_rad, dtype=float)
@@ -236,6 +287,9 @@ class CellMachine:
                               throttle_key="trigger failed")
         elif isinstance(event, Tick):
             inp.camera_ready = event.camera_ready
+            wall = self.clock()[1]
+            inp.tick_gap_s = 0.0 if inp.last_tick_wall_s is None else wall - inp.last_tick_wall_s
+            inp.last_tick_wall_s = wall
 
     def q_start(self) -> np.ndarray:
         """Where the next move starts: the end of the last move (the robot holds it there), or
@@ -245,11 +299,17 @@ class CellMachine:
     # -- one step -----------------------------------------------------------------------------
     def _advance(self) -> bool:
         """Do the next thing there is to do; False when the machine waits for input."""
+        if self.state is State.ERROR and not self.finished:
+            return self._advance_error()
         if self.state not in _RUNNING:
             return False
         st = self.inputs.status
         if st is not None and st.faulted:
-            self._fail(f"robot {st.state_name}: {st.last_error}")
+            self._fail(f"robot {st.state_name}: {st.last_error}", robot_fault=True)
+            return True
+        if not self._robot_alive():
+            silent = self.clock()[1] - self.inputs.status_wall_s
+            self._fail(f"no robot/status for {silent:.1f} s (wall): robot_node died or hangs", robot_fault=True)
             return True
         if self.job is not None:
             return self._advance_job()
@@ -271,9 +331,30 @@ class CellMachine:
             # a restarted coordinator: the arm may still run the last trajectory it was sent
             self._log("info", "waiting for the arm to finish its motion", throttle_key="wait arm")
             return False
-        self._emit(SendGripper(self.motion.config.open_width_m))
-        self._run([self.motion.plan_joint_move(self.q_start(), self.home_q_rad, "home")], JobEnd.HOMED)
+        if not self.resuming:
+            self._emit(SendGripper(self.motion.config.open_width_m))
+            self._run([self.motion.plan_joint_move(self.q_start(), self.home_q_rad, "home")], JobEnd.HOMED)
+            return True
+        # after a robot fault the arm stands where it stopped: the fingers open there (a cube
+        # they held drops where it was), then straight up clear of the cubes seen, then home
+        q = self.q_start()
+        rise = self.motion.plan_rise(q, self._clear_z_m())
+        segments = [Segment("gripper", "open", opening_m=self.motion.config.open_width_m, duration_s=0.3, q_end=q),
+                    rise]
+        try:
+            segments.append(self.motion.plan_joint_move(rise.q_end, self.home_q_rad, "home"))
+        except Unreachable as exc:
+            self._fail(f"no way home after the robot fault: {exc}")
+            return True
+        self.resuming = False
+        self._run(segments, JobEnd.HOMED)
         return True
+
+    def _clear_z_m(self) -> float:
+        """A TCP height above every cube of the last photo, with room for the fingers."""
+        obstacles = self.motion.obstacles
+        tops = obstacles.cube_centers_m[:, 2] if obstacles is not None and len(obstacles.cube_centers_m) else [0.0]
+        return float(max(tops)) + 0.5 * self.geometry.cube_size_m + RISE_CLEARANCE_M
 
     # PHOTO ------------------------------------------------------------------------------------
     def _do_photo(self) -> bool:
@@ -321,9 +402,18 @@ class CellMachine:
         sim0, wall0 = self._photo_t0
         sim_s, wall_s = self.clock()
         self.recorder.add_phase("perceive", sim_s - sim0, wall_s - wall0)
-        if pl.refused:
-            self._fail(f"the planner refused the photo: {pl.message}")
-            return
+        empty = not (pl.picks or pl.unsolvable or pl.sorted_count or self.ledger.cubes)
+        if pl.refused or empty:
+            what = f"the planner refused the photo: {pl.message}" if pl.refused else "the photo shows no cube"
+            if self.photo_retakes < self.config.max_photo_retakes:
+                self.photo_retakes += 1
+                self._go(Trigger.PHOTO_RETAKE, f"{what}: taking it again ({self.photo_retakes}/"
+                                               f"{self.config.max_photo_retakes})")
+                return
+            if pl.refused:
+                self._fail(f"{what} ({self.photo_retakes} times retaken)")
+                return
+        self.photo_retakes = 0
         real = [u for u in pl.unsolvable if not u.is_virtual]
         self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
         self.recorder.sorted_seen = pl.sorted_count
@@ -495,7 +585,7 @@ class CellMachine:
                 self._fail(f"{job.watch.trajectory_id} did not finish in time")
                 return True
             if outcome.result is MoveResult.FAULT:
-                self._fail(outcome.detail)
+                self._fail(outcome.detail, robot_fault=True)
                 return True
             self.last_finish_stamp_s = outcome.stamp_s    # robot time when the arm stopped
         self._segment_done(job, seg)

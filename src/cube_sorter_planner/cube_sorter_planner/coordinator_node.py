@@ -14,7 +14,8 @@ Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (Coo
 Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
 Parameters (defaults): scene_file (config/scenes/default.yaml: the cell's geometry), report_dir
     ("" = no report), speed_scale (0.95), photo_timeout_s (wall, 30), move_timeout_s (node
-    clock, 60), max_photos (200), exit_when_done (false)
+    clock, 60), max_photos (200), exit_when_done (false), robot_silence_s (wall, 2),
+    recover_timeout_s (wall, 0: no recovery), max_photo_retakes (3)
 """
 from __future__ import annotations
 
@@ -58,7 +59,15 @@ class CoordinatorNode(Node):
             photo_timeout_s=p("photo_timeout_s", 30.0, "wall seconds to wait for a photo's pick list"),
             move_timeout_s=p("move_timeout_s", 60.0, "seconds (node clock) a move may take beyond its planned duration"),
             max_photos=p("max_photos", 200, "stop (DONE with a warning) after this many photos",
-                         integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))
+                         integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]),
+            robot_silence_s=p("robot_silence_s", 2.0, "wall seconds without robot/status before robot_node counts "
+                                                      "as gone (0: never)", floating_point_range=[
+                                  FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)]),
+            recover_timeout_s=p("recover_timeout_s", 0.0, "wall seconds to wait in ERROR for the robot to come "
+                                                          "back after a fault (0: the run ends at once)",
+                                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0)]),
+            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often",
+                                integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
         self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2), "
                                                          "once the report is written")
         from cube_sorter_robot.kinematics import CrsKinematics

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from cube_sorter_robot.kinematics import CrsKinematics
-from cube_sorter_robot.mjcf import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
@@ -127,6 +127,28 @@ class MotionPlanner:
             if failure is not None:
                 raise failure.error()
         return segment
+
+    def plan_rise(self, q_start, to_z_m: float, label: str = "rise") -> Segment:
+        """The TCP straight up from where the arm is (its rotation kept) to height ``to_z_m``
+        [m]: the way out after the arm stopped somewhere unplanned (an e-stop mid-motion), so
+        that the fingers leave the cubes around them vertically. An empty move when the TCP is
+        that high already. Not collision-checked: it goes where nothing can stand, away from
+        whatever the fingers were near.
+
+        Raises:
+            Unreachable: (phase ``label``, ``out_of_reach``) the line leaves the arm's reach.
+        """
+        q0 = self._joint_vector(q_start, "q_start")
+        T_from = self.kinematics.fk_tcp(q0)
+        if T_from[2, 3] >= to_z_m:
+            return self._move(label, (), q0, q0)
+        T_to = T_from.copy()
+        T_to[2, 3] = to_z_m
+        try:
+            qs = follow(q0, line_poses(self.kinematics, T_from, T_to, label, self.config.cartesian_step_m))
+        except _PathFailure as error:
+            raise error.failure.error() from None
+        return self._move(label, tuple(time_parameterize(qs, self.limits)), q0, qs[-1])
 
     def plan_photo(self, q_start) -> Segment:
         """Rotate joint 1 (rest to rest) to the nearer of ``photo_joint1_rad``, folding joints
