@@ -52,7 +52,7 @@ from . import charuco
 from .camera_info import CameraInfoError, CameraIntrinsics, save_camera_info
 from .charuco import BoardView, CalibrationRefused, CalibrationResult, CharucoBoardSpec
 from .cli_types import non_negative_float as _non_negative_float, pair as _pair
-from .cli_types import positive_float as _positive_float, positive_int as _positive_int
+from .cli_types import positive_float as _positive_float, positive_int as _positive_int, run_command
 from .image_files import write_image_atomic
 
 PROG = "calibrate_camera"
@@ -534,50 +534,46 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.scene = default_scene_file()
     if args.views is None:
         args.views = 30 if args.sim else 20
-    try:
-        if args.print_board:
-            image = charuco.board_image(board, args.pixels_per_square)
-            path = write_image_atomic(args.print_board, image)
-            dpi = args.pixels_per_square / (board.square_size_m / 0.0254)
-            print(f"wrote {path} ({image.shape[1]}x{image.shape[0]} px): {board.describe()}; print it at "
-                  f"{dpi:.1f} dpi so that a square measures {board.square_size_m * 1000:g} mm, and measure it")
-            return 0
-        if args.sim:
-            result, truth = run_sim(args, board)
-        elif args.live:
-            result, truth = run_live(args, board)
-        else:
-            result, truth = run_images(args, board)
-        _print_result(result)
-        if truth is not None:
-            figures, bad = compare_with_truth(result, truth)
-            print(f"against the true intrinsics: fx {figures['fx_error_rel']:+.4%}, fy {figures['fy_error_rel']:+.4%}, "
-                  f"cx {figures['cx_error_px']:+.3f} px, cy {figures['cy_error_px']:+.3f} px, "
-                  f"RMS {figures['rms_px']:.4f} px")
-            if bad:
-                raise CliError("simulated calibration outside the bounds: " + "; ".join(bad))
-        if args.out:
-            name = args.camera_name or ("sim_cage_camera" if args.sim else "camera")
-            comment = (f"calibrate_camera {' '.join(raw)}\nboard: {board.describe()}\n"
-                       f"RMS {result.rms_px:.4f} px over {len(result.per_view_rms_px)} views")
-            try:
-                path = save_camera_info(result.intrinsics(name), args.out, comment)
-            except OSError as exc:
-                raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
-            print(f"wrote {path}")
-        else:
-            print("no --out given: nothing written")
+    return run_command(PROG, lambda: _run(args, board, raw),
+                       (CalibrationRefused, CliError, CameraInfoError, ValueError, OSError),  # OSError: a bad path
+                       refused=(CalibrationRefused,))
+
+
+def _run(args, board: CharucoBoardSpec, raw: list[str]) -> int:
+    """The command's work once its arguments are checked."""
+    if args.print_board:
+        image = charuco.board_image(board, args.pixels_per_square)
+        path = write_image_atomic(args.print_board, image)
+        dpi = args.pixels_per_square / (board.square_size_m / 0.0254)
+        print(f"wrote {path} ({image.shape[1]}x{image.shape[0]} px): {board.describe()}; print it at "
+              f"{dpi:.1f} dpi so that a square measures {board.square_size_m * 1000:g} mm, and measure it")
         return 0
-    except (CalibrationRefused, CliError, CameraInfoError) as exc:
-        print(f"{PROG}: refused: {exc}" if isinstance(exc, CalibrationRefused) else f"{PROG}: {exc}",
-              file=sys.stderr, flush=True)
-        return 1
-    except (ValueError, OSError) as exc:   # a bad scene file, an unwritable path ...
-        print(f"{PROG}: {exc}", file=sys.stderr, flush=True)
-        return 1
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr, flush=True)
-        return 1
+    if args.sim:
+        result, truth = run_sim(args, board)
+    elif args.live:
+        result, truth = run_live(args, board)
+    else:
+        result, truth = run_images(args, board)
+    _print_result(result)
+    if truth is not None:
+        figures, bad = compare_with_truth(result, truth)
+        print(f"against the true intrinsics: fx {figures['fx_error_rel']:+.4%}, fy {figures['fy_error_rel']:+.4%}, "
+              f"cx {figures['cx_error_px']:+.3f} px, cy {figures['cy_error_px']:+.3f} px, "
+              f"RMS {figures['rms_px']:.4f} px")
+        if bad:
+            raise CliError("simulated calibration outside the bounds: " + "; ".join(bad))
+    if args.out:
+        name = args.camera_name or ("sim_cage_camera" if args.sim else "camera")
+        comment = (f"calibrate_camera {' '.join(raw)}\nboard: {board.describe()}\n"
+                   f"RMS {result.rms_px:.4f} px over {len(result.per_view_rms_px)} views")
+        try:
+            path = save_camera_info(result.intrinsics(name), args.out, comment)
+        except OSError as exc:
+            raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+        print(f"wrote {path}")
+    else:
+        print("no --out given: nothing written")
+    return 0
 
 
 if __name__ == "__main__":

@@ -99,7 +99,7 @@ from typing import Sequence
 from cube_sorter_robot.files import config_path, default_scene_file
 
 from .camera_info import CameraInfoError
-from .cli_types import fraction as _fraction
+from .cli_types import fraction as _fraction, run_command
 from .cli_types import non_negative_float as _non_negative_float, pair as _pair, positive_float as _positive_float, \
     positive_int as _positive_int
 from .hand_eye_calibration import HandEyeCalibrationError
@@ -198,17 +198,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.scene = args.scene or default_scene_file()
     args.out = args.out or config_path("hand_eye", "calibrated.yaml")
     args.hand_eye_guess = args.hand_eye_guess or config_path("hand_eye", "sim_default.yaml")
-    try:
-        if args.live:
-            return run_live(args, [PROG] + raw, PROG)
-        return run_sim(args)
     # ValueError, OSError: a bad scene file, an unwritable path ...
-    except (CliError, HandEyeCalibrationError, CameraInfoError, ValueError, OSError) as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr, flush=True)
-        return 1
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr, flush=True)
-        return 1
+    return run_command(PROG, lambda: run_live(args, [PROG] + raw, PROG) if args.live else run_sim(args),
+                       (CliError, HandEyeCalibrationError, CameraInfoError, ValueError, OSError))
 
 
 if __name__ == "__main__":

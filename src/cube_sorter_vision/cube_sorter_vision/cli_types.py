@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from typing import Callable
 
 
 def positive_int(text: str) -> int:
@@ -58,3 +60,16 @@ def pair(text: str) -> tuple[int, int]:
     if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
         raise argparse.ArgumentTypeError(f"expected WxH such as 960x600, got {text!r}")
     return int(parts[0]), int(parts[1])
+
+
+def run_command(prog: str, body: Callable[[], int], errors: tuple, refused: tuple = ()) -> int:
+    """``body()``'s exit status; an expected error (one of ``errors``) is one line on stderr
+    and exit 1 (``refused`` ones say "refused"), Ctrl-C too: never a traceback."""
+    try:
+        return body()
+    except errors as exc:
+        print(f"{prog}: {'refused: ' if isinstance(exc, refused) else ''}{exc}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr, flush=True)
+        return 1
