@@ -426,3 +426,30 @@ def test_without_a_reset_the_run_ends_after_recover_timeout(kinematics):
     cell.answer = estop
     assert cell.run() == 2
     assert any("did not come back within recover_timeout_s" in line for line in cell.log)
+
+
+def test_an_interrupted_run_closes_its_report_with_what_was_done(kinematics):
+    cell = Cell(kinematics, [(_pick(), _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1,
+                                     place=(0.33, 0.33, 0.005 + 0.5 * SIZE)))])
+    placed = []
+
+    def stop_after_first(c):
+        Cell.answer(cell, c)
+        if isinstance(c, ev.Log) and "placed in box" in c.text:
+            placed.append(c)
+
+    cell.answer = stop_after_first
+    cell.start()
+    while not placed:
+        cell.t[0] += TICK_S
+        cell.t[1] += TICK_S
+        events, cell.pending = cell.pending, []
+        for e in events + [cell.status(), cell.joints(), ev.Tick()]:
+            cell.feed(e)
+    cell.machine.interrupt("SIGINT")
+    report = cell.recorder.report()
+    assert report["final_state"] == "INTERRUPTED" and cell.machine.exit_code == 2
+    assert report["counts"]["sorted"] == 1 and report["counts"]["cubes_seen"] == 2
+    assert report["timeline"][-1]["state"] == "INTERRUPTED"
+    cell.machine.interrupt("again")                      # once only
+    assert [r["state"] for r in cell.recorder.timeline].count("INTERRUPTED") == 1

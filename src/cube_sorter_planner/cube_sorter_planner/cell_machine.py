@@ -179,6 +179,17 @@ class CellMachine:
     def finished(self) -> bool:
         return self.exit_code is not None
 
+    def interrupt(self, why: str) -> None:
+        """The node is stopped before the run ended (SIGINT, SIGTERM): the recorder is closed
+        as ``INTERRUPTED`` with what was done so far, so that the report says how it ended."""
+        if self.finished:
+            return
+        sim_s, wall_s = self.clock()
+        self.exit_code = 2
+        self.recorder.transition("INTERRUPTED", sim_s, wall_s, why)
+        self.recorder.cubes = self.ledger.cubes
+        self.recorder.finished("INTERRUPTED", sim_s, wall_s)
+
     # -- plumbing -------------------------------------------------------------------------------
     def _take(self) -> list:
         out, self._out = self._out, []

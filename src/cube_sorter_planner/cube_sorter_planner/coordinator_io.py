@@ -14,13 +14,9 @@ from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker,
 from cube_sorter_robot.robot_client import StatusView, stamp_s
 from cube_sorter_robot.trajectory import JOINT_NAMES
 
-from .cell_events import (JointsEvent, MarkersEvent, PickListEvent, PickView, PublishBlocked, PublishState,
+from .cell_events import (JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked, PublishState,
                           RobotStatusEvent, UnsolvableView)
 from .workspace import SeenCube
-
-#: PickList.message of a photo the planner refused starts with this (planner_node).
-REFUSED_PREFIX = "refused"
-
 
 def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -49,17 +45,17 @@ def joints_event(msg: JointState) -> JointsEvent:
 
 def pick_list_event(msg: PickList) -> PickListEvent:
     picks = tuple(PickView(marker_id=int(p.cube_marker_id), layer=int(p.layer), center_m=_xyz(p.cube_pose.position),
-                           yaw_rad=_yaw(p.cube_pose.orientation), finger_yaw_rad=float(p.finger_yaw),
+                           yaw_rad=_yaw(p.cube_pose.orientation), finger_yaw_rad=float(p.finger_yaw_rad),
                            box_id=int(p.box_marker_id), place_center_m=_xyz(p.place_position),
-                           place_finger_yaw_rad=float(p.place_finger_yaw), transfer_z_m=float(p.transfer_height))
+                           place_finger_yaw_rad=float(p.place_finger_yaw_rad), transfer_z_m=float(p.transfer_height_m))
                   for p in msg.picks)
-    unsolvable = tuple(UnsolvableView(int(u.cube_marker_id), _xyz(u.position), float(u.yaw), bool(u.is_virtual),
+    unsolvable = tuple(UnsolvableView(int(u.cube_marker_id), _xyz(u.position), float(u.yaw_rad), bool(u.is_virtual),
                                       u.reason) for u in msg.unsolvable)
     return PickListEvent(stamp_ns=stamp_ns(msg.header.stamp), working_layer=int(msg.working_layer), picks=picks,
                          unsolvable=unsolvable,
                          assignment=tuple((int(a.cube_marker_id), int(a.box_marker_id)) for a in msg.assignment),
                          sorted_count=len(msg.sorted_cube_ids), message=msg.message,
-                         refused=msg.message.startswith(REFUSED_PREFIX))
+                         refused=bool(msg.refused))
 
 
 def markers_event(msg: MarkerArray) -> MarkersEvent:
@@ -74,8 +70,19 @@ def markers_event(msg: MarkerArray) -> MarkersEvent:
     return MarkersEvent(stamp_ns(msg.header.stamp), tuple(cubes))
 
 
+def log(logger, cmd: Log) -> None:
+    """A Log command on the node's logger (one call per severity: rclpy refuses a second
+    severity from one call site)."""
+    if cmd.level == "error":
+        logger.error(cmd.text)
+    elif cmd.level == "warning":
+        logger.warning(cmd.text)
+    else:
+        logger.info(cmd.text)
+
+
 def gripper_msg(opening_m: float) -> GripperCommand:
-    return GripperCommand(opening=float(opening_m), max_force=0.0)
+    return GripperCommand(opening_m=float(opening_m), max_force_n=0.0)
 
 
 def blocked_msg(cmd: PublishBlocked, stamp) -> PoseArray:

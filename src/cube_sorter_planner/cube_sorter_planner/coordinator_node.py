@@ -2,9 +2,8 @@
 
     ros2 run cube_sorter_planner coordinator_node --ros-args --params-file config/params/coordinator_node.yaml
 
-The node only translates: each message becomes an event of the machine (coordinator_io), each
-command of the machine becomes a message, a service call or a file. The states and what they do
-are in cell_machine's docstring.
+It only translates: messages to the machine's events, its commands to messages, service calls
+and files (coordinator_io). The states and what they do: cell_machine's docstring.
 
 Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), vision/markers (MarkerArray: every
     cube of a photo, the obstacles of its motions), robot/status (RobotStatus, TRANSIENT_LOCAL),
@@ -106,7 +105,6 @@ class CoordinatorNode(Node):
         self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True, **ranges))
         return self.get_parameter(name).value
 
-    # -- messages in -> events ---------------------------------------------------------------
     def _feed(self, event) -> None:
         with self._lock:
             self._execute(self.machine.step(event))
@@ -132,7 +130,6 @@ class CoordinatorNode(Node):
             if self.machine.recorder.save_image("before", msg, self.report_dir):
                 self._before_after_s = None
 
-    # -- commands -> messages ----------------------------------------------------------------
     def _execute(self, commands) -> None:
         stamp = self.get_clock().now().to_msg()
         for c in commands:
@@ -151,18 +148,22 @@ class CoordinatorNode(Node):
                 if self._debug_image is not None:
                     self._on_debug_image(self._debug_image)
             elif isinstance(c, ev.Log):
-                self._log(c)
+                io.log(self.get_logger(), c)
             elif isinstance(c, ev.Finish):
                 self._finish(c)
 
-    def _log(self, c: ev.Log) -> None:
-        # one call per severity: rclpy refuses a second severity from one call site
-        if c.level == "error":
-            self.get_logger().error(c.text)
-        elif c.level == "warning":
-            self.get_logger().warning(c.text)
-        else:
-            self.get_logger().info(c.text)
+    def destroy_node(self) -> None:
+        """Stopped before the run ended: run_report.json still says how far it got."""
+        with self._lock:
+            if not self.machine.finished:
+                self.machine.interrupt("the coordinator was stopped before the run ended")
+                if self.report_dir:
+                    try:
+                        path = self.machine.recorder.write(self.report_dir)
+                        self.get_logger().warning(f"run stopped: partial run report written to {path}")
+                    except OSError as exc:
+                        self.get_logger().error(f"run stopped: the run report could not be written: {exc}")
+        super().destroy_node()
 
     def _finish(self, c: ev.Finish) -> None:
         self.exit_code = c.exit_code
