@@ -83,7 +83,7 @@ def _cube_on_the_table(executor, spin_until, timeout_s: float = 30.0):
     assert spin_until(executor, lambda: len(states) >= 3, timeout_s), "no /sim/world_state"
     ws = states[-1]
     p = ws.cubes[0].pose.position
-    return p.x, p.y, p.z, ws.gripper_opening
+    return p.x, p.y, p.z, ws.gripper_opening_m
 
 
 @pytest.mark.parametrize("args", [["--live", "--pick-yaw", "0.3"], ["--sim", "--pick", "0.4", "0.0"],

@@ -64,10 +64,10 @@ def test_markers_become_a_latched_pick_list(ros_context, executor, spin_until, s
     assert len(plan.picks) == 3
     for p in by_id[10]:
         assert p.grasp_axis == "y" and p.box_marker_id == 0
-        assert math.isclose(abs(math.cos(p.finger_yaw)), 0.0, abs_tol=1e-9)  # along base y
+        assert math.isclose(abs(math.cos(p.finger_yaw_rad)), 0.0, abs_tol=1e-9)  # along base y
     box0 = (0.30, -0.40)
     assert math.hypot(by_id[10][0].place_position.x - box0[0], by_id[10][0].place_position.y - box0[1]) < 1e-6
-    assert plan.transfer_height > 0.04
+    assert plan.transfer_height_m > 0.04
 
 
 def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_until, scene_file):

@@ -124,9 +124,9 @@ def test_estop_halts_and_refuses_until_reset(sim):
 
 
 def test_gripper_and_final_state(sim, tmp_path):
-    sim.grip_pub.publish(GripperCommand(opening=0.02))
-    assert sim.until(lambda: abs(sim.status[-1].gripper_opening - 0.02) < 2e-3)
-    sim.grip_pub.publish(GripperCommand(opening=0.5))
+    sim.grip_pub.publish(GripperCommand(opening_m=0.02))
+    assert sim.until(lambda: abs(sim.status[-1].gripper_opening_m - 0.02) < 2e-3)
+    sim.grip_pub.publish(GripperCommand(opening_m=0.5))
     assert sim.until(lambda: "outside" in sim.status[-1].last_error)
     req = WriteFinalState.Request(path=str(tmp_path / "final_state.json"), scene_name="")
     res = sim.call(WriteFinalState, "sim/write_final_state", req)

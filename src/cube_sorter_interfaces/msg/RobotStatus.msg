@@ -14,5 +14,5 @@ string active_trajectory            # id of the running trajectory ("" when idle
 string last_finished_trajectory     # id of the last trajectory that ran to its end
 uint32 trajectories_finished        # count since start
 uint32 trajectories_refused         # count since start
-float64 gripper_opening             # m, measured distance between the finger pads
-float64 gripper_target              # m, the last commanded opening
+float64 gripper_opening_m           # m, measured distance between the finger pads
+float64 gripper_target_m            # m, the last commanded opening

@@ -184,6 +184,7 @@ class PlannerNode(Node):
             self.get_logger().warning(f"markers refused: {exc}")
             out.working_layer = -1
             out.message = f"refused: {exc}"
+            out.refused = True
             out.assignment = self._assignment_msgs(self.state.assignment)
             self.pub.publish(out)
             return
@@ -204,22 +205,22 @@ class PlannerNode(Node):
             pick.layer = int(p.layer)
             pick.cube_pose = yaw_pose(*p.position_m, p.yaw_rad)
             pick.grasp_axis = p.grasp_axis
-            pick.finger_yaw = float(p.finger_yaw_rad)
+            pick.finger_yaw_rad = float(p.finger_yaw_rad)
             pick.box_marker_id = int(p.box_marker_id)
             pick.slot_index = -1 if p.slot_index is None else int(p.slot_index)
             pick.place_position = _point(p.place_position_m)
-            pick.place_finger_yaw = float(p.place_finger_yaw_rad)
-            pick.transfer_height = float(p.transfer_height_m)
+            pick.place_finger_yaw_rad = float(p.place_finger_yaw_rad)
+            pick.transfer_height_m = float(p.transfer_height_m)
             out.picks.append(pick)
-        out.transfer_height = max((p.transfer_height for p in out.picks), default=0.0)
+        out.transfer_height_m = max((p.transfer_height_m for p in out.picks), default=0.0)
         for u in result.unsolvable:
             out.unsolvable.append(UnsolvableCube(
                 cube_marker_id=int(u.marker_id), position=_point(u.position_m), layer=int(u.layer),
-                yaw=float(cubes[u.detection_index].yaw_rad), is_virtual=False, reason=f"{u.reason}: {u.detail}" if u.detail else u.reason))
+                yaw_rad=float(cubes[u.detection_index].yaw_rad), is_virtual=False, reason=f"{u.reason}: {u.detail}" if u.detail else u.reason))
         for v in result.virtual_cubes:
             src = cubes[v.source_index]
             out.unsolvable.append(UnsolvableCube(
-                cube_marker_id=-1, position=_point(v.position_m), layer=int(v.layer), yaw=float(v.yaw_rad),
+                cube_marker_id=-1, position=_point(v.position_m), layer=int(v.layer), yaw_rad=float(v.yaw_rad),
                 is_virtual=True,
                 reason=f"virtual: hidden under the unsolvable cube id {src.marker_id}"))
         out.assignment = self._assignment_msgs(result.assignment)

@@ -69,7 +69,7 @@ class StatusView:
         return cls(stamp_s=stamp_s(msg.header.stamp), state=int(msg.state), state_name=msg.state_name,
                    last_error=msg.last_error, last_finished_trajectory=msg.last_finished_trajectory,
                    trajectories_refused=int(msg.trajectories_refused),
-                   active_trajectory=msg.active_trajectory, gripper_target_m=float(msg.gripper_target))
+                   active_trajectory=msg.active_trajectory, gripper_target_m=float(msg.gripper_target_m))
 
     @property
     def faulted(self) -> bool:

@@ -8,7 +8,7 @@ Subscribes:
                              optional velocities [rad/s]; a trajectory with any point outside the
                              joint, velocity or acceleration limits, unknown joint names or NaN is
                              refused as a whole (no motion) and the reason goes to robot/status
-    robot/gripper_command    cube_sorter_interfaces/GripperCommand   opening [m]
+    robot/gripper_command    cube_sorter_interfaces/GripperCommand   opening_m [m], max_force_n [N]
 Publishes:
     joint_states             sensor_msgs/JointState     (arm joints; gripper opening as "gripper")
     robot/status             cube_sorter_interfaces/RobotStatus   TRANSIENT_LOCAL, on every change
@@ -204,14 +204,19 @@ class RobotNode(Node):
         if self._estop:
             self._refuse("gripper command", "e-stop is active; call robot/reset first")
             return
-        if not (math.isfinite(msg.opening) and math.isfinite(msg.max_force)):
-            self._refuse("gripper command", "NaN or infinite opening/force")
+        if not (math.isfinite(msg.opening_m) and math.isfinite(msg.max_force_n)):
+            self._refuse("gripper command", f"opening_m {msg.opening_m} and max_force_n {msg.max_force_n} "
+                                            "must be finite")
             return
-        if not 0.0 <= msg.opening <= self.backend.gripper_max_opening_m + 1e-9 or msg.max_force < 0:
-            self._refuse("gripper command", f"opening {msg.opening} m is outside "
-                         f"[0, {self.backend.gripper_max_opening_m}] m (or force < 0)")
+        if not 0.0 <= msg.opening_m <= self.backend.gripper_max_opening_m + 1e-9:
+            self._refuse("gripper command", f"opening_m {msg.opening_m} m is outside "
+                         f"[0, {self.backend.gripper_max_opening_m}] m")
             return
-        self.backend.set_gripper(msg.opening, msg.max_force)
+        if msg.max_force_n < 0:
+            self._refuse("gripper command", f"max_force_n {msg.max_force_n} N is negative (0 = the backend's "
+                                            "default force)")
+            return
+        self.backend.set_gripper(msg.opening_m, msg.max_force_n)
         self.publish_status()
 
     def _on_estop(self, request, response):
@@ -277,8 +282,8 @@ class RobotNode(Node):
             msg.last_finished_trajectory = self._last_finished
             msg.trajectories_finished = self._finished
             msg.trajectories_refused = self._refused
-            msg.gripper_opening = float(self.backend.gripper_opening())
-            msg.gripper_target = float(self.backend.gripper_target())
+            msg.gripper_opening_m = float(self.backend.gripper_opening())
+            msg.gripper_target_m = float(self.backend.gripper_target())
         self.status_pub.publish(msg)
 
     def publish_joint_states(self, stamp: Time | None = None) -> None:

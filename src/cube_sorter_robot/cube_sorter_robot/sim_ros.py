@@ -51,7 +51,7 @@ class SimPublisher:
         if self._boxes_msgs is None:
             size = [float(v) for v in self.backend.scene.box_inner_size]
             self._boxes_msgs = [BoxState(marker_id=int(b.marker_id),
-                                         pose=pose_from(b.position_m, b.quaternion_wxyz), inner_size=size)
+                                         pose=pose_from(b.position_m, b.quaternion_wxyz), inner_size_m=size)
                                 for b in boxes]
         return self._boxes_msgs
 
@@ -75,7 +75,7 @@ class SimPublisher:
         ws.joint_names = list(JOINT_NAMES)
         ws.joint_positions = [float(v) for v in snap.q_rad]
         ws.flange_pose = pose_from_matrix(snap.T_base_flange)
-        ws.gripper_opening = float(snap.gripper_opening_m)
+        ws.gripper_opening_m = float(snap.gripper_opening_m)
         ws.cubes = [CubeState(name=c.name, marker_id=int(c.marker_id),
                               pose=pose_from(c.position_m, c.quaternion_wxyz)) for c in snap.cubes]
         ws.boxes = self._box_msgs(snap.boxes)

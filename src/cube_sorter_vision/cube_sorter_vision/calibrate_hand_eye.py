@@ -42,7 +42,7 @@ hand_eye_live.py. In order:
    slip below). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
    operator puts the cube between them and presses Enter (--no-prompt: no wait), the
    fingers close. Either way the grip is checked (robot/
-   status gripper_opening within motion.GRIP_WIDTH_TOLERANCE_M of the cube size, after
+   status gripper_opening_m within motion.GRIP_WIDTH_TOLERANCE_M of the cube size, after
    closing and after the lift): holding nothing is refused.
 3. The poses: he.plan_poses with the guess (--hand-eye-guess, default the config's
    hand_eye/sim_default.yaml; to about 5 deg and 5 cm) and the nominal T_flange_marker of

@@ -75,7 +75,7 @@ class SimSource:
         cubes = [(c.name, (c.pose.position.x, c.pose.position.y, c.pose.position.z),
                   (c.pose.orientation.w, c.pose.orientation.x, c.pose.orientation.y, c.pose.orientation.z))
                  for c in ws.cubes]
-        self.camera.set_state(list(ws.joint_positions), ws.gripper_opening, cubes)
+        self.camera.set_state(list(ws.joint_positions), ws.gripper_opening_m, cubes)
         self.rendered = ws
         self.stamp = ws.header.stamp
         return self.camera.render()
@@ -86,7 +86,7 @@ class SimSource:
         ws = self.rendered
         return {"stamp": ws.header.stamp.sec + 1e-9 * ws.header.stamp.nanosec,
                 "joints": [round(float(v), 6) for v in ws.joint_positions],
-                "gripper": round(float(ws.gripper_opening), 6),
+                "gripper": round(float(ws.gripper_opening_m), 6),
                 "cubes": [{"name": c.name, "marker_id": int(c.marker_id),
                            "position": [round(float(v), 6) for v in
                                         (c.pose.position.x, c.pose.position.y, c.pose.position.z)],

@@ -132,10 +132,10 @@ class LiveCalibration:
 
     # -- getting the cube into the gripper ----------------------------------------------------
     def grip_check(self, when: str) -> None:
-        problem = self.hl.grip_problem(float(self.cell.status.gripper_opening), self.cube_size, self.grip_tolerance_m)
+        problem = self.hl.grip_problem(float(self.cell.status.gripper_opening_m), self.cube_size, self.grip_tolerance_m)
         if problem is not None:
             raise CliError(f"grip check {when}: {problem}; nothing calibrated")
-        print(f"grip check {when}: the fingers hold {self.cell.status.gripper_opening * 1000:.1f} mm "
+        print(f"grip check {when}: the fingers hold {self.cell.status.gripper_opening_m * 1000:.1f} mm "
               f"(cube {self.cube_size * 1000:.0f} mm)")
 
     def pick(self) -> None:

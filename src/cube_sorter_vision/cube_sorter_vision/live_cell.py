@@ -13,7 +13,7 @@ Subscribes:
                           (verify_calibration: the markers of a triggered frame)
 Publishes:
     robot/joint_trajectory   trajectory_msgs/JointTrajectory   id in header.frame_id
-    robot/gripper_command    cube_sorter_interfaces/GripperCommand   opening [m], max_force [N]
+    robot/gripper_command    cube_sorter_interfaces/GripperCommand   opening_m [m], max_force_n [N]
 Calls:
     camera/trigger        std_srvs/Trigger   a frame on demand (without it: the next frame of
                           a camera publishing at a rate)
@@ -266,7 +266,7 @@ class LiveCell:
         robot/status reports after that."""
         self.check_robot()
         refused_before = self.status.trajectories_refused
-        self.grip_pub.publish(self._GripperCommand(opening=float(opening_m), max_force=float(max_force_n)))
+        self.grip_pub.publish(self._GripperCommand(opening_m=float(opening_m), max_force_n=float(max_force_n)))
         # robot_node publishes its status on every gripper command: its target is the ack
         # (within 0.5 mm: the crs97 backend rounds to its ADC steps)
         ack = self._wait(lambda: self.status if gripper_acknowledged(StatusView.of(self.status), opening_m,
@@ -299,7 +299,7 @@ class LiveCell:
         st = self._wait(lambda: self.status if stamp_s(self.status.header.stamp) >= t_done else None, 5.0)
         if st is None:
             raise CellError(f"no robot status after the gripper stopped: {ROBOT_HINT}")
-        return float(st.gripper_opening)
+        return float(st.gripper_opening_m)
 
     def wait_robot_time(self, t_s: float, timeout_s: float) -> float:
         """Until joint_states are stamped at or after ``t_s``; returns that stamp."""

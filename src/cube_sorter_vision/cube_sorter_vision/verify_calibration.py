@@ -144,7 +144,7 @@ class LiveVerification:
 
         from .hand_eye_live import grip_problem
 
-        opening = float(self.cell.status.gripper_opening)
+        opening = float(self.cell.status.gripper_opening_m)
         problem = grip_problem(opening, self.scene.cube_size, GRIP_WIDTH_TOLERANCE_M)
         if problem is not None:
             raise CliError(f"grip check {when}: {problem}")
