@@ -453,3 +453,17 @@ def test_an_interrupted_run_closes_its_report_with_what_was_done(kinematics):
     assert report["timeline"][-1]["state"] == "INTERRUPTED"
     cell.machine.interrupt("again")                      # once only
     assert [r["state"] for r in cell.recorder.timeline].count("INTERRUPTED") == 1
+
+
+def test_a_long_motion_planning_step_is_not_taken_for_a_silent_robot(kinematics):
+    # planning a 10-layer scene's park spots once took 2.2 s of wall time in one step; the
+    # statuses that came meanwhile wait in the queue: that is not robot_node gone
+    class Slow(MotionPlanner):
+        def plan_pick_and_place(self, request, q_start, obstacles=None):
+            cell.t[1] += 3.0                                   # 3 s of wall time planning
+            return super().plan_pick_and_place(request, q_start, obstacles)
+
+    cell = Cell(kinematics, [(_pick(),), ()], motion=Slow(kinematics, MotionConfig(speed_scale=0.95)))
+    assert cell.run() == 0
+    assert not any("no robot/status" in line for line in cell.log)
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

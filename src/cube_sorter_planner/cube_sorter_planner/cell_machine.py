@@ -55,6 +55,9 @@ GRIPPER_TIMEOUT_S = 10.0
 MARKERS_GRACE_S = 1.0
 #: After a robot fault the TCP rises this far above the highest cube seen before homing [m].
 RISE_CLEARANCE_M = 0.08
+#: A step longer than this [s, wall] (motion planning) or a gap between ticks as long: the
+#: machine was busy, robot/status messages wait in the queue; silence is counted from then.
+BUSY_STEP_S = 0.5
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
 
@@ -113,6 +116,7 @@ class _Inputs:
     camera_ready: bool = False
     status_wall_s: float | None = None                 # wall time the last robot/status came
     tick_gap_s: float = 0.0                            # wall seconds between the last two ticks
+    busy_until_s: float = -math.inf                    # wall time the last long step ended
     last_tick_wall_s: float | None = None
 
 
@@ -166,13 +170,21 @@ class CellMachine:
     def step(self, event) -> list:
         """Take one event; the commands it leads to, in order."""
         self._take_input(event)
+        started_s = self.clock()[1]
         try:
+            if isinstance(event, Tick) and self.state in _RUNNING and not self._robot_alive():
+                silent = self.clock()[1] - self.inputs.status_wall_s
+                self._fail(f"no robot/status for {silent:.1f} s (wall): robot_node died or hangs", robot_fault=True)
             for _ in range(MAX_CHAIN):
                 if not self._advance():
                     break
         except Exception as exc:  # a bug must not end the run silently: report it and stop
             self._log("error", f"coordinator failure: {exc!r}")
             self._fail(f"internal error: {exc!r}")
+        ended_s = self.clock()[1]
+        if ended_s - started_s > BUSY_STEP_S:
+            # a long step (motion planning): the statuses that came meanwhile wait in the queue
+            self.inputs.busy_until_s = ended_s
         return self._take()
 
     @property
@@ -238,9 +250,9 @@ class CellMachine:
     def _robot_alive(self) -> bool:
         """robot/status keeps coming (judged only when this machine itself was not starved)."""
         inp, limit = self.inputs, self.config.robot_silence_s
-        if limit <= 0 or inp.status_wall_s is None or inp.tick_gap_s > 0.5:
+        if limit <= 0 or inp.status_wall_s is None or inp.tick_gap_s > BUSY_STEP_S:
             return True
-        return self.clock()[1] - inp.status_wall_s <= limit
+        return self.clock()[1] - max(inp.status_wall_s, inp.busy_until_s) <= limit
 
     def _advance_error(self) -> bool:
         """In ERROR after a robot fault: back to INIT (home, then a fresh photo) once the robot
@@ -249,7 +261,7 @@ class CellMachine:
             return False
         st = self.inputs.status
         if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
-                self.clock()[1] - self.inputs.status_wall_s < 1.0:
+                self.inputs.status_wall_s > self.recovering_since_s:   # a status from after the fault
             self.recovering_since_s = None
             self.resuming = True
             self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
@@ -317,10 +329,6 @@ class CellMachine:
         st = self.inputs.status
         if st is not None and st.faulted:
             self._fail(f"robot {st.state_name}: {st.last_error}", robot_fault=True)
-            return True
-        if not self._robot_alive():
-            silent = self.clock()[1] - self.inputs.status_wall_s
-            self._fail(f"no robot/status for {silent:.1f} s (wall): robot_node died or hangs", robot_fault=True)
             return True
         if self.job is not None:
             return self._advance_job()
