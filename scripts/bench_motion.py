@@ -49,12 +49,14 @@ HOME_Q = np.deg2rad((0.0, 0.0, -45.0, 0.0, -45.0, 0.0))   # ctu_crs q_home (soft
 def assignment_and_carry_height(scene) -> tuple[dict[int, int], float]:
     """The sorting planner's id -> box assignment and carry height (cube centre z) for the
     scene's first photo (ground-truth detections)."""
-    cubes = [CubeDetection(c.marker_id, tuple(scene.cube_center(c)), c.yaw) for c in scene.cubes]
-    boxes = [BoxDetection(b.marker_id, (b.x, b.y, 0.0), b.yaw) for b in scene.boxes]
+    cubes = [CubeDetection(c.marker_id, tuple(scene.cube_center(c)), c.yaw_rad)
+             for c in scene.cubes]
+    boxes = [BoxDetection(b.marker_id, (b.x_m, b.y_m, 0.0), b.yaw_rad) for b in scene.boxes]
     first = plan(cubes, boxes)
     highest = first.state.highest_initial_layer
     config = PlannerConfig()
-    carry_z = (highest + 1) * scene.cube_size + config.transfer_clearance_m + 0.5 * scene.cube_size
+    carry_z = ((highest + 1) * scene.cube_size_m + config.transfer_clearance_m
+               + 0.5 * scene.cube_size_m)
     return dict(first.assignment), carry_z
 
 
@@ -95,12 +97,12 @@ def run_alone(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
     obstacles = Obstacles.from_scene(scene, exclude_cube_names=[c.name for c in scene.cubes])
     q = photo_q
     plan_ms, motion_s, grip_s, unreachable = [], [], [], 0
-    half = 0.5 * scene.cube_size
+    half = 0.5 * scene.cube_size_m
     for cube in scene.cubes:
         box = scene.box(assignment[cube.marker_id])
-        place = (box.x, box.y, scene.box_wall_thickness + half)
-        request = PickRequest(tuple(scene.cube_center(cube)), cube.yaw, place, cube.yaw,
-                              max(carry_z, place[2]), scene.cube_size)
+        place = (box.x_m, box.y_m, scene.box_wall_thickness_m + half)
+        request = PickRequest(tuple(scene.cube_center(cube)), cube.yaw_rad, place, cube.yaw_rad,
+                              max(carry_z, place[2]), scene.cube_size_m)
         try:
             segments, ms = timed_plan(planner, request, q, obstacles, repeats)
         except Unreachable as error:
@@ -118,8 +120,8 @@ def run_alone(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
 
 def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
     print("in order (highest layer first; the cubes not yet moved are obstacles; piles grow):")
-    half = 0.5 * scene.cube_size
-    where = {c.name: (scene.cube_center(c), c.yaw) for c in scene.cubes}
+    half = 0.5 * scene.cube_size_m
+    where = {c.name: (scene.cube_center(c), c.yaw_rad) for c in scene.cubes}
     pile = {b.marker_id: 0 for b in scene.boxes}
     boxes = Obstacles.from_scene(scene).boxes
     pending = sorted(scene.cubes, key=lambda c: (-c.layer, c.name))
@@ -130,17 +132,17 @@ def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
         left = []
         for cube in pending:
             box = scene.box(assignment[cube.marker_id])
-            pile_top = scene.box_wall_thickness + pile[box.marker_id] * scene.cube_size
-            place = (box.x, box.y, pile_top + half)
+            pile_top = scene.box_wall_thickness_m + pile[box.marker_id] * scene.cube_size_m
+            place = (box.x_m, box.y_m, pile_top + half)
             names = sorted(where)
             obstacles = Obstacles(np.array([where[n][0] for n in names]),
-                                  np.array([where[n][1] for n in names]), scene.cube_size, boxes)
+                                  np.array([where[n][1] for n in names]), scene.cube_size_m, boxes)
             centre = tuple(where[cube.name][0])
             segments = None
-            for yaw in (cube.yaw, cube.yaw + 0.5 * math.pi):
+            for yaw in (cube.yaw_rad, cube.yaw_rad + 0.5 * math.pi):
                 request = PickRequest(centre, yaw, place, yaw,
-                                      max(carry_z, place[2] + scene.cube_size + 0.03),
-                                      scene.cube_size)
+                                      max(carry_z, place[2] + scene.cube_size_m + 0.03),
+                                      scene.cube_size_m)
                 try:
                     segments, ms = timed_plan(planner, request, q, obstacles, repeats)
                     break

@@ -59,13 +59,14 @@ def quintic_duration(dq: np.ndarray) -> float:
 def tour(scene, q_home: np.ndarray, n_visits: int) -> list[tuple[np.ndarray, float]]:
     """Joint waypoints with a gripper opening each: above cubes (closing) and boxes (opening)."""
     kinematics = CrsKinematics(tool=Tool.from_offset(mjcf.TCP_OFFSET_M))
-    top = (max((c.layer for c in scene.cubes), default=0) + 1) * scene.cube_size
+    top = (max((c.layer for c in scene.cubes), default=0) + 1) * scene.cube_size_m
     z = top + 0.10
     waypoints, seed = [], q_home
     for i, cube in enumerate(scene.cubes[:n_visits]):
         box = scene.boxes[i % len(scene.boxes)]
-        for (x, y, yaw), opening in (((cube.x, cube.y, cube.yaw), 0.0),
-                                      ((box.x, box.y, box.yaw), mjcf.GRIPPER_OPENING_MAX_M)):
+        for (x, y, yaw), opening in (
+                ((cube.x_m, cube.y_m, cube.yaw_rad), 0.0),
+                ((box.x_m, box.y_m, box.yaw_rad), mjcf.GRIPPER_OPENING_MAX_M)):
             solutions = []
             for flip in (0.0, np.pi):
                 solutions += kinematics.ik_down(x, y, z, yaw + flip, seed_q=seed)
@@ -142,13 +143,13 @@ def main(argv: list[str] | None = None) -> int:
         moved = np.linalg.norm(data.xpos[cube_bodies] - cubes_at_start, axis=1)
         print(f"cubes (untouched by the tour): largest displacement {moved.max() * 1e3:.3f} mm")
     if args.render:
-        renderer = mujoco.Renderer(model, scene.camera.height, scene.camera.width)
+        renderer = mujoco.Renderer(model, scene.camera.height_px, scene.camera.width_px)
         renderer.update_scene(data, camera=mjcf.CAMERA_NAME)
         renderer.render()  # warm-up
         w = time.perf_counter()
         renderer.update_scene(data, camera=mjcf.CAMERA_NAME)
         renderer.render()
-        print(f"render {scene.camera.width}x{scene.camera.height}: "
+        print(f"render {scene.camera.width_px}x{scene.camera.height_px}: "
               f"{(time.perf_counter() - w) * 1e3:.0f} ms per frame")
         renderer.close()
     return 0

@@ -76,23 +76,23 @@ def marker_visibility(scene, cube) -> float:
     from cube_sorter_robot.scene import cube_top_marker_pose
 
     position, rotation = cube_top_marker_pose(scene, cube)
-    grid = np.linspace(-0.5, 0.5, 5) * scene.cube_marker_size
+    grid = np.linspace(-0.5, 0.5, 5) * scene.cube_marker_size_m
     points = np.array([position + rotation @ np.array([u, v, 0.0]) for u in grid for v in grid])
     points[:, 2] += 1e-6
     centres, yaws, halves = [], [], []
-    half_cube = scene.cube_size / 2.0
+    half_cube = scene.cube_size_m / 2.0
     for other in scene.cubes:
         if other is cube:
             continue
         centres.append(scene.cube_center(other))
-        yaws.append(other.yaw)
+        yaws.append(other.yaw_rad)
         halves.append((half_cube, half_cube, half_cube))
     for box in scene.boxes:
-        outer_x, outer_y = scene.box_outer_size
-        centres.append((box.x, box.y, scene.box_wall_height / 2.0))
-        yaws.append(box.yaw)
-        halves.append((outer_x / 2.0, outer_y / 2.0, scene.box_wall_height / 2.0))
-    camera = np.asarray(scene.camera.position, dtype=float)
+        outer_x, outer_y = scene.box_outer_size_m
+        centres.append((box.x_m, box.y_m, scene.box_wall_height_m / 2.0))
+        yaws.append(box.yaw_rad)
+        halves.append((outer_x / 2.0, outer_y / 2.0, scene.box_wall_height_m / 2.0))
+    camera = np.asarray(scene.camera.position_m, dtype=float)
     inside = scene.camera.sees(points)
     hidden = _segment_hits_boxes(camera, points, np.array(centres), np.array(yaws),
                                  np.array(halves)) if centres else np.zeros(len(points), bool)
@@ -102,7 +102,8 @@ def marker_visibility(scene, cube) -> float:
 def render(scene, camera):
     import cv2
 
-    cubes = [(c.name, scene.cube_center(c), (math.cos(c.yaw / 2), 0.0, 0.0, math.sin(c.yaw / 2)))
+    cubes = [(c.name, scene.cube_center(c),
+              (math.cos(c.yaw_rad / 2), 0.0, 0.0, math.sin(c.yaw_rad / 2)))
              for c in scene.cubes]
     camera.set_state(ARM_OUT_OF_VIEW_RAD, 0.05, cubes)
     return cv2.cvtColor(camera.render(), cv2.COLOR_BGR2GRAY)
@@ -135,9 +136,9 @@ def evaluate(scene, frame, stats: dict) -> None:
     stats["rejected"] += len(frame.rejected)
     for r in frame.rejected:
         stats["rejection_reasons"].append(f"{scene.name}: id {r.marker_id}: {r.reason}")
-    near = 0.75 * scene.cube_size  # a cube stands on another when its centre is over it
+    near = 0.75 * scene.cube_size_m  # a cube stands on another when its centre is over it
     tops = {id(c): c for c in scene.cubes
-            if not any(o.layer == c.layer + 1 and math.hypot(o.x - c.x, o.y - c.y) < near
+            if not any(o.layer == c.layer + 1 and math.hypot(o.x_m - c.x_m, o.y_m - c.y_m) < near
                        for o in scene.cubes)}
     matched = set()
     for d in frame.detections:
@@ -148,8 +149,8 @@ def evaluate(scene, frame, stats: dict) -> None:
                 stats["misread"].append(f"{scene.name}: box id {d.marker_id} is not in the scene")
                 continue
             x, y, yaw = box_from_marker_pose(scene, d.position_m, d.T_base_marker[:3, :3])
-            stats["box_xy"].append(math.hypot(x - box.x, y - box.y))
-            stats["box_yaw"].append(yaw_error_deg(yaw, box.yaw))
+            stats["box_xy"].append(math.hypot(x - box.x_m, y - box.y_m))
+            stats["box_yaw"].append(yaw_error_deg(yaw, box.yaw_rad))
             continue
         assert d.kind == KIND_CUBE
         x, y = d.position_m[:2]
@@ -158,18 +159,18 @@ def evaluate(scene, frame, stats: dict) -> None:
             stats["side"] += 1
             same_id = [scene.cube_center(c) for c in scene.cubes if c.marker_id == d.marker_id]
             uv, depth = scene.camera.project(same_id) if same_id else (np.zeros((0, 2)), None)
-            reach_px = scene.camera.focal_length_px() * scene.cube_size / float(np.min(depth)) \
+            reach_px = scene.camera.focal_length_px() * scene.cube_size_m / float(np.min(depth)) \
                 if same_id else 0.0
             if not np.any(np.linalg.norm(uv - d.corners_px.mean(axis=0), axis=1) < reach_px):
                 stats["misread"].append(f"{scene.name}: side face id {d.marker_id} at pixel "
                                         f"{np.round(d.corners_px.mean(axis=0)).tolist()}: no cube "
                                         "of that id there")
-            elif min(math.hypot(c[0] - x, c[1] - y) for c in same_id) > scene.cube_size:
+            elif min(math.hypot(c[0] - x, c[1] - y) for c in same_id) > scene.cube_size_m:
                 stats["side_pose_bad"] += 1
             continue
         # a top face can only be the top cube of a column: match among those, in xy
-        nearest = min(tops.values(), key=lambda c: math.hypot(c.x - x, c.y - y))
-        distance = math.hypot(nearest.x - x, nearest.y - y)
+        nearest = min(tops.values(), key=lambda c: math.hypot(c.x_m - x, c.y_m - y))
+        distance = math.hypot(nearest.x_m - x, nearest.y_m - y)
         if distance > MATCH_RADIUS_M or nearest.marker_id != d.marker_id:
             stats["misread"].append(f"{scene.name}: top face id {d.marker_id} at "
                                     f"{np.round(d.position_m, 3).tolist()}: nearest top cube "
@@ -180,23 +181,23 @@ def evaluate(scene, frame, stats: dict) -> None:
         truth = scene.cube_center(nearest)
         stats["xy"].append(math.hypot(*(d.position_m[:2] - truth[:2])))
         stats["z"].append(abs(d.position_m[2] - truth[2]))
-        stats["yaw"].append(yaw_error_deg(d.yaw_rad, nearest.yaw))
+        stats["yaw"].append(yaw_error_deg(d.yaw_rad, nearest.yaw_rad))
         stats["layer_offset"].append(abs(d.layer_offset))
         stats["max_layer"] = max(stats["max_layer"], nearest.layer)
         stats["corners_used_3"] += d.corners_used == 3
         if d.layer != nearest.layer:
             stats["layer_errors"].append(f"{scene.name}: {nearest.name} id {nearest.marker_id}: "
                                          f"layer {d.layer}, truth {nearest.layer}")
-        pnp_layer = int(round(d.pnp_position_m[2] / scene.cube_size - 1.0))
+        pnp_layer = int(round(d.pnp_position_m[2] / scene.cube_size_m - 1.0))
         stats["pnp_layer_errors"] += pnp_layer != nearest.layer
-        stats["pnp_z"].append(abs(d.pnp_position_m[2] - (nearest.layer + 1) * scene.cube_size))
+        stats["pnp_z"].append(abs(d.pnp_position_m[2] - (nearest.layer + 1) * scene.cube_size_m))
     for key, cube in tops.items():
         visible = marker_visibility(scene, cube)
         if visible >= 1.0:
             stats["visible"] += 1
             if key not in matched:
                 stats["missed"].append(f"{scene.name}: {cube.name} id {cube.marker_id} layer "
-                                       f"{cube.layer} at ({cube.x:.3f}, {cube.y:.3f})")
+                                       f"{cube.layer} at ({cube.x_m:.3f}, {cube.y_m:.3f})")
         elif visible > 0.0:
             stats["partly_visible"] += 1
             stats["partly_detected"] += key in matched

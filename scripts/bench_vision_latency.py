@@ -151,7 +151,7 @@ def render_scenes(args) -> tuple[list[dict], float]:
 def check_detector_scene(scenes: list[dict], detector_scene) -> None:
     """The detector node reads one scene file: the rendered scenes must share its dictionary,
     sizes, box ids and camera, or its answers would not be the in-process ones."""
-    keys = ("dictionary", "cube_size", "cube_marker_size", "box_marker_size", "camera")
+    keys = ("dictionary", "cube_size_m", "cube_marker_size_m", "box_marker_size_m", "camera")
     for frames in scenes:
         scene = frames["scene"]
         differ = [k for k in keys if getattr(scene, k) != getattr(detector_scene, k)]

@@ -172,9 +172,9 @@ def detection_figures(scene, run_dir: Path) -> dict:
     frames = read_json_lines(run_dir / "detections.jsonl")
     truth = {round(float(t["stamp"]), 6): t.get("cubes", [])
              for t in read_json_lines(run_dir / "camera_truth.jsonl") if "stamp" in t}
-    boxes = [{"marker_id": b.marker_id, "position": [b.x, b.y, 0.0], "yaw": b.yaw,
-              "inner_size": list(scene.box_inner_size)} for b in scene.boxes]
-    size = float(scene.cube_size)
+    boxes = [{"marker_id": b.marker_id, "position": [b.x_m, b.y_m, 0.0], "yaw": b.yaw_rad,
+              "inner_size": list(scene.box_inner_size_m)} for b in scene.boxes]
+    size = float(scene.cube_size_m)
     out = {"frames": len(frames), "frames_with_truth": 0, "xy_errors_m": [], "z_errors_m": [],
            "layer_errors": 0, "detections_matched": 0, "unmatched": 0,
            "detection_ms": [float(f["total_ms"]) for f in frames if "total_ms" in f],
@@ -200,7 +200,7 @@ def detection_figures(scene, run_dir: Path) -> dict:
                 out["unmatched"] += 1
                 continue
             dist, c = best
-            if box_containing(boxes, c["position"], size, float(scene.box_wall_height)) is not None:
+            if box_containing(boxes, c["position"], size, float(scene.box_wall_height_m)) is not None:
                 continue
             out["detections_matched"] += 1
             out["xy_errors_m"].append(dist)

@@ -99,7 +99,7 @@ def main() -> int:
     kin = CrsKinematics()
     lim = JointLimits.a465(0.95)
     planner = MotionPlanner(kin, MotionConfig())
-    size = scene.cube_size
+    size = scene.cube_size_m
     out_of_view = sim.hold_q.copy()
     out_of_view[0] = 2.9
 
@@ -111,7 +111,7 @@ def main() -> int:
         return seen, [CubePose(d.marker_id, d.position_m, d.yaw_rad) for d in seen], truth
 
     def centre_z(d) -> float:
-        top = verify.marker_top_height_m(d.corners_px, intr.K, intr.D, T_base_camera, scene.cube_marker_size)
+        top = verify.marker_top_height_m(d.corners_px, intr.K, intr.D, T_base_camera, scene.cube_marker_size_m)
         return top - 0.5 * size
 
     # C: the scene as it stands
@@ -130,7 +130,7 @@ def main() -> int:
         return 1
     start = CubePose(free[0].marker_id, free[0].position_m, free[0].yaw_rad)
     places = verify.free_places(verify.DEFAULT_GRID, [t.position_m[:2] for t in truth],
-                                [(b.x, b.y) for b in scene.boxes], start.position_m[:2])
+                                [(b.x_m, b.y_m) for b in scene.boxes], start.position_m[:2])
     here = start
     for x, y in places:
         if len(result.places) >= args.places:

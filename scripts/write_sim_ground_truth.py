@@ -30,7 +30,8 @@ def main() -> int:
         print(f"write_sim_ground_truth: {exc}", file=sys.stderr)
         return 1
     cam = scene.camera
-    intr = CameraIntrinsics(cam.width, cam.height, cam.camera_matrix(), np.zeros(5), camera_name="sim_cage_camera")
+    intr = CameraIntrinsics(cam.width_px, cam.height_px, cam.camera_matrix(), np.zeros(5),
+                            camera_name="sim_cage_camera")
     shown = Path(args.scene).resolve()
     shown = shown.relative_to(root) if shown.is_relative_to(root) else shown
     note = f"ground truth of the simulated cage camera of scene '{scene.name}' ({shown})"

@@ -34,18 +34,18 @@ def _final(scene, where: dict, sim_time: float) -> dict:
     """final_state.json with each cube at where[name] (a box id, or an (x, y, z) position)."""
     cubes = []
     for c in scene.cubes:
-        w = where.get(c.name, (c.x, c.y, 0.02 + 0.04 * c.layer))
+        w = where.get(c.name, (c.x_m, c.y_m, 0.02 + 0.04 * c.layer))
         pos = [*BOX[w], 0.02] if isinstance(w, int) else list(w)
         cubes.append({"name": c.name, "marker_id": c.marker_id, "position": pos,
                       "quaternion_wxyz": [1, 0, 0, 0]})
-    boxes = [{"marker_id": b.marker_id, "position": [b.x, b.y, 0.0], "yaw": b.yaw,
-              "inner_size": list(scene.box_inner_size)} for b in scene.boxes]
+    boxes = [{"marker_id": b.marker_id, "position": [b.x_m, b.y_m, 0.0], "yaw": b.yaw_rad,
+              "inner_size": list(scene.box_inner_size_m)} for b in scene.boxes]
     return {"scene": scene.name, "sim_time": sim_time, "cubes": cubes, "boxes": boxes}
 
 
 def _report(scene, sim_s: float, plan_wall: float, retries: int, xy_offset: float) -> dict:
     return {"counts": {"cubes_seen": 3, "sorted": 3, "grasp_retries": retries},
-            "cubes": [{"marker_id": c.marker_id, "first_seen_xy": [c.x + xy_offset, c.y],
+            "cubes": [{"marker_id": c.marker_id, "first_seen_xy": [c.x_m + xy_offset, c.y_m],
                        "outcome": "sorted"} for c in scene.cubes if REACHABLE[c.name]],
             "timings": {"total_sim_s": sim_s, "total_wall_s": 9.0,
                         "phases": {"plan": {"sim_s": 0.0, "wall_s": plan_wall},
@@ -54,7 +54,7 @@ def _report(scene, sim_s: float, plan_wall: float, retries: int, xy_offset: floa
 
 def _frame_logs(d: Path, scene) -> None:
     """Two camera frames: the truth at the scene's places, and what the detector said."""
-    truth = [{"name": c.name, "marker_id": c.marker_id, "position": [c.x, c.y, 0.02 + 0.04 * c.layer],
+    truth = [{"name": c.name, "marker_id": c.marker_id, "position": [c.x_m, c.y_m, 0.02 + 0.04 * c.layer],
               "quaternion_wxyz": [1, 0, 0, 0]} for c in scene.cubes]
     in_box = {"name": "cube_09", "marker_id": 10, "position": [*BOX[0], 0.02], "quaternion_wxyz": [1, 0, 0, 0]}
     c0, c1, c2 = scene.cubes[0], scene.cubes[1], scene.cubes[2]
@@ -66,15 +66,15 @@ def _frame_logs(d: Path, scene) -> None:
         # frame 1: cube_01 (top of the stack) 3 mm off in x, 1 mm high; cube_02 4 mm off in y,
         # z right, but in the wrong layer; a box (not a cube, not counted)
         {"stamp": 10.5, "detect_ms": 7.0, "total_ms": 12.0, "rejected": [],
-         "detections": [det(11, c1.x + 0.003, c1.y, 0.061, 1), det(11, c2.x, c2.y + 0.004, 0.02, 1),
+         "detections": [det(11, c1.x_m + 0.003, c1.y_m, 0.061, 1), det(11, c2.x_m, c2.y_m + 0.004, 0.02, 1),
                         det(0, 0.33, -0.33, 0.05, -1, "box")]},
         # frame 2: cube_00 exact; an id 10 where no id 10 is (unmatched); a cube in a box (left out)
         {"stamp": 20.25, "detect_ms": 9.0, "total_ms": 18.0, "rejected": [{"id": 12, "reason": "tilted"}],
-         "detections": [det(10, c0.x, c0.y, 0.02, 0), det(10, 0.55, 0.2, 0.02, 0),
+         "detections": [det(10, c0.x_m, c0.y_m, 0.02, 0), det(10, 0.55, 0.2, 0.02, 0),
                         det(10, BOX[0][0] + 0.001, BOX[0][1], 0.02, 0)]},
         # frame 3: no truth logged for its stamp: times count, errors do not
         {"stamp": 30.0, "detect_ms": 8.0, "total_ms": 15.0, "rejected": [],
-         "detections": [det(10, c0.x + 0.01, c0.y, 0.02, 0)]},
+         "detections": [det(10, c0.x_m + 0.01, c0.y_m, 0.02, 0)]},
     ]
     (d / "detections.jsonl").write_text("".join(json.dumps(f) + "\n" for f in frames) + '{"torn')
     (d / "camera_truth.jsonl").write_text(
@@ -188,7 +188,7 @@ def test_scene_sets_are_valid_and_fixed(bench):
     quick = bench.scene_set(True)
     full = bench.scene_set(False)
     assert [s.name for s in quick] == [s.name for s in bench.scene_set(True)]
-    assert [c.x for c in quick[1].cubes] == [c.x for c in bench.scene_set(True)[1].cubes]  # seeded
+    assert [c.x_m for c in quick[1].cubes] == [c.x_m for c in bench.scene_set(True)[1].cubes]  # seeded
     for s in quick + full:
         validate_scene(s)
     sizes = {len(s.cubes) for s in full}

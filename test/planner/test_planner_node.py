@@ -26,7 +26,7 @@ def scene_file(repo_root):
 
 
 def _box_marker(scene, marker_id, x, y, yaw=0.0):
-    p, _ = box_marker_pose(scene, BoxSpec(marker_id=marker_id, x=x, y=y, yaw=yaw))
+    p, _ = box_marker_pose(scene, BoxSpec(marker_id=marker_id, x_m=x, y_m=y, yaw_rad=yaw))
     return _marker(Marker.KIND_BOX, marker_id, p[0], p[1], p[2], yaw)
 
 

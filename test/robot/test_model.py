@@ -63,8 +63,8 @@ def min_jerk_duration(dq: np.ndarray, fraction: float = 0.95) -> float:
 
 
 def top_view_camera(width=640, height=480, fovy_deg=40.0, x=0.45, y=0.0):
-    return scene_module.CameraSpec(position=(x, y + 0.02, 0.9), look_at=(x, y, 0.0),
-                                   width=width, height=height, fovy_deg=fovy_deg)
+    return scene_module.CameraSpec(position_m=(x, y + 0.02, 0.9), look_at_m=(x, y, 0.0),
+                                   width_px=width, height_px=height, fovy_deg=fovy_deg)
 
 
 def park_arm(model, data, index):
@@ -74,7 +74,7 @@ def park_arm(model, data, index):
 
 
 def render(model, data, scene):
-    renderer = mujoco.Renderer(model, scene.camera.height, scene.camera.width)
+    renderer = mujoco.Renderer(model, scene.camera.height_px, scene.camera.width_px)
     try:
         renderer.update_scene(data, camera=mjcf.CAMERA_NAME)
         return renderer.render().copy()
@@ -299,7 +299,7 @@ def test_grasp_carry_place_by_contact_only():
     pads = {model.geom(name).id for name in mjcf.FINGER_PAD_GEOM_NAMES}
     cube_geom = model.geom("cube_00").id
 
-    size = scene.cube_size
+    size = scene.cube_size_m
     start = np.array((*start_xy, size / 2))
     goal = start + np.array((0.0, 0.3, 0.0))
     above = np.array((0.0, 0.0, 0.10))
@@ -354,7 +354,7 @@ def test_held_cube_stays_in_the_fingers_through_hard_motion():
     body = model.body("cube_00").id
     dof = model.jnt_dofadr[model.body("cube_00").jntadr[0]]
     grasp_yaw = yaw + math.pi
-    start = np.array((0.45, -0.15, scene.cube_size / 2))
+    start = np.array((0.45, -0.15, scene.cube_size_m / 2))
     goal = start + np.array((0.0, 0.3, 0.0))
     high = np.array((0.0, 0.0, 0.43))
     script.joint_move(script.kinematics.ik_down(*(start + (0, 0, 0.1)), grasp_yaw,
@@ -412,8 +412,8 @@ def test_world_contents(tmp_path):
             assert np.hypot(*model.geom_pos[g][:2]) > mjcf.WORKSPACE_RADIUS_M + 0.2
     for cube in cubes:
         body = model.body(cube.name)
-        assert model.body_mass[body.id] == pytest.approx(scene.cube_mass)
-        assert model.geom(cube.name).size == pytest.approx([scene.cube_size / 2] * 3)
+        assert model.body_mass[body.id] == pytest.approx(scene.cube_mass_kg)
+        assert model.geom(cube.name).size == pytest.approx([scene.cube_size_m / 2] * 3)
         assert model.jnt_type[body.jntadr[0]] == mujoco.mjtJoint.mjJNT_FREE
         assert data.xpos[body.id] == pytest.approx(scene.cube_center(cube))
     box_body = model.body("box_0")
@@ -426,10 +426,10 @@ def test_world_contents(tmp_path):
     assert data.geom_xmat[tab].reshape(3, 3) == pytest.approx(R_marker, abs=1e-9)
     camera = model.camera(mjcf.CAMERA_NAME)
     assert camera.fovy[0] == pytest.approx(scene.camera.fovy_deg)
-    assert tuple(model.cam_resolution[camera.id]) == (scene.camera.width, scene.camera.height)
+    assert tuple(model.cam_resolution[camera.id]) == (scene.camera.width_px, scene.camera.height_px)
     assert model.cam_mode[camera.id] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED
-    assert model.vis.global_.offwidth >= scene.camera.width
-    assert model.vis.global_.offheight >= scene.camera.height
+    assert model.vis.global_.offwidth >= scene.camera.width_px
+    assert model.vis.global_.offheight >= scene.camera.height_px
 
     with pytest.raises(ValueError, match="asset_dir"):
         mjcf.world_mjcf(scene, str(tmp_path / "missing"))
@@ -443,12 +443,12 @@ def test_camera_follows_the_pinhole_model():
                    scene_module.CameraSpec((1.0, 0.3, 1.2), (0.4, 0.0, 0.0), 640, 400, 55.0)):
         scene = make_scene("pinhole", camera=camera)
         K = mjcf.camera_intrinsics(scene)
-        f = 0.5 * camera.height / math.tan(math.radians(camera.fovy_deg) / 2)
-        assert K == pytest.approx(np.array(((f, 0, (camera.width - 1) / 2),
-                                            (0, f, (camera.height - 1) / 2), (0, 0, 1))))
+        f = 0.5 * camera.height_px / math.tan(math.radians(camera.fovy_deg) / 2)
+        assert K == pytest.approx(np.array(((f, 0, (camera.width_px - 1) / 2),
+                                            (0, f, (camera.height_px - 1) / 2), (0, 0, 1))))
         T = mjcf.camera_pose(scene)
-        assert T[:3, 3] == pytest.approx(camera.position)
-        forward = np.subtract(camera.look_at, camera.position)
+        assert T[:3, 3] == pytest.approx(camera.position_m)
+        forward = np.subtract(camera.look_at_m, camera.position_m)
         assert T[:3, 2] == pytest.approx(forward / np.linalg.norm(forward))
         assert T[2, 1] < 0.0  # optical y (image down) points down in the world
 
@@ -456,7 +456,7 @@ def test_camera_follows_the_pinhole_model():
         park_arm(model, data, mjcf.RobotIndex.from_model(model))
         points = np.array(((0.45, 0.0, 0.0), (0.3, 0.2, 0.05), (0.6, -0.25, 0.1),
                            (0.5, 0.3, 0.0), (0.25, -0.1, 0.2)))
-        renderer = mujoco.Renderer(model, camera.height, camera.width)
+        renderer = mujoco.Renderer(model, camera.height_px, camera.width_px)
         renderer.update_scene(data, camera=mjcf.CAMERA_NAME)
         for p in points:
             geom = renderer.scene.geoms[renderer.scene.ngeom]
@@ -492,8 +492,8 @@ def test_cube_top_marker_is_detected_with_its_id_and_yaw():
     assert set(found) == {c.marker_id for c in cubes}
     for cube in cubes:
         position, rotation = scene_module.cube_top_marker_pose(scene, cube)
-        assert rotation[:, 0] == pytest.approx((math.cos(cube.yaw), math.sin(cube.yaw), 0.0))
-        expected = project(scene, marker_corners_base(position, rotation, scene.cube_marker_size))
+        assert rotation[:, 0] == pytest.approx((math.cos(cube.yaw_rad), math.sin(cube.yaw_rad), 0.0))
+        expected = project(scene, marker_corners_base(position, rotation, scene.cube_marker_size_m))
         corners = found[cube.marker_id]
         assert np.max(np.linalg.norm(corners - expected, axis=1)) < 1.5
         # The marker's x axis (corner 0 -> corner 1) is the cube's yaw direction in the image.
@@ -523,7 +523,7 @@ def test_box_marker_is_detected_where_box_marker_pose_says():
     found = detect(render(model, data, scene), scene.dictionary)
     assert set(found) == {3}
     expected = project(scene, marker_corners_base(*scene_module.box_marker_pose(scene, box),
-                                                  scene.box_marker_size))
+                                                  scene.box_marker_size_m))
     assert np.max(np.linalg.norm(found[3] - expected, axis=1)) < 1.5
 
 
@@ -532,14 +532,14 @@ def test_default_scene_renders_at_full_resolution_and_shows_every_box():
     model, data = mjcf.load_world(scene)
     park_arm(model, data, mjcf.RobotIndex.from_model(model))
     image = render(model, data, scene)
-    assert image.shape == (scene.camera.height, scene.camera.width, 3)
+    assert image.shape == (scene.camera.height_px, scene.camera.width_px, 3)
     found = detect(image, scene.dictionary)
     assert {b.marker_id for b in scene.boxes} <= set(found)
     assert set(found) - {b.marker_id for b in scene.boxes} <= {c.marker_id for c in scene.cubes}
     # The topmost cube of every stack shows its marker.
     tops = {}
     for cube in scene.cubes:
-        key = (round(cube.x, 2), round(cube.y, 2))
+        key = (round(cube.x_m, 2), round(cube.y_m, 2))
         if key not in tops or cube.layer > tops[key].layer:
             tops[key] = cube
     assert {c.marker_id for c in tops.values()} <= set(found)

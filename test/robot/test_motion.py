@@ -518,8 +518,8 @@ def test_obstacles_from_the_default_scene(repo_root):
     assert obstacles.cube_centers_m.shape == (len(scene.cubes) - 1, 3)
     assert len(obstacles.boxes) == len(scene.boxes)
     box = obstacles.boxes[0]
-    assert box.floor_top_z_m == pytest.approx(scene.box_wall_thickness)
-    assert box.contains_xy(scene.boxes[0].x, scene.boxes[0].y)
+    assert box.floor_top_z_m == pytest.approx(scene.box_wall_thickness_m)
+    assert box.contains_xy(scene.boxes[0].x_m, scene.boxes[0].y_m)
 
 
 def _arm_points_in_view(q) -> int:

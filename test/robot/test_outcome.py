@@ -10,16 +10,16 @@ def _final(scene, where):
     return {"scene": scene.name, "sim_time": 10.0,
             "cubes": [{"name": c.name, "marker_id": c.marker_id, "position": list(where[i]),
                        "quaternion_wxyz": [1, 0, 0, 0]} for i, c in enumerate(scene.cubes)],
-            "boxes": [{"marker_id": b.marker_id, "position": [b.x, b.y, 0.0], "yaw": b.yaw,
-                       "inner_size": list(scene.box_inner_size)} for b in scene.boxes]}
+            "boxes": [{"marker_id": b.marker_id, "position": [b.x_m, b.y_m, 0.0], "yaw": b.yaw_rad,
+                       "inner_size": list(scene.box_inner_size_m)} for b in scene.boxes]}
 
 
 def _in_box(scene, box, k):
     # k-th cube in a box: spread in its inner area, in the box frame
     dx = (-0.03, 0.03, -0.03, 0.03, 0.0)[k % 5]
     dy = (-0.03, -0.03, 0.03, 0.03, 0.0)[k % 5]
-    c, s = math.cos(box.yaw), math.sin(box.yaw)
-    return (box.x + c * dx - s * dy, box.y + s * dx + c * dy, 0.025)
+    c, s = math.cos(box.yaw_rad), math.sin(box.yaw_rad)
+    return (box.x_m + c * dx - s * dy, box.y_m + s * dx + c * dy, 0.025)
 
 
 def test_all_sorted_is_success_and_a_stray_cube_is_not(repo_root):
@@ -67,8 +67,9 @@ def test_a_cube_on_the_wall_is_not_inside(repo_root):
     box = scene.boxes[0]
     reach = {c.name: False for c in scene.cubes}
     reach[scene.cubes[0].name] = True
-    c, s = math.cos(box.yaw), math.sin(box.yaw)
-    off = scene.box_inner_size[0] / 2  # centre over the wall
-    where = [(box.x + c * off, box.y + s * off, 0.07)] + [(0.45, 0.0, 0.02)] * (len(scene.cubes) - 1)
+    c, s = math.cos(box.yaw_rad), math.sin(box.yaw_rad)
+    off = scene.box_inner_size_m[0] / 2  # centre over the wall
+    where = ([(box.x_m + c * off, box.y_m + s * off, 0.07)]
+             + [(0.45, 0.0, 0.02)] * (len(scene.cubes) - 1))
     v = judge(scene, _final(scene, where), reach)
     assert v.cubes[0].box is None and not v.success

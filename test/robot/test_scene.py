@@ -89,7 +89,7 @@ def _stack_heights(scene: Scene) -> list[int]:
     heights = []
     for foot in (c for c in scene.cubes if c.layer == 0):
         rect = cube_footprint(scene, foot)
-        above = [c for c in scene.cubes if scene_module._point_inside(rect, c.x, c.y, 0.0)]
+        above = [c for c in scene.cubes if scene_module._point_inside(rect, c.x_m, c.y_m, 0.0)]
         heights.append(1 + max(c.layer for c in above))
     return heights
 
@@ -97,18 +97,18 @@ def _stack_heights(scene: Scene) -> list[int]:
 def test_default_scene_meets_the_issue():
     scene = load_scene(SCENES / "default.yaml")
     assert scene.dictionary == "DICT_4X4_50"
-    assert (scene.cube_size, scene.cube_marker_size) == (0.04, 0.03)
-    assert scene.box_inner_size == (0.14, 0.14) and scene.box_wall_height == 0.05
-    assert scene.box_marker_size == 0.05 and scene.box_marker_ids == (0, 1, 2, 3)
+    assert (scene.cube_size_m, scene.cube_marker_size_m) == (0.04, 0.03)
+    assert scene.box_inner_size_m == (0.14, 0.14) and scene.box_wall_height_m == 0.05
+    assert scene.box_marker_size_m == 0.05 and scene.box_marker_ids == (0, 1, 2, 3)
     assert sorted(b.marker_id for b in scene.boxes) == [0, 1, 2]
     assert len(scene.cubes) >= 12
     assert len({c.marker_id for c in scene.cubes}) == 3
     assert max(_stack_heights(scene)) >= 3
-    assert scene.cube_mass == pytest.approx(0.05)
+    assert scene.cube_mass_kg == pytest.approx(0.05)
     # touching neighbours in layer 0: centres one cube apart, so the grasp rule matters
     feet = [c for c in scene.cubes if c.layer == 0]
     touching = [(a.name, b.name) for i, a in enumerate(feet) for b in feet[:i]
-                if math.hypot(a.x - b.x, a.y - b.y) == pytest.approx(0.04, abs=1e-9)]
+                if math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) == pytest.approx(0.04, abs=1e-9)]
     assert len(touching) >= 3
 
 
@@ -124,7 +124,7 @@ def test_tall_stack_scene_has_a_reachable_ten_layer_tower():
     scene = load_scene(SCENES / "tall_stack.yaml")
     assert max(c.layer for c in scene.cubes) == 9
     tower = [c for c in scene.cubes if c.layer == 9][0]
-    assert math.hypot(tower.x, tower.y) <= 0.50
+    assert math.hypot(tower.x_m, tower.y_m) <= 0.50
     assert len(scene.cubes) >= 13
 
 
@@ -167,13 +167,13 @@ def test_defaults_for_optional_keys():
     d["cube"] = {"size": 0.05, "marker_size": 0.04}
     d["cubes"][0].pop("yaw")
     scene = scene_from_dict(d)
-    assert scene.cube_mass == pytest.approx(0.05 * (0.05 / 0.04) ** 3)
-    assert scene.box_wall_thickness == 0.005
+    assert scene.cube_mass_kg == pytest.approx(0.05 * (0.05 / 0.04) ** 3)
+    assert scene.box_wall_thickness_m == 0.005
     assert scene.camera == DEFAULT_CAMERA
     assert [c.name for c in scene.cubes] == ["cube_00", "cube_01", "cube_02"]
     assert [c.layer for c in scene.cubes] == [0, 1, 0]
-    assert scene.cubes[0].yaw == 0.0
-    assert scene.box_outer_size == pytest.approx((0.15, 0.15))
+    assert scene.cubes[0].yaw_rad == 0.0
+    assert scene.box_outer_size_m == pytest.approx((0.15, 0.15))
     np.testing.assert_allclose(scene.cube_center(scene.cubes[1]), [0.45, 0.0, 0.075])
 
 
@@ -184,9 +184,9 @@ def test_optional_keys_are_read():
     d["camera"] = {"position": [0.5, 0.1, 1.4], "fovy_deg": 50.0}
     d["cubes"][2]["name"] = "loose"
     scene = scene_from_dict(d)
-    assert scene.cube_mass == 0.07 and scene.box_wall_thickness == 0.004
-    assert scene.camera.position == (0.5, 0.1, 1.4) and scene.camera.fovy_deg == 50.0
-    assert scene.camera.look_at == DEFAULT_CAMERA.look_at
+    assert scene.cube_mass_kg == 0.07 and scene.box_wall_thickness_m == 0.004
+    assert scene.camera.position_m == (0.5, 0.1, 1.4) and scene.camera.fovy_deg == 50.0
+    assert scene.camera.look_at_m == DEFAULT_CAMERA.look_at_m
     assert scene.cube("loose").marker_id == 10
     assert scene_to_dict(scene)["cubes"][2]["name"] == "loose"
     assert "name" not in scene_to_dict(scene)["cubes"][0]
@@ -463,12 +463,12 @@ def test_cubes_need_a_box():
 
 def test_scene_built_from_dataclasses():
     scene = replace(scene_template("code"),
-                    boxes=(BoxSpec(marker_id=1, x=0.33, y=0.33, yaw=math.pi / 2),),
+                    boxes=(BoxSpec(marker_id=1, x_m=0.33, y_m=0.33, yaw_rad=math.pi / 2),),
                     cubes=(CubeSpec("a", 10, 0.45, 0.0, 0.0, 0),
                            CubeSpec("b", 11, 0.45, 0.0, 0.1, 1)))
     validate_scene(scene)
     np.testing.assert_allclose(scene.cube_center(scene.cube("b")), [0.45, 0.0, 0.06])
-    assert scene.box(1).y == 0.33
+    assert scene.box(1).y_m == 0.33
     with pytest.raises(KeyError):
         scene.box(0)
     assert scene_from_dict(scene_to_dict(scene)) == scene
@@ -480,7 +480,7 @@ def test_validate_scene_checks_dataclasses_built_in_code():
     with pytest.raises(SceneError, match=r"^cubes\[0\] \(cube_00, id 1\): marker id 1 is a box"):
         validate_scene(bad)
     with pytest.raises(SceneError, match="cube.size"):
-        validate_scene(replace(scene, cube_size=float("inf")))
+        validate_scene(replace(scene, cube_size_m=float("inf")))
     assert isinstance(SceneError("x"), ValueError)
 
 
@@ -512,16 +512,17 @@ def test_box_marker_pose_is_on_the_tab_outside_the_box():
         position, rotation = box_marker_pose(scene, box)
         np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
         np.testing.assert_allclose(rotation[:, 2], [0, 0, 1], atol=1e-12)
-        np.testing.assert_allclose(rotation[:, 0], [math.cos(box.yaw), math.sin(box.yaw), 0])
+        np.testing.assert_allclose(rotation[:, 0],
+                                   [math.cos(box.yaw_rad), math.sin(box.yaw_rad), 0])
         assert position[2] == pytest.approx(BOX_TAB_THICKNESS_M)
-        local = rotation.T @ (position - np.array([box.x, box.y, 0.0]))
+        local = rotation.T @ (position - np.array([box.x_m, box.y_m, 0.0]))
         # centre on the local -x side, beyond the outer wall by half a tab
-        assert local[0] == pytest.approx(-(0.075 + scene.box_tab_size / 2))
+        assert local[0] == pytest.approx(-(0.075 + scene.box_tab_size_m / 2))
         assert local[1] == pytest.approx(0.0, abs=1e-12)
         # the whole marker square lies outside the walls: no cube put into the box covers it
         walls, tab = box_footprints(scene, box)
-        marker = scene_module.Footprint(position[0], position[1], scene.box_marker_size / 2,
-                                    scene.box_marker_size / 2, box.yaw)
+        marker = scene_module.Footprint(position[0], position[1], scene.box_marker_size_m / 2,
+                                    scene.box_marker_size_m / 2, box.yaw_rad)
         assert not scene_module._rects_overlap(marker, walls.grown(0.005))
         assert all(scene_module._point_inside(tab, cx, cy, 0.0) for cx, cy in marker.corners())
 
@@ -530,8 +531,8 @@ def test_cube_top_marker_pose():
     scene = load_scene(SCENES / "small.yaml")
     cube = scene.cubes[2]
     position, rotation = cube_top_marker_pose(scene, cube)
-    np.testing.assert_allclose(position, [cube.x, cube.y, 0.12])
-    np.testing.assert_allclose(rotation[:, 0], [math.cos(cube.yaw), math.sin(cube.yaw), 0])
+    np.testing.assert_allclose(position, [cube.x_m, cube.y_m, 0.12])
+    np.testing.assert_allclose(rotation[:, 0], [math.cos(cube.yaw_rad), math.sin(cube.yaw_rad), 0])
 
 
 def _sector_points(z: float, r_min: float = 0.0, r_max: float = SECTOR_RADIUS_M) -> np.ndarray:
@@ -568,15 +569,15 @@ def test_pinhole_model_by_hand():
     rotation = camera.R_base_optical()
     np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
     assert np.linalg.det(rotation) == pytest.approx(1.0)
-    view = np.subtract(camera.look_at, camera.position)
+    view = np.subtract(camera.look_at_m, camera.position_m)
     np.testing.assert_allclose(rotation[:, 2], view / np.linalg.norm(view))
-    uv, depth = camera.project(camera.look_at)
+    uv, depth = camera.project(camera.look_at_m)
     np.testing.assert_allclose(uv[0], [959.5, 599.5])
     assert depth[0] == pytest.approx(np.linalg.norm(view))
     # a point 1 m to the robot's left at the look-at depth lands right of centre by f px
     focal = 600.0 / math.tan(math.radians(22.5))
     assert camera.focal_length_px() == pytest.approx(focal)
-    side = np.array(camera.look_at) + rotation[:, 0] * 0.1
+    side = np.array(camera.look_at_m) + rotation[:, 0] * 0.1
     uv, _ = camera.project(side)
     assert uv[0, 0] - 959.5 == pytest.approx(focal * 0.1 / np.linalg.norm(view))
     assert rotation[1, 0] == pytest.approx(1.0)  # image right is base +y
@@ -623,11 +624,11 @@ def _check_random(scene: Scene, args: dict) -> None:
     assert max(c.layer for c in scene.cubes) == min(layers, n) - 1
     assert len({c.marker_id for c in scene.cubes}) == min(args["n_ids"], n)
     assert not {c.marker_id for c in scene.cubes} & set(scene.box_marker_ids)
-    tall = {(c.x, c.y) for c in scene.cubes if c.layer > 6}
+    tall = {(c.x_m, c.y_m) for c in scene.cubes if c.layer > 6}
     for cube in scene.cubes:
-        radius = math.hypot(cube.x, cube.y)
+        radius = math.hypot(cube.x_m, cube.y_m)
         assert RANDOM_CUBE_RADIUS_M[0] <= radius <= RANDOM_CUBE_RADIUS_M[1]
-        assert abs(math.degrees(math.atan2(cube.y, cube.x))) <= RANDOM_MAX_AZIMUTH_DEG
+        assert abs(math.degrees(math.atan2(cube.y_m, cube.x_m))) <= RANDOM_MAX_AZIMUTH_DEG
         assert cube_nominally_reachable(scene, cube)
         footprint = cube_footprint(scene, cube)
         for box in scene.boxes:
@@ -637,7 +638,7 @@ def _check_random(scene: Scene, args: dict) -> None:
     for x, y in tall:
         assert math.hypot(x, y) <= RANDOM_TALL_CUBE_MAX_RADIUS_M
     for box in scene.boxes:
-        assert RANDOM_BOX_RADIUS_M[0] <= math.hypot(box.x, box.y) <= RANDOM_BOX_RADIUS_M[1]
+        assert RANDOM_BOX_RADIUS_M[0] <= math.hypot(box.x_m, box.y_m) <= RANDOM_BOX_RADIUS_M[1]
 
 
 def test_random_scenes_over_200_seeds_are_valid():
@@ -659,15 +660,15 @@ def test_random_scene_makes_tall_towers_and_neighbours():
     for seed in range(10):
         feet = [c for c in random_scene(16, seed, 2).cubes if c.layer == 0]
         close_pairs += sum(1 for i, a in enumerate(feet) for b in feet[:i]
-                           if math.hypot(a.x - b.x, a.y - b.y) < 0.055)
+                           if math.hypot(a.x_m - b.x_m, a.y_m - b.y_m) < 0.055)
     assert close_pairs >= 10, "random scenes should have close neighbours for the grasp rule"
 
 
 def test_random_scene_uses_the_base(tmp_path):
-    base = replace(scene_template(), dictionary="DICT_6X6_250", cube_size=0.05,
-                   cube_marker_size=0.04, cube_mass=0.1, box_marker_ids=(5, 6, 7))
+    base = replace(scene_template(), dictionary="DICT_6X6_250", cube_size_m=0.05,
+                   cube_marker_size_m=0.04, cube_mass_kg=0.1, box_marker_ids=(5, 6, 7))
     scene = random_scene(10, 3, 3, n_ids=2, n_boxes=2, base=base)
-    assert scene.dictionary == "DICT_6X6_250" and scene.cube_size == 0.05
+    assert scene.dictionary == "DICT_6X6_250" and scene.cube_size_m == 0.05
     assert sorted(b.marker_id for b in scene.boxes) == [5, 6]
     assert {c.marker_id for c in scene.cubes} == {10, 11}
     save_scene(scene, tmp_path / "b.yaml")
@@ -716,7 +717,7 @@ def test_cube_face_texture_is_detected_with_its_id(marker_id):
     assert ids == [marker_id]
     # the marker spans marker_size / face size of the side (within a pixel)
     span = corners[0][0][:, 0].max() - corners[0][0][:, 0].min() + 1
-    assert span / image.shape[0] == pytest.approx(scene.cube_marker_size / scene.cube_size,
+    assert span / image.shape[0] == pytest.approx(scene.cube_marker_size_m / scene.cube_size_m,
                                                   abs=1.5 / image.shape[0])
     # a white border all round
     assert image[0].min() == 255 and image[-1].min() == 255
@@ -729,11 +730,11 @@ def test_box_marker_texture_is_detected_with_its_id(marker_id):
     image = box_marker_image(scene, marker_id)
     ids, _ = _detect(image, scene.dictionary)
     assert ids == [marker_id]
-    marker_px, border_px = face_layout(scene.dictionary, scene.box_tab_size,
-                                       scene.box_marker_size)
+    marker_px, border_px = face_layout(scene.dictionary, scene.box_tab_size_m,
+                                       scene.box_marker_size_m)
     assert image.shape == (marker_px + 2 * border_px,) * 2
-    assert marker_px / image.shape[0] == pytest.approx(scene.box_marker_size
-                                                       / scene.box_tab_size)
+    assert marker_px / image.shape[0] == pytest.approx(scene.box_marker_size_m
+                                                       / scene.box_tab_size_m)
 
 
 @pytest.mark.parametrize("dictionary, marker_id", [("DICT_6X6_250", 200),

@@ -257,7 +257,7 @@ def test_planned_poses_are_reachable_diverse_and_in_view(scene):
     kinematics = CrsKinematics()
     T_base_camera = np.array(scene.camera.T_base_optical())
     K = np.array(scene.camera.camera_matrix())
-    X = hem.tcp_cube_marker_pose(scene.cube_size, 0.12)
+    X = hem.tcp_cube_marker_pose(scene.cube_size_m, 0.12)
     poses = he.plan_poses(kinematics, T_base_camera, K, (1920, 1200), X, 0.03, 20, seed=0)
     assert len(poses) == 20
     camera = T_base_camera[:3, 3]

@@ -29,7 +29,7 @@ def render(scene, size=None, cubes=None):
     camera = SimCamera(scene, *(size or (None, None)))
     try:
         if cubes is None:
-            cubes = [(c.name, scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in scene.cubes]
+            cubes = [(c.name, scene.cube_center(c), quat_wxyz_of_yaw(c.yaw_rad)) for c in scene.cubes]
         camera.set_state(ARM_OUT_OF_VIEW_RAD, 0.05, cubes)
         gray = cv2.cvtColor(camera.render(), cv2.COLOR_BGR2GRAY)
         return gray, camera.intrinsics(), camera.T_base_camera()
@@ -39,9 +39,9 @@ def render(scene, size=None, cubes=None):
 
 def top_cubes(scene):
     """The cubes nothing stands on: the only ones whose top marker the camera can see."""
-    near = 0.75 * scene.cube_size  # a cube stands on another when its centre is over it
+    near = 0.75 * scene.cube_size_m  # a cube stands on another when its centre is over it
     return [c for c in scene.cubes
-            if not any(o.layer == c.layer + 1 and math.hypot(o.x - c.x, o.y - c.y) < near
+            if not any(o.layer == c.layer + 1 and math.hypot(o.x_m - c.x_m, o.y_m - c.y_m) < near
                        for o in scene.cubes)]
 
 
@@ -56,15 +56,15 @@ def check_against_truth(scene, detections, xy_tol_m=0.0015, yaw_tol_deg=1.0, mus
     matched = []
     for d in tops:
         # a top face can only be that of a cube nothing stands on: match among those, in xy
-        nearest = min(candidates, key=lambda c: math.hypot(c.x - d.position_m[0],
-                                                           c.y - d.position_m[1]))
+        nearest = min(candidates, key=lambda c: math.hypot(c.x_m - d.position_m[0],
+                                                           c.y_m - d.position_m[1]))
         truth = scene.cube_center(nearest)
         assert nearest.marker_id == d.marker_id, f"misread: id {d.marker_id} on {nearest}"
         assert d.layer == nearest.layer, f"{nearest.name}: layer {d.layer}, truth {nearest.layer}"
         xy_error = math.hypot(*(d.position_m[:2] - truth[:2]))
         assert xy_error < xy_tol_m, f"{nearest.name}: xy error {xy_error * 1000:.2f} mm"
         assert abs(d.position_m[2] - truth[2]) < 1e-9
-        assert yaw_error_deg(d.yaw_rad, nearest.yaw) < yaw_tol_deg, nearest.name
+        assert yaw_error_deg(d.yaw_rad, nearest.yaw_rad) < yaw_tol_deg, nearest.name
         assert d.views == 1 and d.corners_px.shape == (4, 2)
         assert d.reprojection_error_px < 1.0
         matched.append(nearest)
@@ -79,12 +79,12 @@ def check_against_truth(scene, detections, xy_tol_m=0.0015, yaw_tol_deg=1.0, mus
         assert abs(d.position_m[2] - 0.002) < 1e-9
         assert d.T_base_marker[2, 2] == pytest.approx(1.0)
         x, y, yaw = box_from_marker_pose(scene, d.position_m, d.T_base_marker[:3, :3])
-        assert math.hypot(x - box.x, y - box.y) < 0.002
-        assert yaw_error_deg(yaw, box.yaw) < 0.5
+        assert math.hypot(x - box.x_m, y - box.y_m) < 0.002
+        assert yaw_error_deg(yaw, box.yaw_rad) < 0.5
     for d in detections:
         if d.face == FACE_SIDE:  # never trusted for a pose, but its id must be right
-            assert any(c.marker_id == d.marker_id and math.hypot(c.x - d.position_m[0],
-                                                                 c.y - d.position_m[1]) < 0.08
+            assert any(c.marker_id == d.marker_id and math.hypot(c.x_m - d.position_m[0],
+                                                                 c.y_m - d.position_m[1]) < 0.08
                        for c in scene.cubes), f"side face id {d.marker_id} misread"
     return matched
 
@@ -132,16 +132,16 @@ def test_ten_layer_tower_full_resolution(repo_root_module):
     assert tower_top.layer == 9
     check_against_truth(scene, detections, must_see=[c.name for c in top_cubes(scene)])
     [d] = [d for d in detections if d.face == FACE_TOP and d.layer == 9]
-    assert d.position_m[2] == pytest.approx(9.5 * scene.cube_size)
+    assert d.position_m[2] == pytest.approx(9.5 * scene.cube_size_m)
     assert abs(d.layer_offset) < 0.2
 
 
 def test_twelve_layer_tower_full_resolution(repo_root_module):
     """tall_stack plus a second tower of 12 layers on its loose cube at (0.37, 0.02)."""
     base = load_scene(repo_root_module / "config" / "scenes" / "tall_stack.yaml")
-    [foot] = [c for c in base.cubes if (c.x, c.y) == (0.37, 0.02)]
-    tower = tuple(CubeSpec(f"tower12_{k:02d}", (10, 11, 12)[k % 3], foot.x + 0.001 * (k % 3 - 1),
-                           foot.y + 0.001 * (k % 2), 0.05 * k, k) for k in range(1, 12))
+    [foot] = [c for c in base.cubes if (c.x_m, c.y_m) == (0.37, 0.02)]
+    tower = tuple(CubeSpec(f"tower12_{k:02d}", (10, 11, 12)[k % 3], foot.x_m + 0.001 * (k % 3 - 1),
+                           foot.y_m + 0.001 * (k % 2), 0.05 * k, k) for k in range(1, 12))
     scene = replace(base, name="twelve_layers", cubes=base.cubes + tower)
     validate_scene(scene)
     gray, intrinsics, T = render(scene)
@@ -149,7 +149,7 @@ def test_twelve_layer_tower_full_resolution(repo_root_module):
     check_against_truth(scene, detections, must_see=[c.name for c in top_cubes(scene)])
     [d] = [d for d in detections if d.face == FACE_TOP and d.layer == 11]
     assert d.marker_id == tower[-1].marker_id
-    assert d.position_m[2] == pytest.approx(11.5 * scene.cube_size)
+    assert d.position_m[2] == pytest.approx(11.5 * scene.cube_size_m)
 
 
 def test_random_scenes_half_resolution():
@@ -169,16 +169,16 @@ def test_random_scenes_half_resolution():
 def test_cube_in_a_box_is_measured_from_the_box_floor(default_scene, default_half_res):
     box = default_scene.box(2)
     first = default_scene.cubes[0]
-    z = default_scene.box_wall_thickness + default_scene.cube_size / 2.0
-    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in default_scene.cubes]
-    cubes[0] = (first.name, (box.x + 0.02, box.y - 0.01, z), quat_wxyz_of_yaw(0.4))
+    z = default_scene.box_wall_thickness_m + default_scene.cube_size_m / 2.0
+    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw_rad)) for c in default_scene.cubes]
+    cubes[0] = (first.name, (box.x_m + 0.02, box.y_m - 0.01, z), quat_wxyz_of_yaw(0.4))
     gray, intrinsics, T = render(default_scene, HALF_RES, cubes=cubes)
     detections = detector_for(default_scene, intrinsics, T).detect(gray)
     [d] = [d for d in detections if d.face == FACE_TOP and d.marker_id == first.marker_id
-           and math.hypot(d.position_m[0] - box.x, d.position_m[1] - box.y) < 0.05]
+           and math.hypot(d.position_m[0] - box.x_m, d.position_m[1] - box.y_m) < 0.05]
     assert d.layer == 0
     assert d.position_m[2] == pytest.approx(z)
-    assert math.hypot(d.position_m[0] - box.x - 0.02, d.position_m[1] - box.y + 0.01) < 0.0015
+    assert math.hypot(d.position_m[0] - box.x_m - 0.02, d.position_m[1] - box.y_m + 0.01) < 0.0015
     assert yaw_error_deg(d.yaw_rad, 0.4) < 2.0
 
 
@@ -230,14 +230,14 @@ def test_ippe_ambiguity_of_a_flat_marker_is_resolved(default_scene):
     assert math.degrees(math.acos((T_base_camera[:3, :3] @ R_other[:, 2])[2])) > 8.0
     assert other_deviation > deviation
     # and the full detector (which then puts it on the tab plane) gets the pose exactly
-    intrinsics = pinhole_intrinsics(camera.width, camera.height, camera.fovy_deg)
+    intrinsics = pinhole_intrinsics(camera.width_px, camera.height_px, camera.fovy_deg)
     detector = MarkerDetector("DICT_4X4_50", 0.03, size, [0], 0.04, T_base_camera, intrinsics)
-    image = np.full((camera.height, camera.width), 200, np.uint8)
+    image = np.full((camera.height_px, camera.width_px), 200, np.uint8)
     marker = cv2.aruco.generateImageMarker(detector.dictionary, 0, 240)
     src = np.array([[0, 0], [239, 0], [239, 239], [0, 239]], np.float32)
     H = cv2.getPerspectiveTransform(src, camera.project(corners_base)[0].astype(np.float32))
-    warped = cv2.warpPerspective(marker, H, (camera.width, camera.height), borderValue=200)
-    mask = cv2.warpPerspective(np.full_like(marker, 255), H, (camera.width, camera.height))
+    warped = cv2.warpPerspective(marker, H, (camera.width_px, camera.height_px), borderValue=200)
+    mask = cv2.warpPerspective(np.full_like(marker, 255), H, (camera.width_px, camera.height_px))
     image[mask > 128] = warped[mask > 128]
     [d] = detector.detect(image)
     assert d.kind == KIND_BOX and d.layer == -1
@@ -308,9 +308,9 @@ def test_unknown_id_and_box_id_on_a_cube_are_refused(default_scene, default_half
     assert {d.marker_id for d in frame.detections if d.kind == KIND_CUBE} == {10, 11}
     assert any(r.marker_id == 12 and "unknown id 12" in r.reason for r in frame.rejected)
     # a cube marker with an id the detector takes for a box: its size puts it off the table
-    detector = MarkerDetector("DICT_4X4_50", default_scene.cube_marker_size,
-                              default_scene.box_marker_size, [0, 1, 2, 12],
-                              default_scene.cube_size, T, intrinsics)
+    detector = MarkerDetector("DICT_4X4_50", default_scene.cube_marker_size_m,
+                              default_scene.box_marker_size_m, [0, 1, 2, 12],
+                              default_scene.cube_size_m, T, intrinsics)
     frame = detector.detect_frame(gray)
     assert not any(d.marker_id == 12 for d in frame.detections)
     reasons = [r.reason for r in frame.rejected if r.marker_id == 12]
@@ -377,19 +377,21 @@ def test_a_tilted_cube_is_refused_with_where_it_stands(default_scene):
     from cube_sorter_vision.marker_detector_node import detections_to_msg
 
     lone = next(c for c in default_scene.cubes if c.layer == 0 and not any(
-        o.layer == 1 and math.hypot(o.x - c.x, o.y - c.y) < 0.01 for o in default_scene.cubes))
+        o.layer == 1 and math.hypot(o.x_m - c.x_m, o.y_m - c.y_m) < 0.01 for o in default_scene.cubes))
     tilt = math.radians(35.0)
     centre = np.array(default_scene.cube_center(lone)) + (0.0, 0.0, 0.012)
     q_tilt = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)          # about base x
-    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw)) for c in default_scene.cubes
+    cubes = [(c.name, default_scene.cube_center(c), quat_wxyz_of_yaw(c.yaw_rad)) for c in default_scene.cubes
              if c.name != lone.name] + [(lone.name, tuple(centre), q_tilt)]
     gray, intrinsics, T = render(default_scene, cubes=cubes)
     frame = detector_for(default_scene, intrinsics, T).detect_frame(gray)
-    assert not [d for d in frame.detections if math.hypot(d.position_m[0] - lone.x, d.position_m[1] - lone.y) < 0.03]
+    assert not [d for d in frame.detections
+                if math.hypot(d.position_m[0] - lone.x_m, d.position_m[1] - lone.y_m) < 0.03]
     tilted = [r for r in frame.rejected if r.marker_id == lone.marker_id and "tilted" in r.reason
-              and r.position_m is not None and math.hypot(r.position_m[0] - lone.x, r.position_m[1] - lone.y) < 0.03]
+              and r.position_m is not None
+              and math.hypot(r.position_m[0] - lone.x_m, r.position_m[1] - lone.y_m) < 0.03]
     assert tilted, [r.reason for r in frame.rejected]
     msg = detections_to_msg(frame.detections, Header(stamp=Time(sec=1)), frame.rejected)
     refused = [m for m in msg.markers if m.kind == Marker.KIND_REFUSED_CUBE]
-    assert any(math.hypot(m.pose.position.x - lone.x, m.pose.position.y - lone.y) < 0.03 for m in refused)
+    assert any(math.hypot(m.pose.position.x - lone.x_m, m.pose.position.y - lone.y_m) < 0.03 for m in refused)
     assert all(m.layer == -1 for m in refused)

@@ -29,7 +29,7 @@ def frame():
 
     scene = load_scene(Path(__file__).resolve().parents[2] / "config" / "scenes" / "default.yaml")
     camera = SimCamera(scene, *SIZE)
-    cubes = [(c.name, scene.cube_center(c), (math.cos(c.yaw / 2), 0.0, 0.0, math.sin(c.yaw / 2)))
+    cubes = [(c.name, scene.cube_center(c), (math.cos(c.yaw_rad / 2), 0.0, 0.0, math.sin(c.yaw_rad / 2)))
              for c in scene.cubes]
     camera.set_state([1.2, 0.0, 0.0, 0.0, 0.0, 0.0], 0.05, cubes)
     image = camera.render()
@@ -103,15 +103,15 @@ def test_a_frame_gives_markers_in_base_link(ros_context, executor, spin_until, r
         c, s = math.cos(yaw), math.sin(yaw)
         position = (m.pose.position.x, m.pose.position.y, m.pose.position.z)
         x, y, _ = box_from_marker_pose(scene, position, [[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        assert math.hypot(x - box.x, y - box.y) < 0.002 and m.layer == -1
+        assert math.hypot(x - box.x_m, y - box.y_m) < 0.002 and m.layer == -1
     assert len(cubes) >= 6  # of 9 visible tops; at half resolution a few are refused, none wrong
     for m in cubes:
         truth = min(scene.cubes, key=lambda c: math.dist(scene.cube_center(c),
                                                          (m.pose.position.x, m.pose.position.y,
                                                           m.pose.position.z)))
         assert (truth.marker_id, truth.layer) == (m.marker_id, m.layer)
-        assert math.hypot(truth.x - m.pose.position.x, truth.y - m.pose.position.y) < 0.0015
-        assert m.pose.position.z == pytest.approx((truth.layer + 0.5) * scene.cube_size)
+        assert math.hypot(truth.x_m - m.pose.position.x, truth.y_m - m.pose.position.y) < 0.0015
+        assert m.pose.position.z == pytest.approx((truth.layer + 0.5) * scene.cube_size_m)
         assert m.pose.orientation.x == 0.0 and m.pose.orientation.y == 0.0
         assert len(m.image_corners) == 8 and m.views == 1
         assert 0.0 <= m.reprojection_error_px < 1.0

@@ -102,7 +102,7 @@ class PlannerNode(Node):
         self.create_service(Trigger, "planner/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
-            f"planner_node: scene '{self.scene.name}' (cube {self.scene.cube_size} m, box ids "
+            f"planner_node: scene '{self.scene.name}' (cube {self.scene.cube_size_m} m, box ids "
             f"{list(self.scene.box_marker_ids)}), order {self.config.order_metric}, "
             f"slots {self.config.use_slots}")
 
@@ -111,10 +111,10 @@ class PlannerNode(Node):
         values = {name: self.get_parameter(name).value for name in ALGORITHM_PARAMS}
         values.update(overrides)
         return PlannerConfig(
-            cube_size_m=self.scene.cube_size,
+            cube_size_m=self.scene.cube_size_m,
             box_marker_ids=tuple(self.scene.box_marker_ids),
-            box_inner_size_m=tuple(self.scene.box_inner_size),
-            box_wall_height_m=self.scene.box_wall_height,
+            box_inner_size_m=tuple(self.scene.box_inner_size_m),
+            box_wall_height_m=self.scene.box_wall_height_m,
             **values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:

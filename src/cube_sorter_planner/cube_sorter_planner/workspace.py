@@ -46,9 +46,9 @@ class CellGeometry:
     @classmethod
     def of_scene(cls, scene) -> "CellGeometry":
         """From a cube_sorter_robot Scene."""
-        return cls(cube_size_m=scene.cube_size, box_inner_size_m=tuple(scene.box_inner_size),
-                   box_wall_thickness_m=scene.box_wall_thickness, box_wall_height_m=scene.box_wall_height,
-                   boxes=tuple(BoxPlace(b.x, b.y, b.yaw) for b in scene.boxes))
+        return cls(cube_size_m=scene.cube_size_m, box_inner_size_m=tuple(scene.box_inner_size_m),
+                   box_wall_thickness_m=scene.box_wall_thickness_m, box_wall_height_m=scene.box_wall_height_m,
+                   boxes=tuple(BoxPlace(b.x_m, b.y_m, b.yaw_rad) for b in scene.boxes))
 
     def box_obstacles(self) -> tuple[BoxObstacle, ...]:
         return tuple(BoxObstacle(center_xy_m=(b.x_m, b.y_m), yaw_rad=b.yaw_rad, inner_size_m=self.box_inner_size_m,

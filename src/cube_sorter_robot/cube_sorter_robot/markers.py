@@ -129,15 +129,15 @@ def marker_face_image(dictionary_name: str, marker_id: int, face_size_m: float,
 
 def cube_face_image(scene: Scene, marker_id: int, min_face_px: int = DEFAULT_MIN_FACE_PX
                     ) -> np.ndarray:
-    """Texture of one cube face (all six faces carry it): ``scene.cube_marker_size`` of
-    marker on a ``scene.cube_size`` face, uint8 grayscale square."""
-    return marker_face_image(scene.dictionary, marker_id, scene.cube_size,
-                             scene.cube_marker_size, min_face_px)
+    """Texture of one cube face (all six faces carry it): ``scene.cube_marker_size_m`` of
+    marker on a ``scene.cube_size_m`` face, uint8 grayscale square."""
+    return marker_face_image(scene.dictionary, marker_id, scene.cube_size_m,
+                             scene.cube_marker_size_m, min_face_px)
 
 
 def box_marker_image(scene: Scene, marker_id: int, min_face_px: int = DEFAULT_MIN_FACE_PX
                      ) -> np.ndarray:
-    """Texture of the top of a box's marker tab: ``scene.box_marker_size`` of marker on the
-    ``scene.box_tab_size`` square tab, uint8 grayscale square."""
-    return marker_face_image(scene.dictionary, marker_id, scene.box_tab_size,
-                             scene.box_marker_size, min_face_px)
+    """Texture of the top of a box's marker tab: ``scene.box_marker_size_m`` of marker on the
+    ``scene.box_tab_size_m`` square tab, uint8 grayscale square."""
+    return marker_face_image(scene.dictionary, marker_id, scene.box_tab_size_m,
+                             scene.box_marker_size_m, min_face_px)

@@ -561,9 +561,9 @@ def _write_cube_texture(asset_dir: str, stem: str, face: np.ndarray,
 # =========================================================================== camera
 def _camera_spec(scene):
     camera = scene.camera
-    position = np.asarray(camera.position, dtype=float).reshape(3)
-    look_at = np.asarray(camera.look_at, dtype=float).reshape(3)
-    width, height = int(camera.width), int(camera.height)
+    position = np.asarray(camera.position_m, dtype=float).reshape(3)
+    look_at = np.asarray(camera.look_at_m, dtype=float).reshape(3)
+    width, height = int(camera.width_px), int(camera.height_px)
     fovy_deg = float(camera.fovy_deg)
     if not (np.all(np.isfinite(position)) and np.all(np.isfinite(look_at))):
         raise ValueError(f"camera position/look_at must be finite, got {position}, {look_at}")
@@ -579,8 +579,8 @@ def _camera_spec(scene):
 def camera_pose(scene) -> np.ndarray:
     """``T_base_camera_optical``, shape (4, 4): the camera's optical frame in base_link.
 
-    Optical frame (REP 103): z forward along the line from ``scene.camera.position`` to
-    ``look_at``, x to the image right, y to the image bottom; image up is base +z projected
+    Optical frame (REP 103): z forward along the line from ``scene.camera.position_m`` to
+    ``look_at_m``, x to the image right, y to the image bottom; image up is base +z projected
     onto the image plane (base +x for a camera looking straight down). This is
     ``scene.camera.T_base_optical()`` (cube_sorter_robot.scene defines it; the world's camera is built from
     it). The MuJoCo camera has the same origin and looks along its own -z with y up: its
@@ -655,17 +655,17 @@ def _cage_xml() -> str:
 
 
 def _box_xml(scene, box, marker_material: str) -> str:
-    """A static box: floor and four walls around ``scene.box_inner_size``, and its marker.
+    """A static box: floor and four walls around ``scene.box_inner_size_m``, and its marker.
 
-    The box body frame is at (box.x, box.y, 0), turned by box.yaw about z; the floor
-    (thickness = wall thickness) lies on the table, the walls rise to ``box_wall_height``
+    The box body frame is at (box.x_m, box.y_m, 0), turned by box.yaw_rad about z; the floor
+    (thickness = wall thickness) lies on the table, the walls rise to ``box_wall_height_m``
     above the table.
     """
-    sx, sy = (float(v) for v in scene.box_inner_size)
-    t, h = float(scene.box_wall_thickness), float(scene.box_wall_height)
-    yaw = float(box.yaw)
+    sx, sy = (float(v) for v in scene.box_inner_size_m)
+    t, h = float(scene.box_wall_thickness_m), float(scene.box_wall_height_m)
+    yaw = float(box.yaw_rad)
     R_base_box = rot_z(yaw)
-    p_base_box = np.array((float(box.x), float(box.y), 0.0))
+    p_base_box = np.array((float(box.x_m), float(box.y_m), 0.0))
     name = f"box_{int(box.marker_id)}"
     geoms = [
         f'<geom name="{name}_floor" type="box" pos="0 0 {_f(t / 2)}" '
@@ -685,7 +685,7 @@ def _box_xml(scene, box, marker_material: str) -> str:
     # The marker tab (cube_sorter_robot.scene, "Box marker placement"): a thin static plate lying on the
     # table whose top face is the marker plane of ``scene.box_marker_pose``.
     p_marker, R_marker = _box_marker_pose(scene, box)
-    tab_half = 0.5 * float(scene.box_tab_size)
+    tab_half = 0.5 * float(scene.box_tab_size_m)
     tab_half_thickness = 0.5 * _box_tab_thickness(p_marker, R_marker)
     centre_base = p_marker - tab_half_thickness * R_marker[:, 2]
     centre_box = R_base_box.T @ (centre_base - p_base_box)
@@ -715,15 +715,15 @@ def _box_marker_pose(scene, box):
 
 
 def _cube_xml(scene, cube) -> str:
-    s = float(scene.cube_size)
+    s = float(scene.cube_size_m)
     z = int(cube.layer) * s + 0.5 * s
     name = str(cube.name)
     return (
-        f'<body name={quoteattr(name)} pos="{_f(cube.x)} {_f(cube.y)} {_f(z)}" '
-        f'quat="{_q(rot_z(float(cube.yaw)))}">'
+        f'<body name={quoteattr(name)} pos="{_f(cube.x_m)} {_f(cube.y_m)} {_f(z)}" '
+        f'quat="{_q(rot_z(float(cube.yaw_rad)))}">'
         f"<freejoint name={quoteattr(name)}/>"
         f'<geom name={quoteattr(name)} type="box" size="{_f(s / 2)} {_f(s / 2)} {_f(s / 2)}" '
-        f'mass="{_f(scene.cube_mass)}" material="cube_marker_{int(cube.marker_id)}" class="cube"/>'
+        f'mass="{_f(scene.cube_mass_kg)}" material="cube_marker_{int(cube.marker_id)}" class="cube"/>'
         "</body>"
     )
 
@@ -750,7 +750,7 @@ def world_mjcf(scene, asset_dir: str) -> str:
     if not os.path.isdir(asset_dir):
         raise ValueError(f"asset_dir {asset_dir!r} is not a directory")
     _, _, width, height, _ = _camera_spec(scene)
-    s = float(scene.cube_size)
+    s = float(scene.cube_size_m)
 
     assets = [
         '<material name="table" rgba="0.62 0.55 0.45 1" specular="0" shininess="0"/>',
@@ -807,8 +807,8 @@ def world_mjcf(scene, asset_dir: str) -> str:
     cube_qpos = []
     for cube in scene.cubes:
         z = int(cube.layer) * s + 0.5 * s
-        quat = _quat_from_matrix(rot_z(float(cube.yaw)))
-        cube_qpos.extend((float(cube.x), float(cube.y), z, *quat))
+        quat = _quat_from_matrix(rot_z(float(cube.yaw_rad)))
+        cube_qpos.extend((float(cube.x_m), float(cube.y_m), z, *quat))
     qpos = np.concatenate((robot_qpos, cube_qpos))
     keyframe = _keyframe_xml(qpos, ctrl)
     return _document(

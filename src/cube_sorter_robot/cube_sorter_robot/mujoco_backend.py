@@ -151,8 +151,8 @@ class MujocoSim:
     def box_poses(self) -> tuple[BodyPose, ...]:
         out = []
         for box in self.scene.boxes:
-            q = np.array(quat_wxyz_of_yaw(box.yaw))
-            out.append(BodyPose(f"box_{box.marker_id}", box.marker_id, np.array([box.x, box.y, 0.0]), q))
+            q = np.array(quat_wxyz_of_yaw(box.yaw_rad))
+            out.append(BodyPose(f"box_{box.marker_id}", box.marker_id, np.array([box.x_m, box.y_m, 0.0]), q))
         return tuple(out)
 
     def snapshot(self) -> SimSnapshot:
@@ -173,7 +173,7 @@ class MujocoSim:
                        "quaternion_wxyz": [float(v) for v in c.quaternion_wxyz]}
                       for c in self.cube_poses()],
             "boxes": [{"marker_id": int(b.marker_id), "position": [float(v) for v in b.position_m],
-                       "yaw": float(box.yaw), "inner_size": [float(v) for v in self.scene.box_inner_size]}
+                       "yaw": float(box.yaw_rad), "inner_size": [float(v) for v in self.scene.box_inner_size_m]}
                       for b, box in zip(self.box_poses(), self.scene.boxes)],
         }
 

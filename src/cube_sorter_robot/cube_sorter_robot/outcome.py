@@ -71,7 +71,7 @@ def reachable_at_start(scene: Scene, kinematics=None) -> dict[str, bool]:
     for cube in scene.cubes:
         centre = scene.cube_center(cube)
         ok = False
-        for yaw in (cube.yaw, cube.yaw + math.pi / 2):
+        for yaw in (cube.yaw_rad, cube.yaw_rad + math.pi / 2):
             for flip in (0.0, math.pi):
                 if kin.reachable_down(float(centre[0]), float(centre[1]), float(centre[2]), yaw + flip):
                     ok = True
@@ -87,7 +87,7 @@ def judge(scene: Scene, final_state: dict, reachable: dict[str, bool] | None = N
     outcomes = []
     for c in final_state["cubes"]:
         pos = tuple(float(v) for v in c["position"])
-        box = box_containing(final_state["boxes"], pos, scene.cube_size, scene.box_wall_height)
+        box = box_containing(final_state["boxes"], pos, scene.cube_size_m, scene.box_wall_height_m)
         lost = (pos[2] < -0.01 or not (TABLE_X_RANGE_M[0] <= pos[0] <= TABLE_X_RANGE_M[1])
                 or not (TABLE_Y_RANGE_M[0] <= pos[1] <= TABLE_Y_RANGE_M[1]))
         outcomes.append(CubeOutcome(c["name"], int(c["marker_id"]), bool(reachable.get(c["name"], True)),

@@ -49,7 +49,7 @@ class SimPublisher:
 
     def _box_msgs(self, boxes: tuple[BodyPose, ...]) -> list[BoxState]:
         if self._boxes_msgs is None:
-            size = [float(v) for v in self.backend.scene.box_inner_size]
+            size = [float(v) for v in self.backend.scene.box_inner_size_m]
             self._boxes_msgs = [BoxState(marker_id=int(b.marker_id),
                                          pose=pose_from(b.position_m, b.quaternion_wxyz), inner_size_m=size)
                                 for b in boxes]

@@ -97,11 +97,11 @@ class SimTargetRenderer:
         self._mujoco = mujoco
         self.scene = scene
         cam = scene.camera
-        self.width = int(width or cam.width)
-        self.height = int(height or cam.height)
-        if abs(self.width * cam.height - self.height * cam.width) > max(cam.width, cam.height):
+        self.width = int(width or cam.width_px)
+        self.height = int(height or cam.height_px)
+        if abs(self.width * cam.height_px - self.height * cam.width_px) > max(cam.width_px, cam.height_px):
             raise ValueError(f"{self.width}x{self.height} does not keep the camera's aspect ratio "
-                             f"{cam.width}x{cam.height}")
+                             f"{cam.width_px}x{cam.height_px}")
         face = np.asarray(face_image, np.uint8)
         if face.ndim != 2 or face.shape[0] != face.shape[1]:
             raise ValueError(f"face_image must be a square grayscale image, got shape {face.shape}")
@@ -329,7 +329,7 @@ def run_sim(args, board: CharucoBoardSpec) -> tuple[CalibrationResult, CameraInt
     from cube_sorter_robot.scene import load_scene
 
     scene = load_scene(args.scene)
-    width, height = args.resolution or (scene.camera.width, scene.camera.height)
+    width, height = args.resolution or (scene.camera.width_px, scene.camera.height_px)
     renderer, T_target_board = sim_board_renderer(scene, board, width, height)
     try:
         from cube_sorter_robot.kinematics import CrsKinematics

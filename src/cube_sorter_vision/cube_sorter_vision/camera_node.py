@@ -56,9 +56,10 @@ class SimSource:
         from .sim_camera import SimCamera
 
         scene = load_scene(scene_file)
-        if (scene.camera.width, scene.camera.height) != (intrinsics.width, intrinsics.height):
-            raise ValueError(f"the scene's camera is {scene.camera.width}x{scene.camera.height} but the "
-                             f"camera_info file says {intrinsics.width}x{intrinsics.height}")
+        if (scene.camera.width_px, scene.camera.height_px) != (intrinsics.width, intrinsics.height):
+            raise ValueError(f"the scene's camera is {scene.camera.width_px}x"
+                             f"{scene.camera.height_px} but the camera_info file says "
+                             f"{intrinsics.width}x{intrinsics.height}")
         self.camera = SimCamera(scene)
         self.world = None
         self.stamp = None

@@ -350,10 +350,10 @@ class MarkerDetector:
 
         options.setdefault("box_marker_height_m", BOX_TAB_THICKNESS_M)
         options.setdefault("box_geometry", BoxGeometry(
-            inner_size_m=tuple(scene.box_inner_size), wall_thickness_m=scene.box_wall_thickness,
-            marker_offset_m=scene.box_outer_size[0] / 2.0 + scene.box_tab_size / 2.0))
-        return cls(scene.dictionary, scene.cube_marker_size, scene.box_marker_size,
-                   scene.box_marker_ids, scene.cube_size, T_base_camera, intrinsics, **options)
+            inner_size_m=tuple(scene.box_inner_size_m), wall_thickness_m=scene.box_wall_thickness_m,
+            marker_offset_m=scene.box_outer_size_m[0] / 2.0 + scene.box_tab_size_m / 2.0))
+        return cls(scene.dictionary, scene.cube_marker_size_m, scene.box_marker_size_m,
+                   scene.box_marker_ids, scene.cube_size_m, T_base_camera, intrinsics, **options)
 
     def _aruco_parameters(self) -> "cv2.aruco.DetectorParameters":
         """Detector parameters for small markers (15-60 px) in a sharp, evenly lit image."""

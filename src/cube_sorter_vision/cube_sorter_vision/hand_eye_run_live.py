@@ -35,8 +35,8 @@ class LiveCalibration:
         from .hand_eye import load_hand_eye
 
         self.args, self.cell, self.scene, self.hl = args, cell, scene, hl
-        self.cube_size = args.cube_size or float(scene.cube_size)
-        self.marker_size = args.marker_size or float(scene.cube_marker_size)
+        self.cube_size = args.cube_size or float(scene.cube_size_m)
+        self.marker_size = args.marker_size or float(scene.cube_marker_size_m)
         if not self.marker_size < self.cube_size:
             raise CliError(f"the marker ({self.marker_size} m) must be smaller than the cube face ({self.cube_size} m)")
         self.marker_id = args.marker_id

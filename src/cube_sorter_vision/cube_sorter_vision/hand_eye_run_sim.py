@@ -36,9 +36,9 @@ def run_sim(args) -> int:
     from .calibrate_camera import SimTargetRenderer
 
     scene = load_scene(args.scene)
-    width, height = args.resolution or (scene.camera.width, scene.camera.height)
-    cube_size = args.cube_size or float(scene.cube_size)
-    marker_size = args.marker_size or float(scene.cube_marker_size)
+    width, height = args.resolution or (scene.camera.width_px, scene.camera.height_px)
+    cube_size = args.cube_size or float(scene.cube_size_m)
+    marker_size = args.marker_size or float(scene.cube_marker_size_m)
     if not marker_size < cube_size:
         raise CliError(f"the marker ({marker_size} m) must be smaller than the cube face ({cube_size} m)")
     marker_id = _free_marker_id(scene) if args.marker_id is None else args.marker_id

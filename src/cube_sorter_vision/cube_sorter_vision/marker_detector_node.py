@@ -136,7 +136,7 @@ class MarkerDetectorNode(Node):
         self.detector: MarkerDetector | None = None
         self.camera_info_problem = "no camera_info received yet on camera/camera_info"
         self._intrinsics_key = None
-        self.averager = MultiFrameAverager(radius_m=self.scene.cube_size / 2.0)
+        self.averager = MultiFrameAverager(radius_m=self.scene.cube_size_m / 2.0)
         self.frames_received = 0
         self.frames_processed = 0
         self.frames_dropped = 0
@@ -162,8 +162,8 @@ class MarkerDetectorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"marker_detector_node: scene '{self.scene.name}' ({self.scene.dictionary}, cube "
-            f"{self.scene.cube_size} m with {self.scene.cube_marker_size} m markers, box ids "
-            f"{list(self.scene.box_marker_ids)} with {self.scene.box_marker_size} m markers), "
+            f"{self.scene.cube_size_m} m with {self.scene.cube_marker_size_m} m markers, box ids "
+            f"{list(self.scene.box_marker_ids)} with {self.scene.box_marker_size_m} m markers), "
             f"camera pose from {hand_eye_file}; waiting for camera/camera_info")
 
     # -- configuration ---------------------------------------------------------------------

@@ -26,13 +26,13 @@ class SimCamera:
         self._mujoco = mujoco
         self.model, self.data = mjcf.load_world(scene)
         cam = scene.camera
-        self.width = int(width or cam.width)
-        self.height = int(height or cam.height)
-        if (self.width, self.height) != (cam.width, cam.height):
+        self.width = int(width or cam.width_px)
+        self.height = int(height or cam.height_px)
+        if (self.width, self.height) != (cam.width_px, cam.height_px):
             # same field of view, another resolution: the principal point and focal scale with it
-            if abs(self.width / self.height - cam.width / cam.height) > 1e-6:
+            if abs(self.width / self.height - cam.width_px / cam.height_px) > 1e-6:
                 raise ValueError(f"{self.width}x{self.height} does not keep the camera's aspect ratio "
-                                 f"{cam.width}x{cam.height}")
+                                 f"{cam.width_px}x{cam.height_px}")
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, self.width)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, self.height)
         self.camera_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, mjcf.CAMERA_NAME)
@@ -63,7 +63,7 @@ class SimCamera:
 
     def intrinsics(self) -> CameraIntrinsics:
         K = self.scene.camera.camera_matrix().copy()
-        sx, sy = self.width / self.scene.camera.width, self.height / self.scene.camera.height
+        sx, sy = self.width / self.scene.camera.width_px, self.height / self.scene.camera.height_px
         K[0, 0] *= sx
         K[1, 1] *= sy
         K[0, 2] = (self.width - 1) / 2.0

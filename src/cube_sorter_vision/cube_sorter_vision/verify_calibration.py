@@ -145,7 +145,7 @@ class LiveVerification:
         from .hand_eye_live import grip_problem
 
         opening = float(self.cell.status.gripper_opening_m)
-        problem = grip_problem(opening, self.scene.cube_size, GRIP_WIDTH_TOLERANCE_M)
+        problem = grip_problem(opening, self.scene.cube_size_m, GRIP_WIDTH_TOLERANCE_M)
         if problem is not None:
             raise CliError(f"grip check {when}: {problem}")
 
@@ -156,7 +156,7 @@ class LiveVerification:
         finds no motion (nothing moved)."""
         from cube_sorter_robot.motion import PickRequest, Unreachable
 
-        size = self.scene.cube_size
+        size = self.scene.cube_size_m
         tallest = max([c.pose.position_m[2] for c in photo.cubes] + [cube.position_m[2]])
         request = PickRequest(cube_center_m=cube.position_m, finger_yaw_rad=cube.yaw_rad,
                               place_center_m=(place_xy[0], place_xy[1], 0.5 * size),
@@ -190,7 +190,7 @@ class LiveVerification:
         its refused cubes, and the boxes (seen, else the scene's)."""
         from cube_sorter_robot.motion import BoxObstacle, Obstacles
 
-        size = self.scene.cube_size
+        size = self.scene.cube_size_m
         centres, yaws = [], []
         for c in photo.cubes:
             x, y, z = c.pose.position_m
@@ -202,15 +202,16 @@ class LiveVerification:
         centres += photo.refused_m
         yaws += [0.0] * len(photo.refused_m)
         sc = self.scene
-        boxes = tuple(BoxObstacle(center_xy_m=(x, y), yaw_rad=yaw, inner_size_m=tuple(sc.box_inner_size),
-                                  wall_thickness_m=sc.box_wall_thickness, wall_height_m=sc.box_wall_height)
+        boxes = tuple(BoxObstacle(center_xy_m=(x, y), yaw_rad=yaw, inner_size_m=tuple(sc.box_inner_size_m),
+                                  wall_thickness_m=sc.box_wall_thickness_m, wall_height_m=sc.box_wall_height_m)
                       for _, x, y, yaw in self.boxes(photo))
         return Obstacles(cube_centers_m=np.array(centres, float).reshape(-1, 3), cube_yaws_rad=np.array(yaws, float),
                          cube_size_m=size, boxes=boxes)
 
     def boxes(self, photo: Photo) -> list[tuple[int, float, float, float]]:
         seen = {b[0] for b in photo.boxes}
-        return photo.boxes + [(b.marker_id, b.x, b.y, b.yaw) for b in self.scene.boxes if b.marker_id not in seen]
+        return photo.boxes + [(b.marker_id, b.x_m, b.y_m, b.yaw_rad)
+                              for b in self.scene.boxes if b.marker_id not in seen]
 
     # -- photos -------------------------------------------------------------------------------
     def photo(self, label: str) -> Photo:
@@ -270,10 +271,10 @@ class LiveVerification:
             return None
         try:
             top = verify.marker_top_height_m(cube.corners_px, photo.K_D[0], photo.K_D[1], self.T_base_camera,
-                                             self.scene.cube_marker_size)
+                                             self.scene.cube_marker_size_m)
         except ValueError:
             return None
-        return top - 0.5 * self.scene.cube_size
+        return top - 0.5 * self.scene.cube_size_m
 
     def record_sim(self, photo: Photo) -> None:
         if photo.sim_cubes is None:
@@ -281,7 +282,7 @@ class LiveVerification:
         if self.result.sim_matches is None:
             self.result.sim_matches = []
         self.result.sim_matches += verify.match_cubes([c.pose for c in photo.cubes], photo.sim_cubes,
-                                                      0.5 * self.scene.cube_size)
+                                                      0.5 * self.scene.cube_size_m)
 
     # -- the steps ----------------------------------------------------------------------------
     def choose_cube(self, photo: Photo) -> SeenCube:
@@ -306,7 +307,7 @@ class LiveVerification:
     def check_distances(self, photo: Photo) -> None:
         """Check C on the first photo: against --truth, else against the simulator."""
         if self.args.truth:
-            reference, what = verify.load_reference_cubes(self.args.truth, self.scene.cube_size), self.args.truth
+            reference, what = verify.load_reference_cubes(self.args.truth, self.scene.cube_size_m), self.args.truth
         elif photo.sim_cubes is not None:
             reference, what = photo.sim_cubes, "the simulator"
         else:

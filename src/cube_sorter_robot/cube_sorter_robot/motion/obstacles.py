@@ -112,10 +112,10 @@ class Obstacles:
         """The cubes (except ``exclude_cube_names``) and boxes of a ``scene.Scene``."""
         cubes = [c for c in scene.cubes if c.name not in set(exclude_cube_names)]
         centers = np.array([scene.cube_center(c) for c in cubes]).reshape(-1, 3)
-        boxes = tuple(BoxObstacle((b.x, b.y), b.yaw, tuple(scene.box_inner_size),
-                                  scene.box_wall_thickness, scene.box_wall_height)
+        boxes = tuple(BoxObstacle((b.x_m, b.y_m), b.yaw_rad, tuple(scene.box_inner_size_m),
+                                  scene.box_wall_thickness_m, scene.box_wall_height_m)
                       for b in scene.boxes)
-        return cls(centers, np.array([c.yaw for c in cubes]), scene.cube_size, boxes)
+        return cls(centers, np.array([c.yaw_rad for c in cubes]), scene.cube_size_m, boxes)
 
 
 @dataclass

@@ -19,36 +19,39 @@ below is re-exported here.
 
 Frames and units
     Everything is in ``base_link``: metres and radians, x forward, y left, z up, the table
-    top at z = 0. A ``yaw`` is a rotation about +z, counter-clockwise seen from above.
+    top at z = 0. A yaw is a rotation about +z, counter-clockwise seen from above. The
+    dataclass fields carry their unit (``x_m``, ``yaw_rad``, ``cube_size_m``,
+    ``cube_mass_kg``); the scene file's keys do not (``x``, ``yaw``, ``cube.size``).
 
 Cubes
-    ``x, y`` is the centre of the cube's footprint; layer k puts its bottom face at
-    ``k * cube_size`` (layer 0 stands on the table). The same marker is on all six faces.
+    ``x_m, y_m`` is the centre of the cube's footprint; layer k puts its bottom face at
+    ``k * cube_size_m`` (layer 0 stands on the table). The same marker is on all six faces.
     Marker orientation (the ground truth vision must recover): on the top face the marker's
-    x axis is the cube's local x, ``(cos yaw, sin yaw, 0)``, its y axis the cube's local y,
+    x axis is the cube's local x, ``(cos yaw_rad, sin yaw_rad, 0)``, its y axis the cube's local y,
     its z axis +z; this is OpenCV's marker frame (x right, y up in the marker image, z out of
     the face). See :func:`cube_top_marker_pose`.
 
 Boxes
-    ``x, y`` is the centre of the box floor, on the table. The floor is ``box_inner_size``
-    (local x, local y) inside walls of ``box_wall_thickness`` and ``box_wall_height``; the
+    ``x_m, y_m`` is the centre of the box floor, on the table. The floor is
+    ``box_inner_size_m`` (local x, local y) inside walls of ``box_wall_thickness_m`` and
+    ``box_wall_height_m``; the
     outer footprint is ``inner + 2 * thickness``.
 
 Box marker placement
     A box carries its marker on a flat square **tab** lying on the table outside the box,
     flush against the outer face of its local **-x** wall, centred on that wall. The tab is
-    ``BOX_TAB_THICKNESS_M`` thick and ``box_tab_size = marker_size * (1 + 2 *
-    BOX_TAB_BORDER_RATIO)`` wide; the marker (the black square, ``box_marker_size``) is
+    ``BOX_TAB_THICKNESS_M`` thick and ``box_tab_size_m = box_marker_size_m * (1 + 2 *
+    BOX_TAB_BORDER_RATIO)`` wide; the marker (the black square, ``box_marker_size_m``) is
     printed face up in its middle with a white border around it. Cubes put into the box can
     never cover it, and the box's own walls only hide it from a camera on the far side of
-    the box: point the tab towards the camera (the generator sets ``yaw`` so the local -x
+    the box: point the tab towards the camera (the generator sets ``yaw_rad`` so the local -x
     axis points at the camera's foot point), and :func:`validate_scene` refuses a scene
     where a wall, another box or a cube hides a box marker from the camera. The marker frame
     is the box frame moved to the marker centre: x = box local x, y = box local y, z up
     (:func:`box_marker_pose`). Footprint checks treat the tab as part of the box.
 
 Camera
-    Fixed on the cage; ``position``, ``look_at`` and the vertical field of view are the
+    Fixed on the cage; ``position_m``, ``look_at_m`` and the vertical field of view are the
     ground truth calibration must recover. :meth:`CameraSpec.R_base_optical` defines the
     orientation of ``camera_optical_frame`` (z forward, x right, y down): the image "up"
     is world +z projected onto the image plane, or base +x when the camera looks straight

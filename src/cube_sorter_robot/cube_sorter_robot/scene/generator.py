@@ -80,7 +80,7 @@ def _in_band(x: float, y: float, radius_range: tuple[float, float]) -> bool:
 
 
 def _place_boxes(rng: np.random.Generator, base: Scene, n_boxes: int) -> list[BoxSpec] | None:
-    camera_x, camera_y = base.camera.position[0], base.camera.position[1]
+    camera_x, camera_y = base.camera.position_m[0], base.camera.position_m[1]
     boxes: list[BoxSpec] = []
     for marker_id in base.box_marker_ids[:n_boxes]:
         for _ in range(_RANDOM_BOX_TRIES):
@@ -89,7 +89,7 @@ def _place_boxes(rng: np.random.Generator, base: Scene, n_boxes: int) -> list[Bo
                 yaw = round(math.atan2(y - camera_y, x - camera_x), 3)
             else:
                 yaw = round(rng.uniform(-math.pi, math.pi), 3)
-            box = BoxSpec(marker_id=marker_id, x=x, y=y, yaw=yaw)
+            box = BoxSpec(marker_id=marker_id, x_m=x, y_m=y, yaw_rad=yaw)
             rects = box_footprints(base, box)
             if any(_region_problem(r) is not None for r in rects):
                 continue
@@ -126,7 +126,7 @@ def _stack_heights(rng: np.random.Generator, n_cubes: int, max_layers: int) -> l
 def _place_cubes(rng: np.random.Generator, base: Scene, boxes: Sequence[BoxSpec],
                  heights: Sequence[int]) -> list[tuple[float, float, float, int]] | None:
     """Columns of cubes as (x, y, yaw, layer); None when some column finds no place."""
-    size = base.cube_size
+    size = base.cube_size_m
     half = size / 2.0
     box_rects = [r.grown(RANDOM_BOX_CLEARANCE_M) for b in boxes for r in box_footprints(base, b)]
     placed: list[tuple[float, float, float, int]] = []
@@ -211,7 +211,7 @@ def random_scene(n_cubes: int, seed: int, max_layers: int, n_ids: int = 3, n_box
     band_area = (math.radians(2.0 * RANDOM_MAX_AZIMUTH_DEG) / 2.0
                  * (RANDOM_CUBE_RADIUS_M[1] ** 2 - RANDOM_CUBE_RADIUS_M[0] ** 2))
     # random placement never fills more than about half of the band with footprints
-    if columns_needed * base.cube_size ** 2 > 0.5 * band_area:
+    if columns_needed * base.cube_size_m ** 2 > 0.5 * band_area:
         raise SceneError(f"random_scene: {n_cubes} cubes in stacks of up to {max_layers} need at "
                          f"least {columns_needed} footprints, more than the reachable table "
                          "holds; use fewer cubes or more layers")
@@ -228,7 +228,7 @@ def random_scene(n_cubes: int, seed: int, max_layers: int, n_ids: int = 3, n_box
         marker_ids = [ids[i % len(ids)] for i in range(n_cubes)]
         rng.shuffle(marker_ids)
         cubes = tuple(CubeSpec(name=default_cube_name(i, n_cubes), marker_id=int(marker_ids[i]),
-                               x=x, y=y, yaw=yaw, layer=layer)
+                               x_m=x, y_m=y, yaw_rad=yaw, layer=layer)
                       for i, (x, y, yaw, layer) in enumerate(columns))
         scene = replace(base, name=name, boxes=tuple(boxes), cubes=cubes)
         validate_scene(scene)

@@ -31,9 +31,9 @@ def box_marker_pose(scene: Scene, box: BoxSpec) -> tuple[np.ndarray, np.ndarray]
         columns are the marker's x, y, z axes (OpenCV marker frame) in base_link: box local
         x, box local y, +z.
     """
-    rotation = rot_z(box.yaw)
-    offset = scene.box_outer_size[0] / 2.0 + scene.box_tab_size / 2.0
-    position = (np.array([box.x, box.y, BOX_TAB_THICKNESS_M])
+    rotation = rot_z(box.yaw_rad)
+    offset = scene.box_outer_size_m[0] / 2.0 + scene.box_tab_size_m / 2.0
+    position = (np.array([box.x_m, box.y_m, BOX_TAB_THICKNESS_M])
                 + rotation @ np.array([-offset, 0.0, 0.0]))
     return position, rotation
 
@@ -46,7 +46,7 @@ def box_from_marker_pose(scene: Scene, marker_position_m, marker_rotation) -> tu
     """
     R = np.asarray(marker_rotation, dtype=float)
     yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    offset = scene.box_outer_size[0] / 2.0 + scene.box_tab_size / 2.0
+    offset = scene.box_outer_size_m[0] / 2.0 + scene.box_tab_size_m / 2.0
     p = np.asarray(marker_position_m, dtype=float)
     centre = p[:2] + rot_z(yaw)[:2, :2] @ np.array([offset, 0.0])
     return float(centre[0]), float(centre[1]), yaw
@@ -59,8 +59,8 @@ def cube_top_marker_pose(scene: Scene, cube: CubeSpec) -> tuple[np.ndarray, np.n
         ``(position, rotation)``: the centre of the top face, shape (3,), metres; rotation
         shape (3, 3) with columns the marker's x, y, z axes: cube local x, local y, +z.
     """
-    position = np.array([cube.x, cube.y, (cube.layer + 1) * scene.cube_size])
-    return position, rot_z(cube.yaw)
+    position = np.array([cube.x_m, cube.y_m, (cube.layer + 1) * scene.cube_size_m])
+    return position, rot_z(cube.yaw_rad)
 
 
 # ==========================================================================================
@@ -165,18 +165,18 @@ def _region_problem(rect: Footprint) -> str | None:
 
 
 def cube_footprint(scene: Scene, cube: CubeSpec) -> Footprint:
-    """Footprint of ``cube`` on the table plane: a square of side ``cube_size``."""
-    half = scene.cube_size / 2.0
-    return Footprint(cube.x, cube.y, half, half, cube.yaw)
+    """Footprint of ``cube`` on the table plane: a square of side ``cube_size_m``."""
+    half = scene.cube_size_m / 2.0
+    return Footprint(cube.x_m, cube.y_m, half, half, cube.yaw_rad)
 
 
 def box_footprints(scene: Scene, box: BoxSpec) -> tuple[Footprint, Footprint]:
-    """Footprints of ``box``: its walls (the outer rectangle, ``box_outer_size``) and its
-    marker tab (a ``box_tab_size`` square against the outer face of the local -x wall)."""
-    outer_x, outer_y = scene.box_outer_size
-    walls = Footprint(box.x, box.y, outer_x / 2.0, outer_y / 2.0, box.yaw)
+    """Footprints of ``box``: its walls (the outer rectangle, ``box_outer_size_m``) and its
+    marker tab (a ``box_tab_size_m`` square against the outer face of the local -x wall)."""
+    outer_x, outer_y = scene.box_outer_size_m
+    walls = Footprint(box.x_m, box.y_m, outer_x / 2.0, outer_y / 2.0, box.yaw_rad)
     ax, _ = walls.axes()
-    offset = outer_x / 2.0 + scene.box_tab_size / 2.0
-    half_tab = scene.box_tab_size / 2.0
-    tab = Footprint(box.x - offset * ax[0], box.y - offset * ax[1], half_tab, half_tab, box.yaw)
+    offset = outer_x / 2.0 + scene.box_tab_size_m / 2.0
+    half_tab = scene.box_tab_size_m / 2.0
+    tab = Footprint(box.x_m - offset * ax[0], box.y_m - offset * ax[1], half_tab, half_tab, box.yaw_rad)
     return walls, tab

@@ -57,37 +57,40 @@ class SceneError(ValueError):
 
 @dataclass(frozen=True)
 class CubeSpec:
-    """One cube. ``x, y`` (m, base_link): footprint centre; ``yaw`` (rad) about +z;
-    ``layer``: its bottom face at ``layer * cube_size``; ``name`` unique, like ``cube_00``."""
+    """One cube. ``x_m, y_m`` (base_link): footprint centre; ``yaw_rad`` about +z;
+    ``layer``: its bottom face at ``layer * cube_size_m``; ``name`` unique, like ``cube_00``.
+    (A scene file names them ``x``, ``y``, ``yaw``.)"""
 
     name: str
     marker_id: int
-    x: float
-    y: float
-    yaw: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
     layer: int
 
 
 @dataclass(frozen=True)
 class BoxSpec:
-    """One box. ``x, y`` (m, base_link): centre of the box floor, on the table; ``yaw``
-    (rad) about +z. Its marker lies on a tab outside its local -x wall (package docstring)."""
+    """One box. ``x_m, y_m`` (base_link): centre of the box floor, on the table; ``yaw_rad``
+    about +z. Its marker lies on a tab outside its local -x wall (package docstring). (A scene
+    file names them ``x``, ``y``, ``yaw``.)"""
 
     marker_id: int
-    x: float
-    y: float
-    yaw: float
+    x_m: float
+    y_m: float
+    yaw_rad: float
 
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """The camera fixed on the cage (ground truth). ``position`` and ``look_at`` in metres
-    in base_link; ``width``, ``height`` in pixels; ``fovy_deg`` the vertical field of view."""
+    """The camera fixed on the cage (ground truth). ``position_m`` and ``look_at_m`` in
+    base_link; ``width_px``, ``height_px`` the image size; ``fovy_deg`` the vertical field of
+    view. (A scene file names them ``position``, ``look_at``, ``width``, ``height``.)"""
 
-    position: tuple[float, float, float]
-    look_at: tuple[float, float, float]
-    width: int
-    height: int
+    position_m: tuple[float, float, float]
+    look_at_m: tuple[float, float, float]
+    width_px: int
+    height_px: int
     fovy_deg: float
 
     def R_base_optical(self) -> np.ndarray:
@@ -99,8 +102,8 @@ class CameraSpec:
             (almost) straight down or up, it is base +x instead. A MuJoCo camera (looking
             along its -z with y up) in this pose has ``xyaxes`` = column 0 and minus column 1.
         """
-        position = np.asarray(self.position, dtype=float)
-        forward = np.asarray(self.look_at, dtype=float) - position
+        position = np.asarray(self.position_m, dtype=float)
+        forward = np.asarray(self.look_at_m, dtype=float) - position
         norm = float(np.linalg.norm(forward))
         if not norm > 0.0:
             raise SceneError("camera: look_at equals position; the camera needs a direction")
@@ -115,21 +118,21 @@ class CameraSpec:
 
     def T_base_optical(self) -> np.ndarray:
         """Pose of camera_optical_frame in base_link, array shape (4, 4)."""
-        return make_T(self.R_base_optical(), self.position)
+        return make_T(self.R_base_optical(), self.position_m)
 
     def focal_length_px(self) -> float:
         """Focal length in pixels, equal for x and y (square pixels): h / (2 tan(fovy/2))."""
-        return 0.5 * self.height / math.tan(math.radians(self.fovy_deg) / 2.0)
+        return 0.5 * self.height_px / math.tan(math.radians(self.fovy_deg) / 2.0)
 
     def camera_matrix(self) -> np.ndarray:
         """OpenCV camera matrix K, shape (3, 3), of the distortion-free pinhole camera.
 
         Pixel centres at integer coordinates (OpenCV), so the principal point is the image
-        centre ``((width - 1) / 2, (height - 1) / 2)``.
+        centre ``((width_px - 1) / 2, (height_px - 1) / 2)``.
         """
         focal = self.focal_length_px()
-        return np.array([[focal, 0.0, (self.width - 1) / 2.0],
-                         [0.0, focal, (self.height - 1) / 2.0],
+        return np.array([[focal, 0.0, (self.width_px - 1) / 2.0],
+                         [0.0, focal, (self.height_px - 1) / 2.0],
                          [0.0, 0.0, 1.0]])
 
     def project(self, points_base: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -144,7 +147,7 @@ class CameraSpec:
             meaningless uv.
         """
         points = np.atleast_2d(np.asarray(points_base, dtype=float))
-        in_camera = (points - np.asarray(self.position, dtype=float)) @ self.R_base_optical()
+        in_camera = (points - np.asarray(self.position_m, dtype=float)) @ self.R_base_optical()
         depth = in_camera[:, 2]
         safe = np.where(np.abs(depth) > 1e-12, depth, 1e-12)
         k = self.camera_matrix()
@@ -157,12 +160,12 @@ class CameraSpec:
         projects at least ``margin_px`` inside the image; bool array shape (N,)."""
         uv, depth = self.project(points_base)
         return ((depth > 0.0)
-                & (uv[:, 0] >= -0.5 + margin_px) & (uv[:, 0] <= self.width - 0.5 - margin_px)
-                & (uv[:, 1] >= -0.5 + margin_px) & (uv[:, 1] <= self.height - 0.5 - margin_px))
+                & (uv[:, 0] >= -0.5 + margin_px) & (uv[:, 0] <= self.width_px - 0.5 - margin_px)
+                & (uv[:, 1] >= -0.5 + margin_px) & (uv[:, 1] <= self.height_px - 0.5 - margin_px))
 
 
 DEFAULT_CAMERA: Final[CameraSpec] = CameraSpec(
-    position=(0.50, 0.0, 1.35), look_at=(0.40, 0.0, 0.0), width=1920, height=1200,
+    position_m=(0.50, 0.0, 1.35), look_at_m=(0.40, 0.0, 0.0), width_px=1920, height_px=1200,
     fovy_deg=45.0)
 """Default cage camera: 1.35 m above the table, 0.5 m in front of the base axis, looking
 down and 4.2 deg back towards the robot (the robot is at the top of the image, base +y to the
@@ -175,41 +178,42 @@ anywhere within reach."""
 class Scene:
     """A whole scene, everything in base_link, metres, radians, kilograms.
 
-    ``cube_size`` is the cube edge, ``cube_marker_size`` the marker's black square on each
-    face; ``box_inner_size`` the floor inside the walls (local x, local y);
-    ``box_marker_size`` the marker on the box's tab; ``box_marker_ids`` the ids known in
+    ``cube_size_m`` is the cube edge, ``cube_marker_size_m`` the marker's black square on
+    each face; ``box_inner_size_m`` the floor inside the walls (local x, local y);
+    ``box_marker_size_m`` the marker on the box's tab; ``box_marker_ids`` the ids known in
     advance to mark boxes (never used by cubes); ``dictionary`` a cv2.aruco predefined
-    dictionary name such as ``DICT_4X4_50``.
+    dictionary name such as ``DICT_4X4_50``. A scene file keeps these under ``cube:`` and
+    ``box:`` without the prefix and unit (``cube.size``, ``box.inner_size``, ...).
     """
 
     name: str
     dictionary: str
-    cube_size: float
-    cube_marker_size: float
-    cube_mass: float
-    box_inner_size: tuple[float, float]
-    box_wall_height: float
-    box_wall_thickness: float
-    box_marker_size: float
+    cube_size_m: float
+    cube_marker_size_m: float
+    cube_mass_kg: float
+    box_inner_size_m: tuple[float, float]
+    box_wall_height_m: float
+    box_wall_thickness_m: float
+    box_marker_size_m: float
     box_marker_ids: tuple[int, ...]
     boxes: tuple[BoxSpec, ...]
     cubes: tuple[CubeSpec, ...]
     camera: CameraSpec
 
     @property
-    def box_outer_size(self) -> tuple[float, float]:
+    def box_outer_size_m(self) -> tuple[float, float]:
         """Outer footprint of a box including its walls (local x, local y), metres."""
-        return (self.box_inner_size[0] + 2.0 * self.box_wall_thickness,
-                self.box_inner_size[1] + 2.0 * self.box_wall_thickness)
+        return (self.box_inner_size_m[0] + 2.0 * self.box_wall_thickness_m,
+                self.box_inner_size_m[1] + 2.0 * self.box_wall_thickness_m)
 
     @property
-    def box_tab_size(self) -> float:
+    def box_tab_size_m(self) -> float:
         """Side of the square tab that carries a box's marker, metres."""
-        return self.box_marker_size * (1.0 + 2.0 * BOX_TAB_BORDER_RATIO)
+        return self.box_marker_size_m * (1.0 + 2.0 * BOX_TAB_BORDER_RATIO)
 
     def cube_center(self, cube: CubeSpec) -> np.ndarray:
         """Centre of ``cube`` in base_link, metres, shape (3,)."""
-        return np.array([cube.x, cube.y, (cube.layer + 0.5) * self.cube_size])
+        return np.array([cube.x_m, cube.y_m, (cube.layer + 0.5) * self.cube_size_m])
 
     def cube(self, name: str) -> CubeSpec:
         """The cube called ``name``; KeyError if there is none."""
@@ -239,8 +243,8 @@ def default_cube_name(index: int, count: int) -> str:
 
 def scene_template(name: str = "template") -> Scene:
     """The default dimensions, dictionary, box ids and camera, with no boxes and no cubes."""
-    return Scene(name=name, dictionary="DICT_4X4_50", cube_size=0.04, cube_marker_size=0.03,
-                 cube_mass=default_cube_mass(0.04), box_inner_size=(0.14, 0.14),
-                 box_wall_height=0.05, box_wall_thickness=DEFAULT_BOX_WALL_THICKNESS_M,
-                 box_marker_size=0.05, box_marker_ids=(0, 1, 2, 3), boxes=(), cubes=(),
+    return Scene(name=name, dictionary="DICT_4X4_50", cube_size_m=0.04, cube_marker_size_m=0.03,
+                 cube_mass_kg=default_cube_mass(0.04), box_inner_size_m=(0.14, 0.14),
+                 box_wall_height_m=0.05, box_wall_thickness_m=DEFAULT_BOX_WALL_THICKNESS_M,
+                 box_marker_size_m=0.05, box_marker_ids=(0, 1, 2, 3), boxes=(), cubes=(),
                  camera=DEFAULT_CAMERA)

@@ -11,7 +11,7 @@ from .model import NOMINAL_REACH_M, NOMINAL_TALL_REACH_M, TALL_LAYER, CubeSpec, 
 def cube_nominally_reachable(scene: Scene, cube: CubeSpec) -> bool:
     """Rough reach test from spec.md's numbers (not IK): the centre's radius lies within
     ``NOMINAL_REACH_M``, and within ``NOMINAL_TALL_REACH_M`` from layer ``TALL_LAYER`` up."""
-    radius = math.hypot(cube.x, cube.y)
+    radius = math.hypot(cube.x_m, cube.y_m)
     upper = NOMINAL_TALL_REACH_M if cube.layer >= TALL_LAYER else NOMINAL_REACH_M[1]
     return NOMINAL_REACH_M[0] <= radius <= upper
 
@@ -21,8 +21,9 @@ def describe_scene(scene: Scene) -> str:
     ids = Counter(c.marker_id for c in scene.cubes)
     layers = Counter(c.layer for c in scene.cubes)
     far = [c.name for c in scene.cubes if not cube_nominally_reachable(scene, c)]
-    lines = [f"scene {scene.name!r}: {scene.dictionary}, cube {scene.cube_size * 1000:.0f} mm "
-             f"(marker {scene.cube_marker_size * 1000:.0f} mm, {scene.cube_mass * 1000:.0f} g)"]
+    lines = [f"scene {scene.name!r}: {scene.dictionary}, cube {scene.cube_size_m * 1000:.0f} mm "
+             f"(marker {scene.cube_marker_size_m * 1000:.0f} mm, "
+             f"{scene.cube_mass_kg * 1000:.0f} g)"]
     if scene.cubes:
         id_text = ", ".join(f"id {k}: {v}" for k, v in sorted(ids.items()))
         layer_text = ", ".join(f"{layers[k]}" for k in range(max(layers) + 1))
@@ -36,6 +37,6 @@ def describe_scene(scene: Scene) -> str:
                  f"{NOMINAL_TALL_REACH_M} m from layer {TALL_LAYER}): "
                  + (", ".join(far) if far else "none"))
     cam = scene.camera
-    lines.append(f"  camera at {list(cam.position)} looking at {list(cam.look_at)}, "
-                 f"{cam.width}x{cam.height} px, fovy {cam.fovy_deg} deg")
+    lines.append(f"  camera at {list(cam.position_m)} looking at {list(cam.look_at_m)}, "
+                 f"{cam.width_px}x{cam.height_px} px, fovy {cam.fovy_deg} deg")
     return "\n".join(lines)

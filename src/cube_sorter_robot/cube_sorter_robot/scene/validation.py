@@ -60,25 +60,25 @@ def _check_dimensions(scene: Scene) -> None:
     if not (isinstance(scene.name, str) and scene.name.strip()):
         raise SceneError("name: must be a non-empty string")
     dict_size = aruco_dictionary_size(scene.dictionary)
-    if len(scene.box_inner_size) != 2:
+    if len(scene.box_inner_size_m) != 2:
         raise SceneError(f"box.inner_size: must be two sizes [x, y] in metres, got "
-                         f"{scene.box_inner_size!r}")
-    positive = (("cube.size", scene.cube_size), ("cube.marker_size", scene.cube_marker_size),
-                ("cube.mass", scene.cube_mass), ("box.wall_height", scene.box_wall_height),
-                ("box.wall_thickness", scene.box_wall_thickness),
-                ("box.marker_size", scene.box_marker_size),
-                ("box.inner_size[0]", scene.box_inner_size[0]),
-                ("box.inner_size[1]", scene.box_inner_size[1]))
+                         f"{scene.box_inner_size_m!r}")
+    positive = (("cube.size", scene.cube_size_m), ("cube.marker_size", scene.cube_marker_size_m),
+                ("cube.mass", scene.cube_mass_kg), ("box.wall_height", scene.box_wall_height_m),
+                ("box.wall_thickness", scene.box_wall_thickness_m),
+                ("box.marker_size", scene.box_marker_size_m),
+                ("box.inner_size[0]", scene.box_inner_size_m[0]),
+                ("box.inner_size[1]", scene.box_inner_size_m[1]))
     for key, value in positive:
         if not (_is_number(value) and value > 0.0):
             raise SceneError(f"{key}: must be a positive finite number, got {value!r}")
-    if scene.cube_marker_size >= scene.cube_size:
-        raise SceneError(f"cube.marker_size: {scene.cube_marker_size} m must be smaller than "
-                         f"cube.size {scene.cube_size} m (the marker needs a white border)")
-    smallest = min(scene.box_inner_size)
-    if smallest <= scene.cube_size:
-        raise SceneError(f"box.inner_size: {list(scene.box_inner_size)} m cannot hold a cube of "
-                         f"{scene.cube_size} m; make the box larger")
+    if scene.cube_marker_size_m >= scene.cube_size_m:
+        raise SceneError(f"cube.marker_size: {scene.cube_marker_size_m} m must be smaller than "
+                         f"cube.size {scene.cube_size_m} m (the marker needs a white border)")
+    smallest = min(scene.box_inner_size_m)
+    if smallest <= scene.cube_size_m:
+        raise SceneError(f"box.inner_size: {list(scene.box_inner_size_m)} m cannot hold a cube of "
+                         f"{scene.cube_size_m} m; make the box larger")
     ids = scene.box_marker_ids
     if not ids:
         raise SceneError("box_marker_ids: list at least one box marker id")
@@ -93,19 +93,18 @@ def _check_dimensions(scene: Scene) -> None:
 
 
 def _check_camera(camera: CameraSpec) -> None:
-    for key in ("position", "look_at"):
-        value = getattr(camera, key)
+    # (file key, field): the messages name the scene file's key
+    for key, value in (("position", camera.position_m), ("look_at", camera.look_at_m)):
         if len(value) != 3 or not all(_is_number(v) for v in value):
             raise SceneError(f"camera.{key}: must be three finite numbers [x, y, z] in metres")
-    for key in ("width", "height"):
-        value = getattr(camera, key)
+    for key, value in (("width", camera.width_px), ("height", camera.height_px)):
         if not (_is_int(value) and value > 0):
             raise SceneError(f"camera.{key}: must be a positive whole number of pixels, got "
                              f"{value!r}")
     if not (_is_number(camera.fovy_deg) and 0.0 < camera.fovy_deg < 180.0):
         raise SceneError(f"camera.fovy_deg: must lie between 0 and 180 deg, got "
                          f"{camera.fovy_deg!r}")
-    distance = math.dist(camera.position, camera.look_at)
+    distance = math.dist(camera.position_m, camera.look_at_m)
     if distance < 1e-3:
         raise SceneError("camera.look_at: must differ from camera.position by at least 1 mm")
 
@@ -116,7 +115,7 @@ def _check_boxes(scene: Scene) -> None:
         label = _box_label(i, box)
         if not _is_int(box.marker_id):
             raise SceneError(f"{label}: marker_id must be a whole number")
-        if not all(_is_number(v) for v in (box.x, box.y, box.yaw)):
+        if not all(_is_number(v) for v in (box.x_m, box.y_m, box.yaw_rad)):
             raise SceneError(f"{label}: x, y and yaw must be finite numbers")
         if box.marker_id not in scene.box_marker_ids:
             raise SceneError(f"{label}: marker id {box.marker_id} is not in box_marker_ids "
@@ -160,7 +159,7 @@ def _check_cubes(scene: Scene, dict_size: int) -> None:
         if cube.marker_id in scene.box_marker_ids:
             raise SceneError(f"{label}: marker id {cube.marker_id} is a box id (box_marker_ids "
                              f"{list(scene.box_marker_ids)}); give the cube another id")
-        if not all(_is_number(v) for v in (cube.x, cube.y, cube.yaw)):
+        if not all(_is_number(v) for v in (cube.x_m, cube.y_m, cube.yaw_rad)):
             raise SceneError(f"{label}: x, y and yaw must be finite numbers")
         if not (_is_int(cube.layer) and cube.layer >= 0):
             raise SceneError(f"{label}: layer must be a whole number >= 0, got {cube.layer!r}")
@@ -186,13 +185,13 @@ def _check_cubes(scene: Scene, dict_size: int) -> None:
                                  "move one of them")
         if cube.layer > 0:
             supported = any(
-                _point_inside(cube_footprint(scene, scene.cubes[j]), cube.x, cube.y,
+                _point_inside(cube_footprint(scene, scene.cubes[j]), cube.x_m, cube.y_m,
                               SUPPORT_MARGIN_M)
                 for j in by_layer.get(cube.layer - 1, ()))
             if not supported:
                 raise SceneError(
                     f"{_cube_label(i, cube)}: nothing holds it up in layer {cube.layer}: no cube "
-                    f"in layer {cube.layer - 1} has its centre ({cube.x:.4f}, {cube.y:.4f}) "
+                    f"in layer {cube.layer - 1} has its centre ({cube.x_m:.4f}, {cube.y_m:.4f}) "
                     f"inside its footprint (by {SUPPORT_MARGIN_M * 1000:.0f} mm); put a cube "
                     "under it or lower its layer")
 

@@ -44,7 +44,7 @@ def _segment_hits_prism(p0: np.ndarray, p1: np.ndarray, rect: Footprint, z_min: 
 
 def _box_marker_corners(scene: Scene, box: BoxSpec) -> np.ndarray:
     position, rotation = box_marker_pose(scene, box)
-    half = scene.box_marker_size / 2.0
+    half = scene.box_marker_size_m / 2.0
     return np.array([position + rotation @ np.array([sx * half, sy * half, 0.0])
                      for sx, sy in ((-1, 1), (1, 1), (1, -1), (-1, -1))])
 
@@ -58,26 +58,26 @@ def _box_marker_visibility_problem(scene: Scene, box: BoxSpec, boxes: Iterable[B
     if not camera.sees(corners, _IMAGE_MARGIN_PX).all():
         return ("its marker is outside the camera's image; move the box into the camera's "
                 "view")
-    to_camera = np.asarray(camera.position, dtype=float) - position
+    to_camera = np.asarray(camera.position_m, dtype=float) - position
     cos_angle = float(rotation[:, 2] @ to_camera) / float(np.linalg.norm(to_camera))
     if cos_angle < math.cos(math.radians(_MAX_MARKER_VIEW_ANGLE_DEG)):
         return (f"its marker is seen at more than {_MAX_MARKER_VIEW_ANGLE_DEG:.0f} deg from "
                 "its normal; move the box closer to the camera")
-    camera_point = np.asarray(camera.position, dtype=float)
+    camera_point = np.asarray(camera.position_m, dtype=float)
     samples = np.vstack([corners, position[None, :]])
     for other in boxes:
         walls, _ = box_footprints(scene, other)
         for point in samples:
-            if _segment_hits_prism(camera_point, point, walls, 0.0, scene.box_wall_height):
+            if _segment_hits_prism(camera_point, point, walls, 0.0, scene.box_wall_height_m):
                 whose = "its own walls" if other == box else f"box id {other.marker_id}"
                 return (f"its marker is hidden from the camera by {whose}; turn the box so its "
                         "marker tab (local -x side) faces the camera, or move it")
     for index, cube in cubes:
         footprint = cube_footprint(scene, cube)
-        z_low = cube.layer * scene.cube_size
+        z_low = cube.layer * scene.cube_size_m
         for point in samples:
             if _segment_hits_prism(camera_point, point, footprint, z_low,
-                                   z_low + scene.cube_size):
+                                   z_low + scene.cube_size_m):
                 return (f"its marker is hidden from the camera by cubes[{index}] "
                         f"({cube.name}); move that cube or the box")
     return None

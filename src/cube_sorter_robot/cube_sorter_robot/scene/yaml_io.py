@@ -89,10 +89,11 @@ def _entries(d: dict, key: str, keys: dict[str, bool],
 
 def _id_and_pose(where: str, entry: dict) -> dict[str, Any]:
     """``marker_id``, ``x``, ``y`` and ``yaw`` (0 when absent) of a box or cube entry, checked
-    in that order, as keyword arguments of BoxSpec / CubeSpec."""
+    in that order, as keyword arguments of BoxSpec / CubeSpec (``marker_id``, ``x_m``,
+    ``y_m``, ``yaw_rad``)."""
     return dict(marker_id=_integer(f"{where}.marker_id", entry["marker_id"]),
-                x=_number(f"{where}.x", entry["x"]), y=_number(f"{where}.y", entry["y"]),
-                yaw=_number(f"{where}.yaw", entry.get("yaw", 0.0)))
+                x_m=_number(f"{where}.x", entry["x"]), y_m=_number(f"{where}.y", entry["y"]),
+                yaw_rad=_number(f"{where}.yaw", entry.get("yaw", 0.0)))
 
 
 def scene_from_dict(d: dict, source: str = "<dict>") -> Scene:
@@ -159,10 +160,10 @@ def _scene_from_dict(d: dict, source: str) -> Scene:
             raise SceneError(f"{where}.layer: must be >= 0 (0 is on the table), got {layer}")
         cubes.append(CubeSpec(name=cube_name, layer=layer, **_id_and_pose(where, entry)))
 
-    scene = Scene(name=name, dictionary=dictionary, cube_size=cube_size,
-                  cube_marker_size=cube_marker_size, cube_mass=cube_mass,
-                  box_inner_size=(inner[0], inner[1]), box_wall_height=wall_height,
-                  box_wall_thickness=wall_thickness, box_marker_size=box_marker_size,
+    scene = Scene(name=name, dictionary=dictionary, cube_size_m=cube_size,
+                  cube_marker_size_m=cube_marker_size, cube_mass_kg=cube_mass,
+                  box_inner_size_m=(inner[0], inner[1]), box_wall_height_m=wall_height,
+                  box_wall_thickness_m=wall_thickness, box_marker_size_m=box_marker_size,
                   box_marker_ids=box_ids, boxes=tuple(boxes), cubes=tuple(cubes),
                   camera=camera)
     validate_scene(scene)
@@ -173,15 +174,15 @@ def _camera_from_dict(raw: Any) -> CameraSpec:
     _check_keys("camera", raw, _CAMERA_KEYS)
     default = DEFAULT_CAMERA
     position = (_vector("camera.position", raw["position"], 3) if "position" in raw
-                else default.position)
+                else default.position_m)
     look_at = (_vector("camera.look_at", raw["look_at"], 3) if "look_at" in raw
-               else default.look_at)
-    width = _integer("camera.width", raw["width"]) if "width" in raw else default.width
-    height = _integer("camera.height", raw["height"]) if "height" in raw else default.height
+               else default.look_at_m)
+    width = _integer("camera.width", raw["width"]) if "width" in raw else default.width_px
+    height = _integer("camera.height", raw["height"]) if "height" in raw else default.height_px
     fovy = _number("camera.fovy_deg", raw["fovy_deg"]) if "fovy_deg" in raw else default.fovy_deg
-    return CameraSpec(position=(position[0], position[1], position[2]),
-                      look_at=(look_at[0], look_at[1], look_at[2]), width=width,
-                      height=height, fovy_deg=fovy)
+    return CameraSpec(position_m=(position[0], position[1], position[2]),
+                      look_at_m=(look_at[0], look_at[1], look_at[2]), width_px=width,
+                      height_px=height, fovy_deg=fovy)
 
 
 def scene_to_dict(scene: Scene) -> dict:
@@ -194,26 +195,26 @@ def scene_to_dict(scene: Scene) -> dict:
         entry: dict[str, Any] = {}
         if cube.name != default_cube_name(i, count):
             entry["name"] = cube.name
-        entry.update(marker_id=int(cube.marker_id), x=float(cube.x), y=float(cube.y),
-                     yaw=float(cube.yaw), layer=int(cube.layer))
+        entry.update(marker_id=int(cube.marker_id), x=float(cube.x_m), y=float(cube.y_m),
+                     yaw=float(cube.yaw_rad), layer=int(cube.layer))
         cubes.append(entry)
     camera = scene.camera
     return {
         "name": scene.name,
         "dictionary": scene.dictionary,
-        "cube": {"size": float(scene.cube_size), "marker_size": float(scene.cube_marker_size),
-                 "mass": float(scene.cube_mass)},
-        "box": {"inner_size": [float(v) for v in scene.box_inner_size],
-                "wall_height": float(scene.box_wall_height),
-                "wall_thickness": float(scene.box_wall_thickness),
-                "marker_size": float(scene.box_marker_size)},
+        "cube": {"size": float(scene.cube_size_m), "marker_size": float(scene.cube_marker_size_m),
+                 "mass": float(scene.cube_mass_kg)},
+        "box": {"inner_size": [float(v) for v in scene.box_inner_size_m],
+                "wall_height": float(scene.box_wall_height_m),
+                "wall_thickness": float(scene.box_wall_thickness_m),
+                "marker_size": float(scene.box_marker_size_m)},
         "box_marker_ids": [int(v) for v in scene.box_marker_ids],
-        "camera": {"position": [float(v) for v in camera.position],
-                   "look_at": [float(v) for v in camera.look_at],
-                   "width": int(camera.width), "height": int(camera.height),
+        "camera": {"position": [float(v) for v in camera.position_m],
+                   "look_at": [float(v) for v in camera.look_at_m],
+                   "width": int(camera.width_px), "height": int(camera.height_px),
                    "fovy_deg": float(camera.fovy_deg)},
-        "boxes": [{"marker_id": int(b.marker_id), "x": float(b.x), "y": float(b.y),
-                   "yaw": float(b.yaw)} for b in scene.boxes],
+        "boxes": [{"marker_id": int(b.marker_id), "x": float(b.x_m), "y": float(b.y_m),
+                   "yaw": float(b.yaw_rad)} for b in scene.boxes],
         "cubes": cubes,
     }
 
