@@ -90,9 +90,27 @@ def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_un
     pub.publish(no_boxes)
     assert spin_until(executor, lambda: node.plans_refused == 2 and len(got) >= 2)
     assert "box" in got[-1].message
-    # a good photo still plans afterwards
-    pub.publish(_photo(scene, [(10, 0.45, 0.0, 0.0)]))
-    assert spin_until(executor, lambda: node.plans_published == 1)
+    # markers in another frame (the check once read the header after it was overwritten)
+    in_camera = _photo(scene, [(10, 0.45, 0.0, 0.0)])
+    in_camera.header.frame_id = "camera"
+    pub.publish(in_camera)
+    assert spin_until(executor, lambda: node.plans_refused == 3 and len(got) >= 3)
+    assert got[-1].refused and "frame 'camera'" in got[-1].message and got[-1].header.frame_id == "base_link"
+    # ids outside DICT_4X4_50 (0..49), and a layer that does not match the height
+    for n, cubes in enumerate(([(999, 0.45, 0.0, 0.0)], [(-3, 0.45, 0.0, 0.0)]), start=4):
+        pub.publish(_photo(scene, cubes))
+        assert spin_until(executor, lambda: node.plans_refused == n and len(got) >= n)
+        assert got[-1].refused and f"id {cubes[0][0]} is not in DICT_4X4_50" in got[-1].message
+    high = _photo(scene, [])
+    high.markers.append(_marker(Marker.KIND_CUBE, 10, 0.45, 0.0, 0.02, layer=100))
+    pub.publish(high)
+    assert spin_until(executor, lambda: node.plans_refused == 6 and len(got) >= 6)
+    assert got[-1].refused and "layer 100 does not match its height" in got[-1].message
+    assert all(not pl.assignment or {a.cube_marker_id for a in pl.assignment} <= {10, 11} for pl in got)
+    # a good photo still plans afterwards; 49 is a valid id of DICT_4X4_50
+    pub.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (49, 0.50, 0.2, 0.0)]))
+    assert spin_until(executor, lambda: node.plans_published == 1 and len(got) >= 7)
+    assert not got[-1].refused and 49 in {a.cube_marker_id for a in got[-1].assignment}
 
 
 def test_parameters_are_validated(ros_context, scene_file):

@@ -86,9 +86,10 @@ class PlannerNode(Node):
                 desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)]
             self.declare_parameter(name, default, desc)
 
-        from cube_sorter_robot.scene import load_scene  # geometry only; no simulation here
+        from cube_sorter_robot.scene import aruco_dictionary_size, load_scene  # geometry only
 
         self.scene = load_scene(self.get_parameter("scene_file").value)
+        self.dictionary_size = aruco_dictionary_size(self.scene.dictionary)
         self.config = self._make_config({})  # raises ValueError naming a bad parameter
         self.state = PlannerState()
         self.plans_published = 0
@@ -137,14 +138,22 @@ class PlannerNode(Node):
         """(cubes, boxes, refused cube positions) of one MarkerArray; ValueError names a bad entry."""
         from cube_sorter_robot.scene import box_from_marker_pose
 
-        if msg.header.frame_id and msg.header.frame_id != "base_link":
-            raise ValueError(f"markers are in frame '{msg.header.frame_id}', expected base_link")
+        if msg.header.frame_id != "base_link":
+            raise ValueError(f"markers are in frame '{msg.header.frame_id}', expected base_link "
+                             "(marker_detector_node publishes them there)")
+        size = self.scene.cube_size_m
         cubes, boxes, refused = [], [], []
         for k, m in enumerate(msg.markers):
             p = m.pose.position
             pos = (p.x, p.y, p.z)
             if not all(math.isfinite(v) for v in pos):
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): NaN or infinite position")
+            if not 0 <= m.marker_id < self.dictionary_size:
+                raise ValueError(f"markers[{k}]: id {m.marker_id} is not in {self.scene.dictionary} "
+                                 f"(ids 0..{self.dictionary_size - 1})")
+            if m.kind == Marker.KIND_CUBE and m.layer >= 0 and abs(p.z - (m.layer + 0.5) * size) > 0.5 * size:
+                raise ValueError(f"markers[{k}] (id {m.marker_id}): layer {m.layer} does not match its height "
+                                 f"z = {p.z:.3f} m (layer k has its centre at (k + 0.5) * {size} m)")
             if m.kind == Marker.KIND_REFUSED_CUBE:
                 refused.append(pos)
                 continue
@@ -173,7 +182,7 @@ class PlannerNode(Node):
 
     def _on_markers(self, msg: MarkerArray) -> None:
         out = PickList()
-        out.header = msg.header
+        out.header.stamp = msg.header.stamp      # a copy: msg.header's frame_id is checked below
         out.header.frame_id = "base_link"
         try:
             cubes, boxes, refused = self.detections_from_msg(msg)
