@@ -75,3 +75,18 @@ def test_planner_node_plans_published_markers(env, repo_root):
     finally:
         log = stop(proc)
     assert proc.returncode == 0, log
+
+
+@pytest.mark.parametrize("node, args, named", [
+    (("cube_sorter_planner", "coordinator_node"), ["-p", "speed_scale:=-1.0"], "speed_scale"),
+    (("cube_sorter_planner", "coordinator_node"), ["-p", "photo_timeout_s:=-5.0"], "photo_timeout_s"),
+    (("cube_sorter_planner", "coordinator_node"), ["-p", "report_dir:=/proc/no/such/dir"], "report_dir"),
+    (("cube_sorter_planner", "planner_node"), ["-p", "slot_layers:=7"], "slot_layers"),
+])
+def test_a_bad_parameter_at_start_is_one_line_and_exit_1(env, node, args, named):
+    out = subprocess.run(["ros2", "run", *node, "--ros-args", *args], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 1, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and named in lines[0] and node[1] in lines[0], out.stderr
+    assert "Traceback" not in out.stderr + out.stdout

@@ -11,10 +11,8 @@ Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), vision/markers (Marke
 Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (CoordinatorState,
     TRANSIENT_LOCAL), coordinator/blocked_cubes (geometry_msgs/PoseArray, TRANSIENT_LOCAL)
 Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
-Parameters (defaults): scene_file (config/scenes/default.yaml: the cell's geometry), report_dir
-    ("" = no report), speed_scale (0.95), photo_timeout_s (wall, 30), move_timeout_s (node
-    clock, 60), max_photos (200), exit_when_done (false), robot_silence_s (wall, 2),
-    recover_timeout_s (wall, 0: no recovery), max_photo_retakes (3)
+Parameters: config/params/coordinator_node.yaml has each, with its unit; the declarations below
+    give defaults and ranges.
 """
 from __future__ import annotations
 
@@ -32,7 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, MarkerArray, PickList, RobotStatus
 from cube_sorter_interfaces.srv import WriteFinalState
-from cube_sorter_robot.files import default_scene_file
+from cube_sorter_robot.files import check_writable_dir, default_scene_file
 from cube_sorter_robot.node_main import run_node
 from cube_sorter_robot.robot_client import stamp_s
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
@@ -52,23 +50,21 @@ class CoordinatorNode(Node):
         p = self._declare
         scene_file = p("scene_file", default_scene_file(), "scene YAML giving the cell's geometry")
         self.report_dir = p("report_dir", "", "directory for run_report.json, before/after images, timeline; '' = none")
-        speed = p("speed_scale", 0.95, "fraction of the A465 velocity/acceleration limits used",
-                  floating_point_range=[FloatingPointRange(from_value=0.05, to_value=1.0, step=0.0)])
+        speed = p("speed_scale", 0.95, "fraction of the A465 velocity/acceleration limits used", (0.05, 1.0))
         config = cm.MachineConfig(
-            photo_timeout_s=p("photo_timeout_s", 30.0, "wall seconds to wait for a photo's pick list"),
-            move_timeout_s=p("move_timeout_s", 60.0, "seconds (node clock) a move may take beyond its planned duration"),
-            max_photos=p("max_photos", 200, "stop (DONE with a warning) after this many photos",
-                         integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]),
+            photo_timeout_s=p("photo_timeout_s", 30.0, "wall seconds to wait for a photo's pick list", (0.5, 3600.0)),
+            move_timeout_s=p("move_timeout_s", 60.0, "seconds (node clock) a move may take beyond its planned "
+                                                     "duration", (0.5, 3600.0)),
+            max_photos=p("max_photos", 200, "stop (DONE with a warning) after this many photos", (1, 100000)),
             robot_silence_s=p("robot_silence_s", 2.0, "wall seconds without robot/status before robot_node counts "
-                                                      "as gone (0: never)", floating_point_range=[
-                                  FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)]),
+                                                      "as gone (0: never)", (0.0, 60.0)),
             recover_timeout_s=p("recover_timeout_s", 0.0, "wall seconds to wait in ERROR for the robot to come "
-                                                          "back after a fault (0: the run ends at once)",
-                                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0, step=0.0)]),
-            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often",
-                                integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+                                                          "back after a fault (0: the run ends at once)", (0.0, 3600.0)),
+            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)))
         self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2), "
                                                          "once the report is written")
+        if self.report_dir:
+            check_writable_dir(self.report_dir, "report_dir")
         from cube_sorter_robot.kinematics import CrsKinematics
         from cube_sorter_robot.motion import MotionConfig, MotionPlanner
         from cube_sorter_robot.scene import load_scene
@@ -101,8 +97,13 @@ class CoordinatorNode(Node):
         self._execute(self.machine.start())
         self.create_timer(0.02, self._on_timer)
 
-    def _declare(self, name: str, default, description: str, **ranges):
-        self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True, **ranges))
+    def _declare(self, name: str, default, description: str, bounds=None):
+        desc = ParameterDescriptor(description=description, read_only=True)
+        if isinstance(bounds, tuple) and isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+        elif isinstance(bounds, tuple):
+            desc.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+        self.declare_parameter(name, default, desc)
         return self.get_parameter(name).value
 
     def _feed(self, event) -> None:

@@ -23,6 +23,20 @@ def default_scene_file() -> str:
     return config_path("scenes", "default.yaml")
 
 
+def check_writable_dir(path: str | os.PathLike, what: str) -> Path:
+    """``path`` as a directory this process can write into (made if missing); ValueError naming
+    ``what`` and the reason otherwise (checked at start, not when the first file is due)."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{what} '{p}' is not a writable directory: {exc.strerror or exc}") from None
+    return p
+
+
 def write_text_atomic(path: str | os.PathLike, text: str, make_parents: bool = True) -> Path:
     """``text`` written atomically as UTF-8 (``write_bytes_atomic``)."""
     return write_bytes_atomic(path, text.encode("utf-8"), make_parents)

@@ -20,8 +20,11 @@ import threading
 from typing import Callable
 
 import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
+#: What rclpy raises for a parameter value out of its declared range or of the wrong type.
+PARAMETER_ERRORS = (InvalidParameterValueException, InvalidParameterTypeException)
 WAKE_PERIOD_S = 0.2  # the waker looks at the context this often [s] (~0.1 % of a core)
 KEEP_SPINNING_PERIOD_S = 0.1  # with keep_spinning: the executor's longest wait between two looks [s]
 STOPPED_TEXT = "stopped, node destroyed"  # logged (debug) once the node's cleanup has run
@@ -116,6 +119,9 @@ def run_node(factory: Callable[[], object], name: str, config_errors: tuple = (V
             code = exit_code(node) if exit_code is not None else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except PARAMETER_ERRORS as exc:       # a -p or params-file value rclpy refuses (range, type)
+        print(f"{name}: bad parameter: {exc}", file=sys.stderr, flush=True)
+        code = 1
     except config_errors as exc:
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         code = 1
