@@ -108,3 +108,23 @@ def test_camera_info_round_trip(tmp_path):
     assert back.width == 1920 and back.height == 1200 and back.camera_name == "cage"
     assert np.allclose(back.K, cam.K) and np.allclose(back.D, 0)
     assert not list((tmp_path / "sub").glob("*.tmp"))
+
+
+def test_frame_id_must_be_a_frame_name_at_start_and_at_run_time(ros_context, shots):
+    from rclpy.parameter import Parameter
+
+    folder, info = shots
+    with pytest.raises(ValueError, match="frame_id must be a non-empty frame name"):
+        _node(ros_context, folder, info, frame_id="")
+    node = _node(ros_context, folder, info)
+    try:
+        for bad in ("", "camera frame", "cam-1"):
+            res = node.set_parameters([Parameter("frame_id", value=bad)])
+            assert not res[0].successful and "frame_id" in res[0].reason
+        assert node.get_parameter("frame_id").value == "camera_optical_frame"
+        # a refused batch changes nothing, not even its good values
+        res = node.set_parameters_atomically([Parameter("rate_hz", value=5.0), Parameter("frame_id", value="")])
+        assert not res.successful and node._timer is None
+        assert node.set_parameters([Parameter("frame_id", value="cage/camera_optical")])[0].successful
+    finally:
+        node.destroy_node()

@@ -165,6 +165,8 @@ class CameraNode(Node):
         self.frames_published = 0
         self._timer = None
         self._set_rate(self.get_parameter("rate_hz").value)
+        if self._frame_id_problem(self.get_parameter("frame_id").value):
+            raise ValueError(f"parameter {self._frame_id_problem(self.get_parameter('frame_id').value)}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"camera_node: backend {backend}, {self.intrinsics.width}x{self.intrinsics.height} "
@@ -196,11 +198,20 @@ class CameraNode(Node):
         if rate_hz > 0:
             self._timer = self.create_timer(1.0 / rate_hz, self._publish_frame)
 
+    @staticmethod
+    def _frame_id_problem(frame_id: str) -> str | None:
+        if not frame_id or not all(ch.isalnum() or ch in "_/" for ch in frame_id):
+            return f"frame_id must be a non-empty frame name (letters, digits, _ and /), got {frame_id!r}"
+        return None
+
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:
+        for param in params:      # every value checked before any is applied
             if param.name == "encoding" and param.value not in ENCODINGS:
                 return SetParametersResult(successful=False,
                                            reason=f"encoding must be one of {', '.join(ENCODINGS)}")
+            if param.name == "frame_id" and self._frame_id_problem(param.value):
+                return SetParametersResult(successful=False, reason=self._frame_id_problem(param.value))
+        for param in params:
             if param.name == "rate_hz":
                 self._set_rate(float(param.value))
         return SetParametersResult(successful=True)
