@@ -675,8 +675,9 @@ def report(args, session: dict, scenes: list[dict], size: tuple[int, int], rende
                                           "results.*.in_process_ms"),
         "results": {r["encoding"]: r for r in results},
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(document, indent=2) + "\n")
+    from cube_sorter_robot.files import write_text_atomic
+
+    write_text_atomic(args.json, json.dumps(document, indent=2) + "\n")
     print(f"  wrote {args.json}")
 
 
