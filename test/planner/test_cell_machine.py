@@ -467,3 +467,16 @@ def test_a_long_motion_planning_step_is_not_taken_for_a_silent_robot(kinematics)
     assert cell.run() == 0
     assert not any("no robot/status" in line for line in cell.log)
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_a_cube_without_a_motion_is_planned_around_for_good_and_the_run_goes_on(kinematics):
+    far = _pick(center=(0.78, 0.0, 2.5 * SIZE))                  # a tower top out of reach
+    near = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.33, 0.33, 0.005 + 0.5 * SIZE))
+    blocker = BlockedAtTheBox(kinematics, n=0)
+    cell = Cell(kinematics, [(far, near), (near,), ()], motion=blocker)
+    assert cell.run() == 0
+    sent = [c.positions_m for c in cell.commands if isinstance(c, ev.PublishBlocked)]
+    assert sent[0] == () and sent[1] == (far.center_m,)          # the planner is told at once ...
+    assert all(far.center_m in s for s in sent[1:])               # ... and it stays told
+    outcomes = {r.first_xy_m: r.outcome for r in cell.machine.ledger.cubes}
+    assert outcomes[far.center_m[:2]] is Outcome.SKIPPED and outcomes[near.center_m[:2]] is Outcome.SORTED

@@ -477,6 +477,7 @@ class CellMachine:
         rec = self.ledger.get(pick.marker_id, pick.center_m)
         if rec.attempts >= MAX_ATTEMPTS:
             rec.mark(Outcome.FAILED, Reason.STILL_IN_PLACE, f"after {rec.attempts} attempts ({rec.reason_text})")
+            self._publish_planned_around()
             self._log("warning", f"cube id {rec.marker_id} skipped: {rec.reason_text}")
             return True
         self.current = rec
@@ -521,7 +522,7 @@ class CellMachine:
             if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, wall0):
                 return
             self.ledger.block(rec, pick.center_m, str(exc))
-            self._emit(PublishBlocked(tuple(self.ledger.blocked_positions())))
+            self._publish_planned_around()
             self._log("warning", f"cube id {rec.marker_id} blocked for now ({rec.blocks}/{MAX_BLOCKS}): {exc}")
             self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
             self.current = None
@@ -533,6 +534,7 @@ class CellMachine:
         else:
             reason, why = Reason.IMPOSSIBLE_REQUEST, Reason.IMPOSSIBLE_REQUEST.value
         rec.mark(Outcome.SKIPPED, reason, str(exc))
+        self._publish_planned_around()
         self._log("warning", f"cube id {rec.marker_id} skipped: {exc}")
         self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
         self.current = None
@@ -630,6 +632,7 @@ class CellMachine:
         self.recorder.retries += 1
         if rec.attempts >= MAX_ATTEMPTS:
             rec.mark(Outcome.FAILED, Reason.EMPTY_GRASP, "twice")
+            self._publish_planned_around()
         else:
             rec.mark(Outcome.PENDING, Reason.EMPTY_GRASP, "retried after the next photo")
         # abandon this cube: open the fingers, lift straight up, take a fresh photo
@@ -671,4 +674,8 @@ class CellMachine:
     def _unblock(self) -> None:
         """A cube was placed: what blocked the others may have gone; they are tried again."""
         if self.ledger.unblock():
-            self._emit(PublishBlocked(()))
+            self._publish_planned_around()
+
+    def _publish_planned_around(self) -> None:
+        """Tell the planner which cubes to plan around (blocked now, skipped or failed for good)."""
+        self._emit(PublishBlocked(tuple(self.ledger.planned_around())))

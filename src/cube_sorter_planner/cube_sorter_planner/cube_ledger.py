@@ -134,8 +134,13 @@ class CubeLedger:
         self.blocked = []
         return True
 
-    def blocked_positions(self) -> list[tuple[float, float, float]]:
-        return [xyz for _, xyz in self.blocked]
+    def planned_around(self) -> list[tuple[float, float, float]]:
+        """Where the planner must plan around (coordinator/blocked_cubes): the cubes blocked for
+        now, and for good the ones skipped or failed where they stand, so that one cube without
+        a motion never ends the run while other stacks and the cubes below wait."""
+        given_up = [(c.first_xy_m[0], c.first_xy_m[1], c.first_z_m) for c in self.cubes
+                    if c.outcome in (Outcome.SKIPPED, Outcome.FAILED)]
+        return [xyz for _, xyz in self.blocked] + given_up
 
     def give_up_pending(self, unsolvable) -> None:
         """The run ends: every cube still pending or blocked is skipped, with the planner's reason
