@@ -5,7 +5,8 @@ The declarations are read from the node sources with ``ast`` (no import, no rclp
 ``for name, (default, ...) in TABLE.items(): self.declare_parameter(name, default, ...)`` over
 a module-level dict literal; and a helper method that passes its arguments on
 (``def _declare(self, name, default, ...)``, called with literals, also through
-``p = self._declare``). A default that is a call counts as a ``str`` when the function
+``p = self._declare``), or node_main's ``declare_read_only(self, name, default, ...)`` (also
+through ``p = functools.partial(declare_read_only, self)``). A default that is a call counts as a ``str`` when the function
 (module-level, or imported from a module under src/) is annotated ``-> str``. Each file must
 parse, name only declared parameters, give each the type of its default (rclpy refuses an
 INTEGER for a DOUBLE parameter, so 1 for 1.0 stops the node) and carry a comment per
@@ -215,7 +216,35 @@ def declared_parameters(path: Path) -> dict:
             f"{where}: declare_parameter({name_arg.id}, ...): the name is neither a literal, a loop's key " \
             "nor an argument of a helper; extend this test"
         declared.update(_wrapper_declarations(tree, path, function, name_arg, default_arg, where))
+    declared.update(_shared_helper_declarations(tree, path))
     return declared
+
+
+#: cube_sorter_robot.node_main's helper: ``declare_read_only(node, name, default, ...)``.
+SHARED_HELPER = "declare_read_only"
+
+
+def _shared_helper_declarations(tree: ast.Module, path: Path) -> dict:
+    """The literals of ``declare_read_only(self, "x", 1.0, ...)`` calls, also through
+    ``p = functools.partial(declare_read_only, self)`` and then ``p("x", 1.0, ...)``."""
+    partials = set()
+    for stmt in ast.walk(tree):
+        if (isinstance(stmt, ast.Assign) and isinstance(stmt.value, ast.Call) and stmt.value.args
+                and ast.unparse(stmt.value.func) in ("functools.partial", "partial")
+                and ast.unparse(stmt.value.args[0]) == SHARED_HELPER and len(stmt.value.args) == 2):
+            partials |= {t.id for t in stmt.targets if isinstance(t, ast.Name)}
+    out = {}
+    for call in ast.walk(tree):
+        if not isinstance(call, ast.Call) or not isinstance(call.func, ast.Name):
+            continue
+        shift = 1 if call.func.id == SHARED_HELPER else 0 if call.func.id in partials else None
+        if shift is None:
+            continue
+        name, default = _arg(call, shift, "name"), _arg(call, shift + 1, "default")
+        assert isinstance(name, ast.Constant) and isinstance(name.value, str), \
+            f"{path.name}:{call.lineno}: {SHARED_HELPER}(...) with a name that is no literal"
+        out[name.value] = None if default is None else _default_value(tree, path, default)
+    return out
 
 
 def _flatten(prefix: str, tree: dict) -> dict:

@@ -57,7 +57,7 @@ def test_frames_are_asked_again_after_a_failure_or_when_nothing_came():
     req = FrameRequest(now_s=0.0, timeout_s=30.0)
     assert req.should_call(0.0)
     req.sent(0.0)
-    assert not req.should_call(10.0)                              # waiting for the answer
+    assert not req.should_call(RETRIGGER_S - 0.01)                # waiting for the answer
     req.answered(False, "no world state yet")
     assert not req.should_call(TRIGGER_RETRY_S - 0.01) and req.should_call(TRIGGER_RETRY_S)
     req.sent(1.0)
@@ -68,3 +68,13 @@ def test_frames_are_asked_again_after_a_failure_or_when_nothing_came():
     assert "frames requested" in req.failure("pick list")
     req.answered(False, "camera busy")
     assert "camera busy" in req.failure("pick list")
+
+
+def test_a_trigger_call_that_never_answers_counts_as_failed_and_is_repeated():
+    req = FrameRequest(now_s=0.0, timeout_s=30.0)
+    req.sent(0.0)                                                 # the camera dies with it in flight
+    assert not req.should_call(RETRIGGER_S - 0.01)
+    assert req.should_call(RETRIGGER_S) and "did not answer" in req.error and not req.pending
+    req.sent(RETRIGGER_S)
+    assert req.calls == 2 and "did not answer" in req.failure("pick list")
+

@@ -117,6 +117,7 @@ class _Inputs:
     status_wall_s: float | None = None                 # wall time the last robot/status came
     tick_gap_s: float = 0.0                            # wall seconds between the last two ticks
     busy_until_s: float = -math.inf                    # wall time the last long step ended
+    joints_wall_s: float | None = None                 # wall time the last joint_states came
     last_tick_wall_s: float | None = None
 
 
@@ -261,7 +262,8 @@ class CellMachine:
             return False
         st = self.inputs.status
         if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
-                self.inputs.status_wall_s > self.recovering_since_s:   # a status from after the fault
+                self.inputs.status_wall_s > self.recovering_since_s and \
+                (self.inputs.joints_wall_s or -math.inf) > self.recovering_since_s:   # both from after the fault
             self.recovering_since_s = None
             self.resuming = True
             self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
@@ -292,6 +294,7 @@ class CellMachine:
         elif isinstance(event, JointsEvent):
             if event.q_rad is not None:
                 inp.q_rad = np.asarray(event.q_rad, dtype=float)
+                inp.joints_wall_s = self.clock()[1]
             if event.gripper_m is not None:
                 inp.gripper.append((event.stamp_s, float(event.gripper_m)))
                 del inp.gripper[:-200]

@@ -16,12 +16,13 @@ Parameters: config/params/coordinator_node.yaml has each, with its unit; the dec
 """
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
 
 from geometry_msgs.msg import PoseArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
@@ -31,7 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, MarkerArray, PickList, RobotStatus
 from cube_sorter_interfaces.srv import WriteFinalState
 from cube_sorter_robot.files import check_writable_dir, default_scene_file
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import declare_read_only, run_node
 from cube_sorter_robot.robot_client import stamp_s
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 
@@ -47,7 +48,7 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 class CoordinatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("coordinator_node", **kwargs)
-        p = self._declare
+        p = functools.partial(declare_read_only, self)
         scene_file = p("scene_file", default_scene_file(), "scene YAML giving the cell's geometry")
         self.report_dir = p("report_dir", "", "directory for run_report.json, before/after images, timeline; '' = none")
         speed = p("speed_scale", 0.95, "fraction of the A465 velocity/acceleration limits used", (0.05, 1.0))
@@ -95,16 +96,8 @@ class CoordinatorNode(Node):
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self._execute(self.machine.start())
-        self.create_timer(0.02, self._on_timer)
-
-    def _declare(self, name: str, default, description: str, bounds=None):
-        desc = ParameterDescriptor(description=description, read_only=True)
-        if isinstance(bounds, tuple) and isinstance(default, float):
-            desc.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
-        elif isinstance(bounds, tuple):
-            desc.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
-        self.declare_parameter(name, default, desc)
-        return self.get_parameter(name).value
+        # wall-clock ticks: with robot_node dead, /clock (sim time) stops, and the heartbeat check with it
+        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _feed(self, event) -> None:
         with self._lock:
@@ -119,7 +112,10 @@ class CoordinatorNode(Node):
 
     def _on_timer(self) -> None:
         fut = self._trigger_future
-        if fut is not None and fut.done():
+        if isinstance(fut, str):
+            self._trigger_future = None
+            self._feed(ev.TriggerAnswer(False, fut))
+        elif fut is not None and fut.done():
             self._trigger_future = None
             res = fut.result()
             self._feed(ev.TriggerAnswer(res is not None and res.success, res.message if res else "no response"))
@@ -138,8 +134,9 @@ class CoordinatorNode(Node):
                 self.traj_pub.publish(trajectory_to_msg(c.points, c.trajectory_id))
             elif isinstance(c, ev.SendGripper):
                 self.grip_pub.publish(io.gripper_msg(c.opening_m))
-            elif isinstance(c, ev.TriggerPhoto):
-                self._trigger_future = self.trigger.call_async(Trigger.Request())
+            elif isinstance(c, ev.TriggerPhoto):   # (a call still in flight is dropped)
+                self._trigger_future = (self.trigger.call_async(Trigger.Request()) if self.trigger.service_is_ready()
+                                        else "camera/trigger has no server: is camera_node running?")
             elif isinstance(c, ev.PublishBlocked):
                 self.blocked_pub.publish(io.blocked_msg(c, stamp))
             elif isinstance(c, ev.PublishState):
@@ -158,20 +155,20 @@ class CoordinatorNode(Node):
         with self._lock:
             if not self.machine.finished:
                 self.machine.interrupt("the coordinator was stopped before the run ended")
-                if self.report_dir:
-                    try:
-                        path = self.machine.recorder.write(self.report_dir)
-                        self.get_logger().warning(f"run stopped: partial run report written to {path}")
-                    except OSError as exc:
-                        self.get_logger().error(f"run stopped: the run report could not be written: {exc}")
+                self._write_report("run stopped: partial run report")
         super().destroy_node()
+
+    def _write_report(self, what: str) -> None:
+        if self.report_dir:
+            try:
+                self.get_logger().info(f"{what} written to {self.machine.recorder.write(self.report_dir)}")
+            except OSError as exc:
+                self.get_logger().error(f"{what} not written: {exc}")
 
     def _finish(self, c: ev.Finish) -> None:
         self.exit_code = c.exit_code
-        recorder = self.machine.recorder
-        recorder.save_image("after", self._debug_image, self.report_dir)
-        if self.report_dir:
-            self.get_logger().info(f"run report written to {recorder.write(self.report_dir)}")
+        self.machine.recorder.save_image("after", self._debug_image, self.report_dir)
+        self._write_report("run report")
         self.get_logger().info(c.summary)
         if not (self.report_dir and self.final_state_client.service_is_ready()):
             self.finished = True
@@ -181,10 +178,10 @@ class CoordinatorNode(Node):
 
         def written(f) -> None:
             res = f.result()
-            if res is None or not res.success:
-                self.get_logger().error(f"final_state.json not written: {res.message if res else 'no answer'}")
-            else:
+            if res is not None and res.success:
                 self.get_logger().info(f"ground truth written to {res.message}")
+            else:
+                self.get_logger().error(f"final_state.json not written: {res.message if res else 'no answer'}")
             self.finished = True
 
         fut.add_done_callback(written)

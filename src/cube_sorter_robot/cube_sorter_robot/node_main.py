@@ -99,6 +99,20 @@ def _stop(name: str, node, executor, waker, context) -> None:
         _cleanup_step(lambda: _run_on_shutdown_callbacks(context))
 
 
+def declare_read_only(node, name: str, default, description: str, bounds: tuple | None = None):
+    """Declare a read-only parameter of ``node`` (with ``bounds`` (low, high) as its float or
+    integer range, by the type of ``default``) and return its value."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    desc = ParameterDescriptor(description=description, read_only=True)
+    if bounds is not None and isinstance(default, float):
+        desc.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+    elif bounds is not None:
+        desc.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+    node.declare_parameter(name, default, desc)
+    return node.get_parameter(name).value
+
+
 def run_node(factory: Callable[[], object], name: str, config_errors: tuple = (ValueError,),
              threads: int = 1, keep_spinning: Callable[[object], bool] | None = None,
              exit_code: Callable[[object], int] | None = None, args=None) -> int:

@@ -151,7 +151,8 @@ class FrameRequest:
 
     ``sent(now)`` after each call; ``answered(ok, message, now)`` with the call's answer;
     ``should_call(now)`` says when to call again: after a failed answer TRIGGER_RETRY_S later,
-    after a good one RETRIGGER_S later if the frame's result has not come by then."""
+    after a good one RETRIGGER_S later if the frame's result has not come by then, and after a
+    call that got no answer for RETRIGGER_S (then counted as failed)."""
 
     def __init__(self, now_s: float, timeout_s: float):
         self.deadline_s = now_s + timeout_s
@@ -178,7 +179,10 @@ class FrameRequest:
         if self.calls == 0:
             return True
         if self.pending:
-            return False
+            if now_s - self.last_sent_s < RETRIGGER_S:
+                return False
+            # no answer at all (the camera died with the call in flight): a failed call
+            self.answered(False, f"camera/trigger did not answer within {RETRIGGER_S:g} s")
         wait = TRIGGER_RETRY_S if self.error else RETRIGGER_S
         return now_s - self.last_sent_s >= wait
 
