@@ -2,7 +2,7 @@
 # The main job: sort every cube of a scene into its box, in simulation.
 #
 #   scripts/sort_cubes.sh [--scene FILE | --random N [--seed S] [--layers L]] [--report DIR]
-#                         [--params DIR] [--realtime] [--viewer] [--timeout SECONDS]
+#                         [--params DIR] [--realtime] [--viewer] [--timeout SECONDS] [--respawn N]
 #                         [--restart-coordinator-after SECONDS]   (robustness check: stop the
 #                          coordinator mid-run and start it again; the run must still finish)
 #
@@ -12,7 +12,24 @@
 # final_state.json (the simulator's ground truth), run_report.json, before.png, after.png,
 # timeline.png, verdict.json, detections.jsonl (per camera frame: detection time, detections and
 # refusals), camera_truth.jsonl (per frame: the simulator's pose of every cube) and the nodes' logs.
-# Exit 0 only when every reachable cube ends in its box by the simulator's ground truth.
+# An earlier run's files in DIR are first moved to DIR/previous-<time>/ (never judged).
+#
+# Supervision, as ROS launch's respawn: a node that dies mid-run (any exit of robot_node,
+# camera_node, marker_detector_node or planner_node; an exit of the coordinator other than its end,
+# 0 after DONE or 2 after ERROR) is named on one line with its exit status, the last lines of its
+# log follow, and it is started again with the same command line, at most --respawn N times per
+# node (default 3; 0: never). robot_node is started again after the coordinator's robot_silence_s
+# plus 1 s, from the scene file again; the coordinator recovers (ERROR, home, a fresh photo) and
+# the run goes on.
+#
+# Endings, in verdict.json's "ending": done, error (the coordinator ended in ERROR), interrupted
+# (Ctrl-C, SIGTERM), timeout (--timeout wall seconds since the nodes started), node_died (a node
+# died with no restart left). At an early end the coordinator is stopped first (SIGTERM, 3 s: it
+# writes run_report.json as INTERRUPTED), then robot_node writes the ground truth of that moment
+# (sim/write_final_state), so the summary says what was sorted so far.
+# Exit 0 only when the run is done and every reachable cube is in its box by the simulator's
+# ground truth; 1: done, but not all sorted (or no ground truth); 2: error, or a refused option;
+# 3: node_died; 124: timeout; 130: interrupted.
 #
 # Parameters: each node gets `--ros-args --params-file DIR/<node>.yaml` (standard ROS 2 params
 # files), DIR being --params (default config/params); a node whose file DIR lacks takes
@@ -23,37 +40,60 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 SCENE="$ROOT/config/scenes/default.yaml"
-RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER=""
+RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3
 DEFAULT_PARAMS="$ROOT/config/params" PARAMS=""
-usage() { sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
-need() { [ -n "${2:-}" ] || { echo "sort_cubes.sh: $1 needs a value" >&2; exit 2; }; }
+usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "${BASH_SOURCE[0]}"; }
+refuse() { echo "sort_cubes.sh: $*" >&2; exit 2; }
+need() { [ -n "${2:-}" ] || refuse "$1 needs a value"; }
+# option values: checked here, before anything is set up or started
+whole() {  # whole OPTION VALUE MIN: a whole number >= MIN
+    [[ $2 =~ ^[0-9]{1,9}$ ]] && [ $((10#$2)) -ge "$3" ] || refuse "$1 takes a whole number >= $3, not '$2'"
+}
+positive() {  # positive OPTION VALUE: a number of seconds > 0 (decimals allowed)
+    [[ $2 =~ ^[0-9]{1,9}([.][0-9]+)?$ ]] && [ "$(ms_of "$2")" -gt 0 ] \
+        || refuse "$1 takes a positive number of seconds, not '$2'"
+}
+ms_of() {  # ms_of SECONDS: whole milliseconds of a checked decimal number
+    local int=${1%%.*} frac=""
+    [[ $1 == *.* ]] && frac=${1#*.}
+    frac="${frac}000"
+    echo $(( 10#$int * 1000 + 10#${frac:0:3} ))
+}
 while [ $# -gt 0 ]; do
     case "$1" in
         --scene) need "$1" "${2:-}"; SCENE=$2; shift 2 ;;
-        --random) need "$1" "${2:-}"; RANDOM_N=$2; shift 2 ;;
-        --seed) need "$1" "${2:-}"; SEED=$2; shift 2 ;;
-        --layers) need "$1" "${2:-}"; LAYERS=$2; shift 2 ;;
+        --random) need "$1" "${2:-}"; whole "$1" "$2" 0; RANDOM_N=$2; shift 2 ;;
+        --seed) need "$1" "${2:-}"; whole "$1" "$2" 0; SEED=$2; shift 2 ;;
+        --layers) need "$1" "${2:-}"; whole "$1" "$2" 1; LAYERS=$2; shift 2 ;;
         --report) need "$1" "${2:-}"; REPORT=$2; shift 2 ;;
         --params) need "$1" "${2:-}"; PARAMS=$2; shift 2 ;;
-        --timeout) need "$1" "${2:-}"; TIMEOUT=$2; shift 2 ;;
-        --restart-coordinator-after) need "$1" "${2:-}"; RESTART_AFTER=$2; shift 2 ;;
+        --timeout) need "$1" "${2:-}"; positive "$1" "$2"; TIMEOUT=$2; shift 2 ;;
+        --respawn) need "$1" "${2:-}"; whole "$1" "$2" 0; RESPAWN=$((10#$2)); shift 2 ;;
+        --restart-coordinator-after) need "$1" "${2:-}"; positive "$1" "$2"; RESTART_AFTER=$2; shift 2 ;;
         --realtime) REALTIME=1; shift ;;
         --viewer) VIEWER=1; shift ;;
         -h|--help) usage; exit 0 ;;
         *) echo "sort_cubes.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
     esac
 done
+TIMEOUT_MS=$(ms_of "$TIMEOUT")
+RESTART_AFTER_MS=""
+[ -n "$RESTART_AFTER" ] && RESTART_AFTER_MS=$(ms_of "$RESTART_AFTER")
 NODES=(robot_node camera_node marker_detector_node planner_node coordinator_node)
 if [ -n "$PARAMS" ]; then
-    [ -d "$PARAMS" ] || { echo "sort_cubes.sh: --params '$PARAMS' is not a directory" >&2; exit 2; }
+    [ -d "$PARAMS" ] || refuse "--params '$PARAMS' is not a directory"
     PARAMS=$(cd "$PARAMS" && pwd)
     for f in "$PARAMS"/*.yaml; do   # a misnamed file would be ignored without a word: refuse it
         [ -e "$f" ] || continue
         case " ${NODES[*]} " in
             *" $(basename "$f" .yaml) "*) ;;
-            *) echo "sort_cubes.sh: --params: $f names no node (files are <node>.yaml for ${NODES[*]})" >&2; exit 2 ;;
+            *) refuse "--params: $f names no node (files are <node>.yaml for ${NODES[*]})" ;;
         esac
     done
+fi
+if [ -z "$RANDOM_N" ]; then
+    [ -f "$SCENE" ] || refuse "scene file '$SCENE' does not exist"
+    SCENE="$(cd "$(dirname "$SCENE")" && pwd)/$(basename "$SCENE")"
 fi
 
 "$ROOT/scripts/setup.sh" >&2 || { echo "sort_cubes.sh: setup failed (see above)" >&2; exit 1; }
@@ -68,25 +108,72 @@ if [ -z "${CUBE_SORTER_KEEP_DOMAIN:-}" ]; then
     done
 fi
 
+# The report directory holds this run's files only: an earlier run's go to previous-<time>/ first.
+# A scene or --params inside them is read from where they went.
+set_aside_earlier_run() {
+    local entries=() e base known=0 dest i=1
+    shopt -s nullglob dotglob
+    for e in "$REPORT"/*; do
+        base=$(basename "$e")
+        case $base in previous-*) continue ;; esac
+        entries+=("$e")
+        case $base in
+            run_report.json|verdict.json|final_state.json|scene.yaml|scene_summary.txt|log_*.txt|params|calibration|\
+            detections.jsonl|camera_truth.jsonl|before.png|after.png|timeline.png) known=1 ;;
+        esac
+    done
+    shopt -u nullglob dotglob
+    [ ${#entries[@]} -gt 0 ] || return 0
+    [ $known = 1 ] || refuse "--report $REPORT holds files that are no run's report: give an empty or a new directory"
+    dest="$REPORT/previous-$stamp"
+    while [ -e "$dest" ]; do i=$((i + 1)); dest="$REPORT/previous-$stamp-$i"; done
+    mkdir "$dest"
+    mv -- "${entries[@]}" "$dest/"
+    for e in SCENE PARAMS; do
+        case ${!e} in "$REPORT"/previous-*) ;; "$REPORT"/*) printf -v "$e" '%s' "$dest/${!e#"$REPORT"/}" ;; esac
+    done
+    echo "sort_cubes.sh: $REPORT held an earlier run's files: moved to $dest/ (not judged)"
+}
+
 stamp=$(date +%Y%m%d-%H%M%S)
 if [ -n "$RANDOM_N" ]; then
     name="random-${RANDOM_N}-s${SEED}-l${LAYERS}"
-    REPORT=${REPORT:-"$ROOT/reports/$name-$stamp"}
-    mkdir -p "$REPORT"
+else
+    name=$(basename "$SCENE" .yaml)
+fi
+REPORT=${REPORT:-"$ROOT/reports/$name-$stamp"}
+mkdir -p "$REPORT"
+REPORT=$(cd "$REPORT" && pwd)
+set_aside_earlier_run
+if [ -n "$RANDOM_N" ]; then
     SCENE="$REPORT/scene.yaml"
     python "$ROOT/scripts/make_scene.py" --random "$RANDOM_N" --seed "$SEED" --layers "$LAYERS" --out "$SCENE" >/dev/null \
         || { echo "sort_cubes.sh: could not make the random scene (see above)" >&2; exit 1; }
-else
-    [ -f "$SCENE" ] || { echo "sort_cubes.sh: scene file '$SCENE' does not exist" >&2; exit 2; }
-    name=$(basename "$SCENE" .yaml)
-    REPORT=${REPORT:-"$ROOT/reports/$name-$stamp"}
-    mkdir -p "$REPORT"
 fi
-REPORT=$(cd "$REPORT" && pwd)
-rm -f "$REPORT/detections.jsonl" "$REPORT/camera_truth.jsonl"   # append-only logs of this run
 python "$ROOT/scripts/make_scene.py" --check "$SCENE" > "$REPORT/scene_summary.txt" \
-    || { echo "sort_cubes.sh: the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")" >&2; exit 2; }
+    || refuse "the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")"
 cp "$SCENE" "$REPORT/scene.yaml" 2>/dev/null || true
+
+# from here on every ending writes verdict.json; before the nodes run, a signal ends it at once
+PHASE=prepare STOP_REQUESTED=""
+plain_verdict() {  # plain_verdict ENDING WHY: verdict.json of a run that has no ground truth to judge
+    printf '{\n  "success": false,\n  "ending": "%s",\n  "why": "%s",\n  "ground_truth": false\n}\n' \
+        "$1" "$2" > "$REPORT/verdict.json"
+}
+on_signal() {  # on_signal NAME
+    case $PHASE in
+        prepare)
+            echo; echo "sort_cubes.sh: interrupted ($1) before the nodes started" >&2
+            plain_verdict interrupted "$1 before the nodes started"
+            exit 130 ;;
+        run)
+            [ -n "$STOP_REQUESTED" ] || { echo; echo "sort_cubes.sh: interrupted ($1): stopping the run" >&2; }
+            STOP_REQUESTED=$1 ;;
+        *) echo "sort_cubes.sh: $1 while stopping: still stopping (a few seconds)" >&2 ;;
+    esac
+}
+trap 'on_signal SIGINT' INT
+trap 'on_signal SIGTERM' TERM
 
 # calibration of the simulated camera for this scene (its ground truth; see scripts/write_sim_ground_truth.py)
 python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim >/dev/null
@@ -99,7 +186,7 @@ from_dir=()
 for node in "${NODES[@]}"; do
     f="$DEFAULT_PARAMS/$node.yaml"
     if [ -n "$PARAMS" ] && [ -f "$PARAMS/$node.yaml" ]; then f="$PARAMS/$node.yaml"; from_dir+=("$node.yaml"); fi
-    cp "$f" "$REPORT/params/$node.yaml" || { echo "sort_cubes.sh: cannot copy the parameter file $f" >&2; exit 2; }
+    cp "$f" "$REPORT/params/$node.yaml" || refuse "cannot copy the parameter file $f"
 done
 [ -n "$PARAMS" ] && echo "sort_cubes.sh: parameters from $PARAMS: ${from_dir[*]:-none}; the rest from $DEFAULT_PARAMS"
 P="$REPORT/params"
@@ -108,26 +195,61 @@ robot_run=()   # the files' values unless this run's options say otherwise
 [ $VIEWER = 1 ] && robot_run+=(-p viewer:=true)
 echo "sort_cubes.sh: scene $SCENE ($(sed -n 3p "$REPORT/scene_summary.txt" | sed 's/^ *//')), report $REPORT"
 
-pids=()
-stop_all() {
-    local p
-    # SIGTERM: background jobs of a non-interactive shell ignore SIGINT; rclpy ends cleanly on TERM
-    for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-    for _ in $(seq 50); do
-        local alive=0
-        for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
-        [ $alive = 0 ] && return
+# --- the nodes: each under a short name, with its command line (for a restart) and its log ---
+NAMES=()
+declare -A PID=() EXE=() LOG=() RESTARTS=()
+start() {  # start NAME PKG EXE ARGS...: remember the node's command line, then launch it
+    local name=$1; shift
+    NAMES+=("$name")
+    EXE[$name]=$2 LOG[$name]="$REPORT/log_$name.txt" RESTARTS[$name]=0
+    declare -ga "cmd_$name"
+    local -n cmd="cmd_$name"
+    cmd=("$@")
+    launch "$name"
+}
+# Each node in a session of its own, so that Ctrl-C reaches this script only and the nodes stop in
+# order (the coordinator first, robot_node after the ground truth); SIGTERM to each when we die.
+ALONE=()
+if setpriv --help 2>&1 | grep -q -- --pdeathsig; then ALONE=(setsid -w setpriv --pdeathsig TERM); fi
+launch() {  # launch NAME: `ros2 run` its command line (setsid, setpriv and ros2 run exec: the pid is the node's)
+    local -n cmd="cmd_$1"
+    ${ALONE[@]+"${ALONE[@]}"} ros2 run "${cmd[@]}" >> "${LOG[$1]}" 2>&1 &
+    PID[$1]=$!
+}
+alive() { kill -0 "${PID[$1]}" 2>/dev/null; }
+stop_nodes() {  # stop_nodes GRACE_S NAME...: SIGTERM (rclpy ends cleanly on it), SIGKILL after GRACE_S
+    local grace=$1 n any; shift
+    for n in "$@"; do if alive "$n"; then kill -TERM "${PID[$n]}" 2>/dev/null || true; fi; done
+    for _ in $(seq $((grace * 10))); do
+        any=0
+        for n in "$@"; do if alive "$n"; then any=1; fi; done
+        [ $any = 1 ] || return 0
         sleep 0.1
     done
-    for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+    for n in "$@"; do
+        if alive "$n"; then
+            echo "sort_cubes.sh: ${EXE[$n]} did not stop within $grace s of SIGTERM: killed" >&2
+            kill -KILL "${PID[$n]}" 2>/dev/null || true
+            wait "${PID[$n]}" 2>/dev/null || true
+        fi
+    done
 }
-trap 'echo; echo "sort_cubes.sh: interrupted, stopping the nodes"; stop_all; exit 130' INT TERM
+exit_text() {  # exit_text STATUS: "exit status 1", "exit status 137, SIGKILL"
+    if [ "$1" -gt 128 ] && [ "$1" -lt 160 ]; then echo "exit status $1, SIG$(kill -l $(($1 - 128)))"; else echo "exit status $1"; fi
+}
+tell_death() {  # tell_death NAME STATUS WHAT: one line naming it, then the last lines of its log
+    echo "sort_cubes.sh: ${EXE[$1]} died ($(exit_text "$2")): $3; the last lines of ${LOG[$1]}:" >&2
+    tail -n 6 "${LOG[$1]}" | sed 's/^/    | /' >&2
+}
+coordinator_state() {  # the coordinator's final_state in this run's run_report.json ("" when none)
+    python -c 'import json, sys; print(json.load(open(sys.argv[1])).get("final_state", ""))' \
+        "$REPORT/run_report.json" 2>/dev/null || true
+}
 
-start() {  # start NAME PKG EXE ARGS...: a node with its log in the report directory
-    local log="$REPORT/log_$1.txt"; shift
-    ros2 run "$@" > "$log" 2>&1 &
-    pids+=($!)
-}
+# From the first node on nothing may end this script before it has stopped them all and written
+# the verdict: no errexit (a Ctrl-C also kills the command it waits for, `sleep` say).
+set +e
+PHASE=run
 sim=(-p use_sim_time:=true)   # the robot node publishes /clock; every other node runs on it
 start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
     -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
@@ -137,82 +259,162 @@ start detector cube_sorter_vision marker_detector_node --ros-args --params-file 
     -p scene_file:="$SCENE" -p hand_eye_file:="$HANDEYE" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
 start planner cube_sorter_planner planner_node --ros-args --params-file "$P/planner_node.yaml" \
     -p scene_file:="$SCENE" "${sim[@]}"
-coordinator_log="$REPORT/log_coordinator.txt"
-start_coordinator() {
-    ros2 run cube_sorter_planner coordinator_node --ros-args --params-file "$P/coordinator_node.yaml" \
-        -p scene_file:="$SCENE" -p report_dir:="$REPORT" "${sim[@]}" >> "$coordinator_log" 2>&1 &
-    coord=$!
-    pids+=($coord)
-}
-start_coordinator
+start coordinator cube_sorter_planner coordinator_node --ros-args --params-file "$P/coordinator_node.yaml" \
+    -p scene_file:="$SCENE" -p report_dir:="$REPORT" "${sim[@]}"
 
 # progress: the coordinator's transitions and cubes, as they happen
-t0=$(date +%s)
-tail -n +1 -F --pid=$$ "$coordinator_log" 2>/dev/null | grep --line-buffered -E '\[(INIT|PHOTO|BOXES|LAYER|ORDER|SORT_CUBE|DONE|ERROR)\]|placed in box|skipped|closed on nothing' \
+t0=$(date +%s%3N)
+tail -n +1 -F --pid=$$ "${LOG[coordinator]}" 2>/dev/null | grep --line-buffered -E '\[(INIT|PHOTO|BOXES|LAYER|ORDER|SORT_CUBE|DONE|ERROR)\]|placed in box|skipped|closed on nothing' \
     | sed -u -E 's/^\[[A-Z]+\] \[[0-9.]+\] \[coordinator_node\]: //' &
 tailer=$!
-rc=0
-while kill -0 "$coord" 2>/dev/null; do
-    if [ -n "$RESTART_AFTER" ] && [ $(( $(date +%s) - t0 )) -ge "$RESTART_AFTER" ]; then
+
+# supervision: until the coordinator ends the run, or the run must stop (the coordinator looked at
+# first: at its end a node that dies with it is no reason to start that one again)
+WATCH=(coordinator robot camera detector planner)
+# robot_node is started again only once the coordinator can have seen it gone (robot/status silent
+# for its robot_silence_s, plus 1 s): back sooner, it looks alive, and the coordinator waits for the
+# motion the dead one was running (move_timeout_s) instead of recovering (ERROR, home, a fresh photo)
+silence=$(awk '$1 == "robot_silence_s:" { print $2 }' "$P/coordinator_node.yaml")
+[[ $silence =~ ^[0-9]{1,9}([.][0-9]+)?$ ]] || silence=2
+declare -A DELAY=([robot]=$(( $(ms_of "$silence") + 1000 ))) DUE=()
+ending="" why=""
+while [ -z "$ending" ]; do
+    if [ -n "$STOP_REQUESTED" ]; then ending=interrupted why="$STOP_REQUESTED"; break; fi
+    elapsed=$(( $(date +%s%3N) - t0 ))
+    if [ -n "$RESTART_AFTER_MS" ] && [ "$elapsed" -ge "$RESTART_AFTER_MS" ]; then
         echo "sort_cubes.sh: stopping the coordinator mid-run (--restart-coordinator-after), then starting it again"
-        kill -TERM "$coord"; wait "$coord" 2>/dev/null || true
-        kept=(); for p in "${pids[@]}"; do [ "$p" != "$coord" ] && kept+=("$p"); done; pids=("${kept[@]}")
-        RESTART_AFTER=""
-        start_coordinator
+        stop_nodes 5 coordinator
+        wait "${PID[coordinator]}" 2>/dev/null || true
+        RESTART_AFTER_MS=""
+        launch coordinator
         continue
     fi
-    if [ $(( $(date +%s) - t0 )) -gt "$TIMEOUT" ]; then
-        echo "sort_cubes.sh: no end after $TIMEOUT s (--timeout): stopping" >&2
-        rc=124
-        break
-    fi
-    for i in "${!pids[@]}"; do
-        p=${pids[$i]}
-        if [ "$p" != "$coord" ] && ! kill -0 "$p" 2>/dev/null; then
-            echo "sort_cubes.sh: a node died; its log:" >&2
-            ls -t "$REPORT"/log_*.txt | head -5 >&2
-            rc=1
-            break 2
+    for n in "${WATCH[@]}"; do
+        if [ -n "${DUE[$n]:-}" ]; then   # a restart that waits for its time
+            if [ "$elapsed" -ge "${DUE[$n]}" ]; then unset "DUE[$n]"; launch "$n"; fi
+            continue
+        fi
+        alive "$n" && continue
+        status=0
+        wait "${PID[$n]}" 2>/dev/null || status=$?
+        if [ "$n" = coordinator ] && { [ $status = 0 ] || [ $status = 2 ]; }; then
+            state=$(coordinator_state)   # its end, not a stop by someone else (that leaves INTERRUPTED)
+            case $status-$state in
+                0-DONE) ending=done why="the coordinator ended in DONE"; break ;;
+                2-ERROR) ending=error why="the coordinator ended in ERROR"; break ;;
+            esac
+        fi
+        used=${RESTARTS[$n]}
+        if [ "$used" -lt "$RESPAWN" ]; then
+            RESTARTS[$n]=$((used + 1))
+            delay=${DELAY[$n]:-0}
+            tell_death "$n" "$status" "restarting it$([ "$delay" = 0 ] || echo " in $((delay / 1000)) s") ($((used + 1)) of --respawn $RESPAWN)"
+            echo "=== sort_cubes.sh: $(exit_text "$status"); restart $((used + 1)) of ${EXE[$n]} ===" >> "${LOG[$n]}"
+            if [ "$delay" = 0 ]; then launch "$n"; else DUE[$n]=$((elapsed + delay)); fi
+        else
+            tell_death "$n" "$status" "no restart left (--respawn $RESPAWN): stopping the run"
+            ending=node_died why="${EXE[$n]} died ($(exit_text "$status")) with no restart left"
+            break
         fi
     done
+    [ -z "$ending" ] || break
+    if [ "$elapsed" -gt "$TIMEOUT_MS" ]; then
+        echo "sort_cubes.sh: no end after $TIMEOUT s (--timeout): stopping" >&2
+        ending=timeout why="no end after $TIMEOUT s (--timeout)"
+        break
+    fi
     sleep 0.5
 done
-if [ $rc = 0 ]; then wait "$coord" || rc=$?; fi
+
+# the end: at an early one the coordinator first (it writes what it did so far), then robot_node
+# writes the ground truth of that moment (the coordinator asks for it at DONE and ERROR)
+PHASE=stop
 sleep 0.3
 pkill -P $$ -x tail 2>/dev/null || true   # the progress pipeline's tail (it ends with us anyway)
 kill "$tailer" 2>/dev/null || true
-stop_all
-wall=$(( $(date +%s) - t0 ))
-
-if [ ! -f "$REPORT/final_state.json" ]; then
-    echo "sort_cubes.sh: no final_state.json (the run did not finish; logs in $REPORT)" >&2
-    exit $(( rc == 0 ? 1 : rc ))
+case $ending in
+    done|error) ;;
+    *)
+        echo "sort_cubes.sh: stopping the coordinator (SIGTERM: it writes run_report.json as INTERRUPTED)"
+        stop_nodes 3 coordinator ;;
+esac
+if [ "$ending" != done ] && [ "$ending" != error ] || [ ! -f "$REPORT/final_state.json" ]; then
+    if alive robot; then
+        q="'"
+        request="{path: '${REPORT//$q/$q$q}/final_state.json', scene_name: ''}"
+        if timeout -k 2 15 ros2 service call /sim/write_final_state cube_sorter_interfaces/srv/WriteFinalState \
+                "$request" > "$REPORT/log_write_final_state.txt" 2>&1 \
+                && grep -q "success=True" "$REPORT/log_write_final_state.txt"; then
+            echo "sort_cubes.sh: robot_node wrote the ground truth of the end (sim/write_final_state)"
+        else
+            echo "sort_cubes.sh: robot_node did not write the ground truth (see $REPORT/log_write_final_state.txt)" >&2
+        fi
+    else
+        echo "sort_cubes.sh: robot_node is not running: no ground truth of the end" >&2
+    fi
 fi
-set +e
-python - "$SCENE" "$REPORT" "$wall" <<'PY'
+stop_nodes 5 "${NAMES[@]}"
+wall_ms=$(( $(date +%s%3N) - t0 ))
+restarted=""
+for n in "${NAMES[@]}"; do restarted+="${EXE[$n]}=${RESTARTS[$n]} "; done
+
+# the verdict, from the simulator's ground truth of this run only (a Ctrl-C now must not stop it)
+trap '' INT TERM
+python - "$SCENE" "$REPORT" "$wall_ms" "$ending" "$why" "$restarted" <<'PY'
 import json, sys
 from pathlib import Path
-from cube_sorter_robot.scene import load_scene
-from cube_sorter_robot.outcome import judge_files
 from cube_sorter_robot.files import write_text_atomic
-scene, report, wall = load_scene(sys.argv[1]), Path(sys.argv[2]), float(sys.argv[3])
-verdict = judge_files(scene, report / "final_state.json")
-write_text_atomic(report / "verdict.json", json.dumps(verdict.to_dict(), indent=2) + "\n")
+scene_file, report, wall, ending, why = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3]) / 1000, sys.argv[4], sys.argv[5]
+restarts = {k: int(v) for k, v in (item.split("=") for item in sys.argv[6].split())}
 run = json.loads((report / "run_report.json").read_text()) if (report / "run_report.json").exists() else {}
-t = run.get("timings", {})
-sim = json.loads((report / "final_state.json").read_text())["sim_time"]
+tail = {"restarts": restarts, "coordinator_final_state": run.get("final_state")}
+so_far = "" if ending == "done" else " so far"
 print("---")
-print(f"summary: {verdict.sorted_count}/{len(verdict.cubes)} cubes in their box by ground truth "
-      f"({verdict.reachable_count} reachable, {verdict.lost} lost, {verdict.misplaced} misplaced)")
-print(f"time: {sim:.1f} s simulated, {wall:.0f} s wall (x{sim / max(wall, 1e-9):.1f} real time); "
-      f"{60 * verdict.sorted_count / max(sim, 1e-9):.1f} cubes per simulated minute")
-ph = t.get("phases", {})
-if ph:
-    print("phases (sim s / wall s): " + ", ".join(f"{k} {v['sim_s']:.1f}/{v['wall_s']:.1f}" for k, v in ph.items()))
-print(f"verdict: {'SUCCESS' if verdict.success else 'FAILURE'}: {verdict.message}")
+if any(restarts.values()):
+    print("restarts: " + ", ".join(f"{k} {v}" for k, v in restarts.items() if v))
+if (report / "final_state.json").exists():
+    from cube_sorter_robot.outcome import judge_files
+    from cube_sorter_robot.scene import load_scene
+    verdict = judge_files(load_scene(scene_file), report / "final_state.json")
+    success = verdict.success and ending == "done"   # a complete run: the judge's success, as ever
+    judged = verdict.to_dict()
+    del judged["success"]
+    doc = {"success": success, "ending": ending, "why": why, "ground_truth": True, "all_sorted": verdict.success,
+           **judged, **tail}
+    message = verdict.message
+    sim = json.loads((report / "final_state.json").read_text())["sim_time"]
+    print(f"summary: {verdict.sorted_count}/{len(verdict.cubes)} cubes in their box by ground truth{so_far} "
+          f"({verdict.reachable_count} reachable, {verdict.lost} lost, {verdict.misplaced} misplaced)")
+    since = " since robot_node's last start" if restarts.get("robot_node") else ""
+    print(f"time: {sim:.1f} s simulated{since}, {wall:.0f} s wall (x{sim / max(wall, 1e-9):.1f} real time); "
+          f"{60 * verdict.sorted_count / max(sim, 1e-9):.1f} cubes per simulated minute")
+    ph = run.get("timings", {}).get("phases", {})
+    if ph:
+        print("phases (sim s / wall s): " + ", ".join(f"{k} {v['sim_s']:.1f}/{v['wall_s']:.1f}" for k, v in ph.items()))
+else:
+    success = False
+    message = "no ground truth (no final_state.json from robot_node): what is in the boxes is unknown"
+    doc = {"success": False, "ending": ending, "why": why, "ground_truth": False, "all_sorted": None,
+           "message": message, **tail}
+    counts = run.get("counts")
+    belief = (f"; the coordinator counted {counts.get('sorted', 0)} sorted of {counts.get('cubes_seen', 0)} seen"
+              if counts else "")
+    print(f"summary: no ground truth{belief} (wall {wall:.0f} s)")
+write_text_atomic(report / "verdict.json", json.dumps(doc, indent=2) + "\n")
+if success:
+    print(f"verdict: SUCCESS: {message}")
+elif ending == "done":
+    print(f"verdict: FAILURE: {message}")
+else:
+    print(f"verdict: FAILURE ({ending}: {why}){'; by ground truth: ' if doc['ground_truth'] else ': '}{message}")
 print(f"report: {report}")
-sys.exit(0 if verdict.success else 1)
+sys.exit(0 if success else 1)
 PY
 verdict_rc=$?
-[ $rc = 0 ] && rc=$verdict_rc
-exit $rc
+case $ending in
+    done) exit $verdict_rc ;;
+    error) exit 2 ;;
+    node_died) exit 3 ;;
+    timeout) exit 124 ;;
+    *) exit 130 ;;
+esac
