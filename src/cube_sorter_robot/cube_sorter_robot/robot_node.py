@@ -19,18 +19,10 @@ Services:
     robot/estop              std_srvs/Trigger   halt at once; refuse commands until reset
     robot/reset              std_srvs/Trigger   leave e-stop or error
     sim/write_final_state    cube_sorter_interfaces/WriteFinalState   mujoco: final_state.json
-Parameters:
-    backend (str, read-only)        mujoco | crs97
-    scene_file (str, read-only)     mujoco: a scene YAML (default config/scenes/default.yaml)
-    real_time_factor (float >= 0)   mujoco: 1 = real time, 0 = as fast as the machine allows
-    idle_real_time_factor (float)   mujoco, fast mode: pace while nothing moves (default 1)
-    publish_rate_hz (float > 0)     joint_states / world_state / clock rate [Hz of sim time]
-    status_rate_hz (float > 0)      robot/status heartbeat [Hz]
-    speed_scale (float, (0, 1])     fraction of the A465's velocity/acceleration limits allowed
-    viewer (bool, read-only)        mujoco: open the MuJoCo viewer when a display exists
-    tty_dev (str, read-only)        crs97: serial device of the MARS control unit
-    home_on_start (bool, read-only) crs97: hard + soft home at start
-    crs97_time_scale (float >= 1)   crs97: speed-up of an emulated controller (1 = the real arm)
+Parameters: config/params/robot_node.yaml has each with its unit and meaning (backend mujoco |
+    crs97, scene_file, real_time_factor, idle_real_time_factor, publish_rate_hz, status_rate_hz,
+    speed_scale, viewer, tty_dev, home_on_start, crs97_time_scale); the declarations below give
+    defaults and ranges.
 """
 from __future__ import annotations
 
