@@ -34,7 +34,7 @@ hand_eye_live.py. In order:
    running?"), refuse a robot in error or e-stop, find the camera (camera/image_raw, its QoS
    matched; camera/trigger when offered). Intrinsics: --camera-info, else the camera_info
    sent with the frames.
-2. The cube into the gripper. --pick X Y: a photo with the arm turned away (motion.py
+2. The cube into the gripper. --pick X Y: a photo with the arm turned away (MotionPlanner
    plan_photo) gives the yaw (unless --pick-yaw) and the id (unless --marker-id) of the
    marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_robot's
    MotionPlanner plans approach, open, descend, close, lift (tool down, collision-checked);
