@@ -197,11 +197,15 @@ class CellMachine:
         as ``INTERRUPTED`` with what was done so far, so that the report says how it ended."""
         if self.finished:
             return
-        sim_s, wall_s = self.clock()
         self.exit_code = 2
+        sim_s, wall_s = self.clock()
         self.recorder.transition("INTERRUPTED", sim_s, wall_s, why)
+        self._close_recorder("INTERRUPTED")
+
+    def _close_recorder(self, final_state: str) -> None:
+        sim_s, wall_s = self.clock()
         self.recorder.cubes = self.ledger.cubes
-        self.recorder.finished("INTERRUPTED", sim_s, wall_s)
+        self.recorder.finished(final_state, sim_s, wall_s)
 
     # -- plumbing -------------------------------------------------------------------------------
     def _take(self) -> list:
@@ -278,12 +282,9 @@ class CellMachine:
 
     def _finish(self) -> None:
         self.exit_code = 0 if self.state is State.DONE else 2
-        sim_s, wall_s = self.clock()
-        self.recorder.cubes = self.ledger.cubes
-        self.recorder.finished(self.state.value, sim_s, wall_s)
+        self._close_recorder(self.state.value)
         summary = self.recorder.summary_line()
-        self._emit(PublishState(self.state.value, self.state.value, summary, self.ledger.count(Outcome.SORTED),
-                                self.ledger.count(Outcome.SKIPPED, Outcome.FAILED), len(self.ledger.cubes), -1))
+        self._publish_state(self.state.value, summary)
         self._emit(Finish(self.exit_code, summary))
 
     def _take_input(self, event) -> None:
