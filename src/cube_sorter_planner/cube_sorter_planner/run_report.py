@@ -54,6 +54,7 @@ class RunRecorder:
             return None
         import cv2
 
+        from cube_sorter_vision.image_files import write_image_atomic
         from cube_sorter_vision.ros_image import msg_to_image
 
         try:
@@ -62,12 +63,10 @@ class RunRecorder:
             return None
         if msg.encoding == "rgb8":
             img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-        path = Path(report_dir) / f"{name}.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{name}.tmp.png")
-        cv2.imwrite(str(tmp), img)
-        os.replace(tmp, path)
-        return str(path)
+        try:
+            return str(write_image_atomic(Path(report_dir) / f"{name}.png", img))
+        except OSError:       # the report's images are a courtesy: the run goes on without them
+            return None
 
     def counts(self) -> dict:
         out = defaultdict(int)
