@@ -480,3 +480,28 @@ def test_a_cube_without_a_motion_is_planned_around_for_good_and_the_run_goes_on(
     assert all(far.center_m in s for s in sent[1:])               # ... and it stays told
     outcomes = {r.first_xy_m: r.outcome for r in cell.machine.ledger.cubes}
     assert outcomes[far.center_m[:2]] is Outcome.SKIPPED and outcomes[near.center_m[:2]] is Outcome.SORTED
+
+
+def test_the_markers_of_a_photo_are_awaited_when_they_come_seconds_after_its_pick_list(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()])
+    late = []
+
+    def markers_late(c):
+        Cell.answer(cell, c)
+        if isinstance(c, ev.TriggerPhoto):
+            markers = [e for e in cell.pending if isinstance(e, ev.MarkersEvent)]
+            cell.pending = [e for e in cell.pending if not isinstance(e, ev.MarkersEvent)]
+            late.extend((cell.t[1] + 3.0, m) for m in markers)  # a loaded machine: 3 s later
+
+    cell.answer = markers_late
+    cell.start()
+    while not cell.machine.finished:
+        cell.t[0] += TICK_S
+        cell.t[1] += TICK_S
+        due = [m for t, m in late if t <= cell.t[1]]
+        late[:] = [(t, m) for t, m in late if t > cell.t[1]]
+        events, cell.pending = cell.pending, []
+        for e in due + events + [cell.status(), cell.joints(), ev.Tick()]:
+            cell.feed(e)
+    assert not any("no vision/markers message" in line for line in cell.log)
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

@@ -52,7 +52,9 @@ EMPTY_GRASP_MARGIN_M = 0.006
 #: Node-clock seconds without a gripper opening on joint_states before the run stops.
 GRIPPER_TIMEOUT_S = 10.0
 #: Wall seconds after the pick list to wait for the markers it was planned from.
-MARKERS_GRACE_S = 1.0
+#: (1 s was too short on a loaded machine: the tower_in_front system test once planned without them,
+#: avoiding only the working layer, and went over the tower instead of parking.)
+MARKERS_GRACE_S = 5.0
 #: After a robot fault the TCP rises this far above the highest cube seen before homing [m].
 RISE_CLEARANCE_M = 0.08
 #: A step longer than this [s, wall] (motion planning) or a gap between ticks as long: the
