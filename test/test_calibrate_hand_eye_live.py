@@ -88,7 +88,8 @@ def _cube_on_the_table(executor, spin_until, timeout_s: float = 30.0):
 
 @pytest.mark.parametrize("args", [["--live", "--pick-yaw", "0.3"], ["--sim", "--pick", "0.4", "0.0"],
                                   ["--live", "--pick", "0.4"], ["--live", "--speed-scale", "1.5"],
-                                  ["--live", "--pick", "0.4", "nan"]])
+                                  ["--live", "--pick", "0.4", "nan"], ["--live", "--pick-free", "--pick", "0.4", "0.0"],
+                                  ["--sim", "--pick-free"]])
 def test_live_bad_arguments_exit_2(args, ros_env):
     run = subprocess.run([sys.executable, "-m", "cube_sorter_vision.calibrate_hand_eye", *args], env=ros_env,
                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)

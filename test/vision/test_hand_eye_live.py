@@ -95,6 +95,46 @@ def test_find_cube_top_gives_id_and_yaw_and_names_what_it_saw(camera):
         hl.find_cube_top(detections, Y, (0.45, 0.05), marker_id=12)
 
 
+def _marker(xyz, yaw=0.0, side=False):
+    T = np.eye(4)
+    R = cv2.Rodrigues(np.array([0.0, 0.0, yaw]))[0]
+    if side:                          # a side face: its normal along base x
+        R = R @ cv2.Rodrigues(np.array([0.0, math.pi / 2, 0.0]))[0]
+    T[:3, :3] = R
+    T[:3, 3] = xyz
+    return T
+
+
+def test_find_free_cube_takes_a_lone_cube_within_reach_and_says_why_the_others_fail(camera):
+    Y, _ = camera
+    seen = {
+        10: _marker((0.46, 0.00, 0.04), 0.2),          # alone, mid-reach: the one
+        30: _marker((0.48, 0.02, 0.02), 0.2, True),    # ... a side face of that same cube
+        11: _marker((0.40, 0.20, 0.04)),               # 60 mm from 12: neighbours
+        12: _marker((0.40, 0.26, 0.04)),
+        13: _marker((0.70, -0.10, 0.04)),              # out of reach
+        14: _marker((0.45, -0.20, 0.08)),              # on layer 1
+        0: _marker((0.30, -0.40, 0.0)),                # a box's tab
+    }
+    detections = [(mid, invert_T(Y) @ T) for mid, T in seen.items()]
+    found = hl.find_free_cube(detections, Y, CUBE_M, exclude_ids=(0, 1, 2, 3))
+    assert found.marker_id == 10 and found.yaw_rad == pytest.approx(0.2)
+    assert found.T_base_marker[:3, 3] == pytest.approx((0.46, 0.0, 0.04))
+    assert found.distance_xy_m > hl.FREE_CUBE_CLEARANCE_M       # the side face is not a neighbour
+    rest = [d for d in detections if d[0] not in (10, 30)]
+    with pytest.raises(hl.LivePlanError) as info:
+        hl.find_free_cube(rest, Y, CUBE_M, exclude_ids=(0, 1, 2, 3))
+    text = str(info.value)
+    assert "id 11 at (0.400, 0.200, 0.040): another marker 60 mm away" in text
+    assert "id 13" in text and "outside 0.36..0.56 m" in text
+    assert "id 14" in text and "not a cube lying on the table" in text
+    assert "id 0 " not in text
+    # a neighbour's side face 50 mm away counts
+    crowded = detections + [(15, invert_T(Y) @ _marker((0.51, 0.0, 0.02), 0.0, True))]
+    with pytest.raises(hl.LivePlanError, match="id 10 .*another marker 50 mm away"):
+        hl.find_free_cube([d for d in crowded if d[0] in (10, 30, 15)], Y, CUBE_M)
+
+
 def test_grip_problem():
     assert hl.grip_problem(0.0398, CUBE_M, 0.004) is None
     assert "holds nothing" in hl.grip_problem(0.015, CUBE_M, 0.004)

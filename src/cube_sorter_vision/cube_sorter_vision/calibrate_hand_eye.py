@@ -1,7 +1,7 @@
 """calibrate_hand_eye: the camera's pose in base_link from a marker the robot holds.
 
     ros2 run cube_sorter_vision calibrate_hand_eye --sim [--scene FILE] [--poses N] [--out FILE]
-    ros2 run cube_sorter_vision calibrate_hand_eye --live [--pick X Y [--pick-yaw RAD]] [--no-prompt]
+    ros2 run cube_sorter_vision calibrate_hand_eye --live [--pick X Y [--pick-yaw RAD] | --pick-free] [--no-prompt]
         [--put-back] [--poses N] [--hand-eye-guess FILE] [--camera-info FILE] [--out FILE]
 
 Robot-world hand-eye calibration, camera fixed in the cell (spec Vision 2, seed II.B): the
@@ -39,7 +39,10 @@ hand_eye_live.py. In order:
    marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_robot's
    MotionPlanner plans approach, open, descend, close, lift (tool down, collision-checked);
    the fingers close --grip-squeeze narrower than the cube (a firmer grip did not change the
-   slip below). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
+   slip below). --pick-free: the same with the cube chosen in that photo, one lying alone on
+   the table within reach (hand_eye_live.find_free_cube: no other marker within 90 mm, 0.36
+   to 0.56 m from the base axis, not a box id), picked where the guessed camera pose puts it
+   (scripts/sort_cubes.sh --calibrate uses it). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
    operator puts the cube between them and presses Enter (--no-prompt: no wait), the
    fingers close. Either way the grip is checked (robot/
    status gripper_opening_m within motion.GRIP_WIDTH_TOLERANCE_M of the cube size, after
@@ -146,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--pick", type=float, nargs=2, metavar=("X", "Y"), default=None,
                       help="pick the cube lying on the table at X, Y [m, base_link] (layer 0) instead of "
                       "having the operator put one between the fingers")
+    live.add_argument("--pick-free", action="store_true",
+                      help="pick a cube that lies alone on the table within reach, chosen in a photo through "
+                      "the guessed camera pose (instead of --pick X Y)")
     live.add_argument("--pick-yaw", type=float, default=None, metavar="RAD",
                       help="yaw [rad] of the cube to pick (default: measured in a photo)")
     live.add_argument("--no-prompt", action="store_true",
@@ -193,8 +199,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--pick needs two finite numbers X Y [m], got {args.pick}")
     if args.pick_yaw is not None and (args.pick is None or not math.isfinite(args.pick_yaw)):
         parser.error("--pick-yaw needs --pick and a finite angle [rad]")
-    if args.sim and (args.pick or args.put_back or args.hand_eye_guess):
-        parser.error("--pick, --put-back and --hand-eye-guess are for --live")
+    if args.pick_free and args.pick is not None:
+        parser.error("give --pick X Y or --pick-free, not both")
+    if args.sim and (args.pick or args.pick_free or args.put_back or args.hand_eye_guess):
+        parser.error("--pick, --pick-free, --put-back and --hand-eye-guess are for --live")
     args.scene = args.scene or default_scene_file()
     args.out = args.out or config_path("hand_eye", "calibrated.yaml")
     args.hand_eye_guess = args.hand_eye_guess or config_path("hand_eye", "sim_default.yaml")

@@ -143,9 +143,10 @@ class LiveCalibration:
         close, lift with cube_sorter_robot.motion; keep the rest for --put-back."""
         from cube_sorter_robot.motion import PickRequest, Unreachable
 
-        x, y = self.args.pick
+        free = bool(self.args.pick_free)
+        x, y = (math.nan, math.nan) if free else self.args.pick
         yaw = self.args.pick_yaw
-        if yaw is None or self.marker_id is None:
+        if free or yaw is None or self.marker_id is None:
             seg = self.motion.plan_photo(self.q_ref)
             t_end = self.run_segment(seg)
             image_msg, info_msg = self.frame_after(t_end if t_end is not None else self.cell.robot_time_s())
@@ -153,14 +154,21 @@ class LiveCalibration:
                 self._intrinsics_from(image_msg, info_msg)
             # the top face is seen almost squarely: its tilt is ambiguous, its yaw is not
             poses, _ = self._marker_poses(self._gray(image_msg), self.marker_id, allow_ambiguous=True)
-            top = self.hl.find_cube_top([(m, T) for m, T, _, _ in poses],
-                                        self.T_base_camera_guess, (x, y), marker_id=self.marker_id)
+            seen = [(m, T) for m, T, _, _ in poses]
+            if free:
+                top = self.hl.find_free_cube(seen, self.T_base_camera_guess, self.cube_size,
+                                             exclude_ids=tuple(self.scene.box_marker_ids))
+                x, y = (float(v) for v in top.T_base_marker[:2, 3])
+                where = f"the nearest other marker {top.distance_xy_m * 1000:.0f} mm away (--pick-free)"
+            else:
+                top = self.hl.find_cube_top(seen, self.T_base_camera_guess, (x, y), marker_id=self.marker_id)
+                where = f"{top.distance_xy_m * 1000:.0f} mm from --pick"
             p = top.T_base_marker[:3, 3]
             print(f"cube to pick: marker {top.marker_id} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m through the "
-                  f"guessed camera pose, {top.distance_xy_m * 1000:.0f} mm from --pick, yaw "
-                  f"{math.degrees(top.yaw_rad):.1f} deg")
+                  f"guessed camera pose, {where}, yaw {math.degrees(top.yaw_rad):.1f} deg")
             self.marker_id = top.marker_id if self.marker_id is None else self.marker_id
             yaw = top.yaw_rad if yaw is None else yaw
+        self.pick_xy = (x, y)
         half = 0.5 * self.cube_size
         request = PickRequest(cube_center_m=(x, y, half), finger_yaw_rad=yaw, place_center_m=(x, y, half),
                               place_finger_yaw_rad=yaw, transfer_center_z_m=self.args.lift_height,
@@ -223,7 +231,7 @@ class LiveCalibration:
             self.move_to(self.hub_q, "put_back")       # above the pick, where the lift ended
             for seg in self.put_back_segments:        # (transfer: none), lower, open, retreat
                 self.run_segment(seg)
-            print(f"put back: the cube is at ({self.args.pick[0]:.3f}, {self.args.pick[1]:.3f}) m again, "
+            print(f"put back: the cube is at ({self.pick_xy[0]:.3f}, {self.pick_xy[1]:.3f}) m again, "
                   "the fingers open")
         else:
             self.move_to(self.hub_q, "put_back")
@@ -375,7 +383,7 @@ class LiveCalibration:
         if self.args.camera_info:
             image_msg, info_msg = cell.grab_frame(cell.robot_time_s(), self.args.frame_timeout)
             self._intrinsics_from(image_msg, info_msg)
-        if self.args.pick:
+        if self.args.pick or self.args.pick_free:
             self.pick()
         else:
             self.load_by_operator()
