@@ -5,6 +5,7 @@
 #                         [--params DIR] [--realtime] [--viewer] [--timeout SECONDS] [--respawn N]
 #                         [--restart-coordinator-after SECONDS]   (robustness check: stop the
 #                          coordinator mid-run and start it again; the run must still finish)
+#                         [--calibrate]
 #
 # Starts every node with `ros2 run` (robot_node, camera_node, marker_detector_node, planner_node,
 # coordinator_node), prints one line per state change and per cube, stops every node at the end
@@ -13,6 +14,16 @@
 # timeline.png, verdict.json, detections.jsonl (per camera frame: detection time, detections and
 # refusals), camera_truth.jsonl (per frame: the simulator's pose of every cube) and the nodes' logs.
 # An earlier run's files in DIR are first moved to DIR/previous-<time>/ (never judged).
+#
+# Calibration: by default the detector works with the simulated camera's true intrinsics and pose
+# (scripts/write_sim_ground_truth.py). With --calibrate they are measured first, as on the real
+# cell: `calibrate_camera --sim` (ChArUco board images rendered in this scene's camera), then, with
+# robot_node and camera_node running, `calibrate_hand_eye --live --pick-free --put-back` (the arm
+# picks a cube lying alone on the table, shows it to the camera in 15 poses, puts it back; its
+# poses planned with config/hand_eye/sim_default.yaml as the rough guess); the other nodes then
+# start with the files written (calibration/camera_info/calibrated.yaml,
+# calibration/hand_eye/calibrated.yaml). calibration.json and verdict.json give each file's error
+# against the truth; a calibration that fails ends the run (ending "calibration").
 #
 # Supervision, as ROS launch's respawn: a node that dies mid-run (any exit of robot_node,
 # camera_node, marker_detector_node or planner_node; an exit of the coordinator other than its end,
@@ -29,7 +40,7 @@
 # (sim/write_final_state), so the summary says what was sorted so far.
 # Exit 0 only when the run is done and every reachable cube is in its box by the simulator's
 # ground truth; 1: done, but not all sorted (or no ground truth); 2: error, or a refused option;
-# 3: node_died; 124: timeout; 130: interrupted.
+# 3: node_died or calibration; 124: timeout; 130: interrupted.
 #
 # Parameters: each node gets `--ros-args --params-file DIR/<node>.yaml` (standard ROS 2 params
 # files), DIR being --params (default config/params); a node whose file DIR lacks takes
@@ -40,7 +51,7 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 SCENE="$ROOT/config/scenes/default.yaml"
-RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3
+RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3 CALIBRATE=0
 DEFAULT_PARAMS="$ROOT/config/params" PARAMS=""
 usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "${BASH_SOURCE[0]}"; }
 refuse() { echo "sort_cubes.sh: $*" >&2; exit 2; }
@@ -72,6 +83,7 @@ while [ $# -gt 0 ]; do
         --restart-coordinator-after) need "$1" "${2:-}"; positive "$1" "$2"; RESTART_AFTER=$2; shift 2 ;;
         --realtime) REALTIME=1; shift ;;
         --viewer) VIEWER=1; shift ;;
+        --calibrate) CALIBRATE=1; shift ;;
         -h|--help) usage; exit 0 ;;
         *) echo "sort_cubes.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
     esac
@@ -118,7 +130,7 @@ set_aside_earlier_run() {
         case $base in previous-*) continue ;; esac
         entries+=("$e")
         case $base in
-            run_report.json|verdict.json|final_state.json|scene.yaml|scene_summary.txt|log_*.txt|params|calibration|\
+            run_report.json|verdict.json|final_state.json|scene.yaml|scene_summary.txt|log_*.txt|params|calibration|calibration.json|\
             detections.jsonl|camera_truth.jsonl|before.png|after.png|timeline.png) known=1 ;;
         esac
     done
@@ -179,6 +191,17 @@ trap 'on_signal SIGTERM' TERM
 python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim >/dev/null
 INFO="$REPORT/calibration/camera_info/sim.yaml"
 HANDEYE="$REPORT/calibration/hand_eye/sim.yaml"
+if [ $CALIBRATE = 1 ]; then
+    echo "sort_cubes.sh: --calibrate: the camera's intrinsics from rendered ChArUco views (calibrate_camera --sim)"
+    INFO="$REPORT/calibration/camera_info/calibrated.yaml"
+    if ! ros2 run cube_sorter_vision calibrate_camera --sim --scene "$SCENE" --out "$INFO" \
+            > "$REPORT/log_calibrate_camera.txt" 2>&1; then
+        echo "sort_cubes.sh: calibrate_camera failed: $(tail -1 "$REPORT/log_calibrate_camera.txt")" >&2
+        plain_verdict calibration "calibrate_camera failed (see log_calibrate_camera.txt)"
+        exit 3
+    fi
+    grep -E "^(RMS reprojection|against the true)" "$REPORT/log_calibrate_camera.txt" | sed 's/^/    /'
+fi
 
 # the parameter files of this run, --params' where it has one, into the report (the nodes read them there)
 mkdir -p "$REPORT/params"
@@ -255,6 +278,33 @@ start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node
     -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
 start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
     -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
+if [ $CALIBRATE = 1 ]; then
+    echo "sort_cubes.sh: --calibrate: the camera's pose (calibrate_hand_eye --live --pick-free: the arm shows a cube to the camera)"
+    HANDEYE="$REPORT/calibration/hand_eye/calibrated.yaml"
+    ( ros2 run cube_sorter_vision calibrate_hand_eye --live --pick-free --put-back --no-prompt --poses 15 \
+        --scene "$SCENE" --camera-info "$INFO" --out "$HANDEYE" --connect-timeout 60 \
+        > "$REPORT/log_calibrate_hand_eye.txt" 2>&1 ) &
+    calib_pid=$!
+    while kill -0 "$calib_pid" 2>/dev/null && [ -z "$STOP_REQUESTED" ]; do sleep 0.5; done
+    calib_rc=0
+    if [ -n "$STOP_REQUESTED" ]; then kill -TERM "$calib_pid" 2>/dev/null; fi
+    wait "$calib_pid" 2>/dev/null || calib_rc=$?
+    if [ -n "$STOP_REQUESTED" ] || [ $calib_rc != 0 ] || [ ! -f "$HANDEYE" ]; then
+        PHASE=stop
+        if [ -n "$STOP_REQUESTED" ]; then
+            plain_verdict interrupted "$STOP_REQUESTED during calibrate_hand_eye"; rc=130
+        else
+            echo "sort_cubes.sh: calibrate_hand_eye failed: $(tail -1 "$REPORT/log_calibrate_hand_eye.txt")" >&2
+            plain_verdict calibration "calibrate_hand_eye --live failed (see log_calibrate_hand_eye.txt)"; rc=3
+        fi
+        stop_nodes 5 "${NAMES[@]}"
+        exit $rc
+    fi
+    grep -E "^(cube to pick|grip check after the lift|the held cube in the gripper)" \
+        "$REPORT/log_calibrate_hand_eye.txt" | sed 's/^/    /'
+    python "$ROOT/scripts/calibration_error.py" --dir "$REPORT/calibration" --out "$REPORT/calibration.json" \
+        | sed 's/^/sort_cubes.sh: /'
+fi
 start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
     -p scene_file:="$SCENE" -p hand_eye_file:="$HANDEYE" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
 start planner cube_sorter_planner planner_node --ros-args --params-file "$P/planner_node.yaml" \
@@ -368,6 +418,8 @@ scene_file, report, wall, ending, why = sys.argv[1], Path(sys.argv[2]), int(sys.
 restarts = {k: int(v) for k, v in (item.split("=") for item in sys.argv[6].split())}
 run = json.loads((report / "run_report.json").read_text()) if (report / "run_report.json").exists() else {}
 tail = {"restarts": restarts, "coordinator_final_state": run.get("final_state")}
+if (report / "calibration.json").exists():   # --calibrate: the files' errors against the truth
+    tail["calibration"] = json.loads((report / "calibration.json").read_text())
 so_far = "" if ending == "done" else " so far"
 print("---")
 if any(restarts.values()):
@@ -386,6 +438,7 @@ if (report / "final_state.json").exists():
     print(f"summary: {verdict.sorted_count}/{len(verdict.cubes)} cubes in their box by ground truth{so_far} "
           f"({verdict.reachable_count} reachable, {verdict.lost} lost, {verdict.misplaced} misplaced)")
     since = " since robot_node's last start" if restarts.get("robot_node") else ""
+    since += " (calibration included)" if "calibration" in tail else ""
     print(f"time: {sim:.1f} s simulated{since}, {wall:.0f} s wall (x{sim / max(wall, 1e-9):.1f} real time); "
           f"{60 * verdict.sorted_count / max(sim, 1e-9):.1f} cubes per simulated minute")
     ph = run.get("timings", {}).get("phases", {})

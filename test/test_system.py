@@ -58,3 +58,29 @@ def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp
     top = [c for c in rr["cubes"] if c["marker_id"] == 10]
     assert len(top) == 1 and top[0]["outcome"] == "sorted" and top[0]["parks"] >= 1
     assert run.returncode == 0
+
+
+@pytest.mark.slow
+def test_sort_cubes_calibrate_sorts_with_the_files_it_measured(repo_root, tmp_path, ros_env):
+    """--calibrate: the intrinsics from rendered ChArUco views, the camera pose from the arm
+    showing a cube it picked itself (calibrate_hand_eye --live --pick-free), then the small
+    scene sorted by the detector working from those files, not from the simulator's truth."""
+    report = tmp_path / "report"
+    scene_file = repo_root / "config/scenes/small.yaml"
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", "400", "--calibrate"], env=env, capture_output=True, text=True,
+                         timeout=600)
+    out = run.stdout + run.stderr
+    calibrated = report / "calibration" / "hand_eye" / "calibrated.yaml"
+    assert calibrated.exists(), out[-3000:]
+    # the detector and the camera ran with the measured files
+    assert f"camera pose from {calibrated}" in (report / "log_detector.txt").read_text()
+    assert str(report / "calibration" / "camera_info" / "calibrated.yaml") in (report / "log_camera.txt").read_text()
+    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    assert run.returncode == 0, out[-3000:]
+    errors = json.loads((report / "verdict.json").read_text())["calibration"]
+    # measured, so not exact; a wrong face or a pairing error would be centimetres and degrees
+    assert abs(errors["camera_info"]["fx_percent"]) < 0.2 and abs(errors["camera_info"]["cx_px"]) < 1.0, errors
+    assert errors["hand_eye"]["translation_mm"] < 3.0 and errors["hand_eye"]["rotation_deg"] < 0.2, errors
