@@ -19,7 +19,7 @@
 # (scripts/write_sim_ground_truth.py). With --calibrate they are measured first, as on the real
 # cell: `calibrate_camera --sim` (ChArUco board images rendered in this scene's camera), then, with
 # robot_node and camera_node running, `calibrate_hand_eye --live --pick-free --put-back` (the arm
-# picks a cube lying alone on the table, shows it to the camera in 15 poses, puts it back; its
+# picks a cube it sees, shows it to the camera in 15 poses, puts it back; its
 # poses planned with config/hand_eye/sim_default.yaml as the rough guess); the other nodes then
 # start with the files written (calibration/camera_info/calibrated.yaml,
 # calibration/hand_eye/calibrated.yaml). calibration.json and verdict.json give each file's error

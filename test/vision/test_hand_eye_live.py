@@ -105,34 +105,31 @@ def _marker(xyz, yaw=0.0, side=False):
     return T
 
 
-def test_find_free_cube_takes_a_lone_cube_within_reach_and_says_why_the_others_fail(camera):
+def test_seen_cube_tops_gives_stack_tops_within_reach_most_room_first_and_the_obstacles(camera):
     Y, _ = camera
-    seen = {
-        10: _marker((0.46, 0.00, 0.04), 0.2),          # alone, mid-reach: the one
-        30: _marker((0.48, 0.02, 0.02), 0.2, True),    # ... a side face of that same cube
-        11: _marker((0.40, 0.20, 0.04)),               # 60 mm from 12: neighbours
-        12: _marker((0.40, 0.26, 0.04)),
-        13: _marker((0.70, -0.10, 0.04)),              # out of reach
-        14: _marker((0.45, -0.20, 0.08)),              # on layer 1
-        0: _marker((0.30, -0.40, 0.0)),                # a box's tab
-    }
-    detections = [(mid, invert_T(Y) @ T) for mid, T in seen.items()]
-    found = hl.find_free_cube(detections, Y, CUBE_M, exclude_ids=(0, 1, 2, 3))
-    assert found.marker_id == 10 and found.yaw_rad == pytest.approx(0.2)
-    assert found.T_base_marker[:3, 3] == pytest.approx((0.46, 0.0, 0.04))
-    assert found.distance_xy_m > hl.FREE_CUBE_CLEARANCE_M       # the side face is not a neighbour
-    rest = [d for d in detections if d[0] not in (10, 30)]
-    with pytest.raises(hl.LivePlanError) as info:
-        hl.find_free_cube(rest, Y, CUBE_M, exclude_ids=(0, 1, 2, 3))
-    text = str(info.value)
-    assert "id 11 at (0.400, 0.200, 0.040): another marker 60 mm away" in text
-    assert "id 13" in text and "outside 0.36..0.56 m" in text
-    assert "id 14" in text and "not a cube lying on the table" in text
-    assert "id 0 " not in text
-    # a neighbour's side face 50 mm away counts
-    crowded = detections + [(15, invert_T(Y) @ _marker((0.51, 0.0, 0.02), 0.0, True))]
-    with pytest.raises(hl.LivePlanError, match="id 10 .*another marker 50 mm away"):
-        hl.find_free_cube([d for d in crowded if d[0] in (10, 30, 15)], Y, CUBE_M)
+    seen = [
+        (10, _marker((0.46, 0.00, 0.04), 0.2)),           # alone, mid-reach
+        (10, _marker((0.48, 0.02, 0.02), 0.2, True)),     # ... a side face of that same cube
+        (11, _marker((0.40, 0.20, 0.04))),                # on the table, 60 mm from the stack
+        (12, _marker((0.40, 0.26, 0.04))),                # covered by the cube on it
+        (13, _marker((0.40, 0.26, 0.08), 0.1)),           # layer 1 on 12
+        (14, _marker((0.70, -0.10, 0.04))),               # out of reach
+        (0, _marker((0.30, -0.40, 0.0))),                 # a box's tab
+    ]
+    detections = [(mid, invert_T(Y) @ T) for mid, T in seen]
+    found = hl.seen_cube_tops(detections, Y, CUBE_M, exclude_ids=(0, 1, 2, 3))
+    assert [c.marker_id for c in found.candidates] == [10, 11, 13]
+    assert found.candidates[0].yaw_rad == pytest.approx(0.2)
+    assert found.candidates[0].T_base_marker[:3, 3] == pytest.approx((0.46, 0.0, 0.04))
+    assert found.candidates[1].distance_xy_m == pytest.approx(0.06)
+    text = "; ".join(found.rejected)
+    assert "id 12 at (0.400, 0.260, 0.040): a cube stands on it" in text
+    assert "id 14" in text and "outside 0.36..0.56 m" in text and "id 0 " not in text
+    # obstacles: every cube (the box's tab not), a stacked one with the column under it: 10, 11,
+    # 12, 13 and the cube under it (12 again: it was seen itself too), 14
+    assert found.centres_m.shape == (6, 3) and found.yaws_rad.shape == (6,)
+    assert any(np.allclose(c, (0.40, 0.26, 0.06)) for c in found.centres_m)
+    assert any(np.allclose(c, (0.40, 0.26, 0.02)) for c in found.centres_m)
 
 
 def test_grip_problem():

@@ -39,10 +39,11 @@ hand_eye_live.py. In order:
    marker facing up nearest X, Y (through the guessed camera pose); cube_sorter_robot's
    MotionPlanner plans approach, open, descend, close, lift (tool down, collision-checked);
    the fingers close --grip-squeeze narrower than the cube (a firmer grip did not change the
-   slip below). --pick-free: the same with the cube chosen in that photo, one lying alone on
-   the table within reach (hand_eye_live.find_free_cube: no other marker within 90 mm, 0.36
-   to 0.56 m from the base axis, not a box id), picked where the guessed camera pose puts it
-   (scripts/sort_cubes.sh --calibrate uses it). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
+   slip below). --pick-free: the same with the cube chosen in that photo: of the tops of
+   stacks 0.36 to 0.56 m from the base axis (hand_eye_live.seen_cube_tops, through the guessed
+   camera pose; box ids left out), the one with the most room around it whose pick and
+   put-back the MotionPlanner fits, either finger axis, collision-checked against every cube
+   seen (scripts/sort_cubes.sh --calibrate uses it). Without --pick: the tool points down at LOAD_TCP_M with open fingers, the
    operator puts the cube between them and presses Enter (--no-prompt: no wait), the
    fingers close. Either way the grip is checked (robot/
    status gripper_opening_m within motion.GRIP_WIDTH_TOLERANCE_M of the cube size, after
@@ -150,8 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="pick the cube lying on the table at X, Y [m, base_link] (layer 0) instead of "
                       "having the operator put one between the fingers")
     live.add_argument("--pick-free", action="store_true",
-                      help="pick a cube that lies alone on the table within reach, chosen in a photo through "
-                      "the guessed camera pose (instead of --pick X Y)")
+                      help="pick a cube chosen in a photo through the guessed camera pose: the top of a stack "
+                      "within reach that a collision-free pick fits (instead of --pick X Y)")
     live.add_argument("--pick-yaw", type=float, default=None, metavar="RAD",
                       help="yaw [rad] of the cube to pick (default: measured in a photo)")
     live.add_argument("--no-prompt", action="store_true",

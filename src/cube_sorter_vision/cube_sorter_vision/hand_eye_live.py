@@ -248,64 +248,66 @@ def find_cube_top(detections: Sequence[tuple[int, np.ndarray]], T_base_camera_gu
     return best
 
 
-#: --pick-free: the cube picked is this far (xy, centre to centre) from every other marker seen,
-#: and its centre this far from the base axis [m] (well inside the tool-down reach, spec.md).
-FREE_CUBE_CLEARANCE_M = 0.09
+#: --pick-free: a cube's centre this far from the base axis [m] (inside the tool-down reach,
+#: spec.md); candidates with more room around them first.
 FREE_CUBE_REACH_M = (0.36, 0.56)
 
 
-def find_free_cube(detections: Sequence[tuple[int, np.ndarray]], T_base_camera_guess: np.ndarray,
+@dataclass(frozen=True)
+class SeenTops:
+    """The cubes of one photo, from their top markers seen through the guessed camera pose:
+    ``candidates`` (tops of stacks within reach, not box ids, most room around first) and
+    ``centres_m`` / ``yaws_rad`` of every cube seen with the column under it (the obstacles)."""
+
+    candidates: tuple[CubeTop, ...]
+    centres_m: np.ndarray
+    yaws_rad: np.ndarray
+    rejected: tuple[str, ...]
+
+
+def seen_cube_tops(detections: Sequence[tuple[int, np.ndarray]], T_base_camera_guess: np.ndarray,
                    cube_size_m: float, exclude_ids: Sequence[int] = (), max_tilt_deg: float = 20.0,
-                   clearance_m: float = FREE_CUBE_CLEARANCE_M,
-                   reach_m: tuple[float, float] = FREE_CUBE_REACH_M) -> CubeTop:
-    """A cube lying alone on the table, to pick without being told where (``--pick-free``).
+                   reach_m: tuple[float, float] = FREE_CUBE_REACH_M) -> SeenTops:
+    """Cubes to pick without being told where (``--pick-free``), and what stands around them.
 
-    Of the detections ``(marker_id, T_camera_marker)``, seen through the guessed camera pose:
-    a top face (normal up within ``max_tilt_deg``) at the height of a cube on the table (within
-    a third of a cube), of an id not in ``exclude_ids`` (the boxes), between ``reach_m`` from
-    the base axis, with no other marker (a side face of its own cube excepted) within
-    ``clearance_m`` in xy; of those the one nearest the middle of the reach. Its
-    ``distance_xy_m`` is the clearance to the nearest other marker.
-
-    Raises:
-        LivePlanError: no cube qualifies (the message lists what was seen and why each failed).
+    Of the detections ``(marker_id, T_camera_marker)`` the top faces (normal up within
+    ``max_tilt_deg``) of ids not in ``exclude_ids`` (the boxes) are cubes; a cube's layer is
+    its top's height in cube sizes. A candidate is a cube with no other top within a cube size
+    above it, ``reach_m`` from the base axis; ``distance_xy_m`` is its clearance (xy) to the
+    nearest other cube. Whether a grasp fits is for the motion planner to say, with
+    ``centres_m`` as the obstacles.
     """
     Y = np.asarray(T_base_camera_guess, float)
-    seen = [(int(mid), Y @ np.asarray(T, float)) for mid, T in detections]
-    top_z = cube_size_m
-    best, best_key, why = None, None, []
-    for k, (mid, T_base_marker) in enumerate(seen):
-        p = T_base_marker[:3, 3]
+    tops = []
+    for mid, T in detections:
+        T_base_marker = Y @ np.asarray(T, float)
         tilt = math.degrees(math.acos(float(np.clip(T_base_marker[2, 2], -1.0, 1.0))))
-        if tilt > max_tilt_deg:
-            continue                                   # a side face: judged with its top face
+        if tilt <= max_tilt_deg and int(mid) not in exclude_ids:
+            tops.append((int(mid), T_base_marker))
+    centres, yaws, candidates, rejected = [], [], [], []
+    xy = np.array([T[:2, 3] for _, T in tops]).reshape(-1, 2)
+    for k, (mid, T) in enumerate(tops):
+        p = T[:3, 3]
+        yaw = math.atan2(T[1, 0], T[0, 0])
+        layer = max(int(round(p[2] / cube_size_m)) - 1, 0)
+        for j in range(layer + 1):                        # the cube and the column under it
+            centres.append((p[0], p[1], p[2] - 0.5 * cube_size_m if j == layer else (j + 0.5) * cube_size_m))
+            yaws.append(yaw)
         label = f"id {mid} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
+        gaps = np.hypot(*(xy - p[:2]).T)
+        gaps[k] = math.inf
+        covered = any(gaps[j] < 0.75 * cube_size_m and tops[j][1][2, 3] > p[2] + 0.5 * cube_size_m
+                      for j in range(len(tops)))
         radius = math.hypot(p[0], p[1])
-        if mid in exclude_ids:
-            continue
-        if abs(p[2] - top_z) > cube_size_m / 3.0:
-            why.append(f"{label}: not a cube lying on the table")
-            continue
-        if not reach_m[0] <= radius <= reach_m[1]:
-            why.append(f"{label}: {radius:.3f} m from the base axis, outside {reach_m[0]}..{reach_m[1]} m")
-            continue
-        others = [math.hypot(q[0, 3] - p[0], q[1, 3] - p[1]) for j, (_, q) in enumerate(seen) if j != k
-                  and not (abs(q[2, 2]) < math.cos(math.radians(90 - max_tilt_deg))
-                           and math.hypot(q[0, 3] - p[0], q[1, 3] - p[1]) < 0.75 * cube_size_m)]
-        clearance = min(others, default=math.inf)
-        if clearance < clearance_m:
-            why.append(f"{label}: another marker {clearance * 1000:.0f} mm away")
-            continue
-        key = abs(radius - 0.5 * (reach_m[0] + reach_m[1]))
-        if best is None or key < best_key:
-            yaw = math.atan2(T_base_marker[1, 0], T_base_marker[0, 0])
-            best, best_key = CubeTop(mid, yaw, T_base_marker, clearance), key
-    if best is None:
-        raise LivePlanError("no cube lies alone on the table within reach (--pick-free: "
-                            f"{clearance_m * 1000:.0f} mm from every other marker, {reach_m[0]}..{reach_m[1]} m "
-                            f"from the base axis): {'; '.join(why) or 'no cube marker facing up seen'}; "
-                            "put one there, or give --pick X Y")
-    return best
+        if covered:
+            rejected.append(f"{label}: a cube stands on it")
+        elif not reach_m[0] <= radius <= reach_m[1]:
+            rejected.append(f"{label}: {radius:.3f} m from the base axis, outside {reach_m[0]}..{reach_m[1]} m")
+        else:
+            candidates.append(CubeTop(mid, yaw, T, float(gaps.min(initial=math.inf))))
+    candidates.sort(key=lambda c: -c.distance_xy_m)
+    return SeenTops(tuple(candidates), np.array(centres, float).reshape(-1, 3), np.array(yaws, float),
+                    tuple(rejected))
 
 
 # =========================================================================== checks

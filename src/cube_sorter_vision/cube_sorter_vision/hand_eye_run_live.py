@@ -143,40 +143,29 @@ class LiveCalibration:
         close, lift with cube_sorter_robot.motion; keep the rest for --put-back."""
         from cube_sorter_robot.motion import PickRequest, Unreachable
 
-        free = bool(self.args.pick_free)
-        x, y = (math.nan, math.nan) if free else self.args.pick
+        x, y = self.args.pick or (math.nan, math.nan)
         yaw = self.args.pick_yaw
-        if free or yaw is None or self.marker_id is None:
-            seg = self.motion.plan_photo(self.q_ref)
-            t_end = self.run_segment(seg)
-            image_msg, info_msg = self.frame_after(t_end if t_end is not None else self.cell.robot_time_s())
-            if self.camera is None:
-                self._intrinsics_from(image_msg, info_msg)
-            # the top face is seen almost squarely: its tilt is ambiguous, its yaw is not
-            poses, _ = self._marker_poses(self._gray(image_msg), self.marker_id, allow_ambiguous=True)
-            seen = [(m, T) for m, T, _, _ in poses]
-            if free:
-                top = self.hl.find_free_cube(seen, self.T_base_camera_guess, self.cube_size,
-                                             exclude_ids=tuple(self.scene.box_marker_ids))
-                x, y = (float(v) for v in top.T_base_marker[:2, 3])
-                where = f"the nearest other marker {top.distance_xy_m * 1000:.0f} mm away (--pick-free)"
-            else:
-                top = self.hl.find_cube_top(seen, self.T_base_camera_guess, (x, y), marker_id=self.marker_id)
-                where = f"{top.distance_xy_m * 1000:.0f} mm from --pick"
-            p = top.T_base_marker[:3, 3]
-            print(f"cube to pick: marker {top.marker_id} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m through the "
-                  f"guessed camera pose, {where}, yaw {math.degrees(top.yaw_rad):.1f} deg")
-            self.marker_id = top.marker_id if self.marker_id is None else self.marker_id
-            yaw = top.yaw_rad if yaw is None else yaw
-        self.pick_xy = (x, y)
-        half = 0.5 * self.cube_size
-        request = PickRequest(cube_center_m=(x, y, half), finger_yaw_rad=yaw, place_center_m=(x, y, half),
-                              place_finger_yaw_rad=yaw, transfer_center_z_m=self.args.lift_height,
-                              cube_size_m=self.cube_size)
-        try:
-            segments = self.motion.plan_pick_and_place(request, self.q_ref)
-        except Unreachable as exc:
-            raise CliError(f"cannot pick the cube at ({x:.3f}, {y:.3f}) m: {exc}") from None
+        if self.args.pick_free:
+            segments = self._plan_free_pick()
+        else:
+            if yaw is None or self.marker_id is None:
+                top = self.hl.find_cube_top(self._photo_tops(self.marker_id), self.T_base_camera_guess, (x, y),
+                                            marker_id=self.marker_id)
+                p = top.T_base_marker[:3, 3]
+                print(f"cube to pick: marker {top.marker_id} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m through the "
+                      f"guessed camera pose, {top.distance_xy_m * 1000:.0f} mm from --pick, yaw "
+                      f"{math.degrees(top.yaw_rad):.1f} deg")
+                self.marker_id = top.marker_id if self.marker_id is None else self.marker_id
+                yaw = top.yaw_rad if yaw is None else yaw
+            self.pick_xy = (x, y)
+            half = 0.5 * self.cube_size
+            request = PickRequest(cube_center_m=(x, y, half), finger_yaw_rad=yaw, place_center_m=(x, y, half),
+                                  place_finger_yaw_rad=yaw, transfer_center_z_m=self.args.lift_height,
+                                  cube_size_m=self.cube_size)
+            try:
+                segments = self.motion.plan_pick_and_place(request, self.q_ref)
+            except Unreachable as exc:
+                raise CliError(f"cannot pick the cube at ({x:.3f}, {y:.3f}) m: {exc}") from None
         labels = [s.label for s in segments]
         lift = labels.index("lift")
         close = labels.index("close")
@@ -194,6 +183,52 @@ class LiveCalibration:
         self.grip_check("after the lift")
         self.hub_q = self.q_ref.copy()
         self.put_back_segments = segments[lift + 1:]
+
+    def _photo_tops(self, marker_id: int | None) -> list:
+        """A photo with the arm turned away: the (marker id, T_camera_marker) of every marker seen
+        (of ``marker_id`` only, unless None; a top face is seen almost squarely: its tilt is
+        ambiguous, its yaw is not)."""
+        seg = self.motion.plan_photo(self.q_ref)
+        t_end = self.run_segment(seg)
+        image_msg, info_msg = self.frame_after(t_end if t_end is not None else self.cell.robot_time_s())
+        if self.camera is None:
+            self._intrinsics_from(image_msg, info_msg)
+        poses, _ = self._marker_poses(self._gray(image_msg), marker_id, allow_ambiguous=True)
+        return [(m, T) for m, T, _, _ in poses]
+
+    def _plan_free_pick(self) -> list:
+        """--pick-free: of the cubes seen, the first (most room around it first) that a pick
+        and put-back fits, either finger axis, collision-checked against every cube seen."""
+        from cube_sorter_robot.motion import Obstacles, PickRequest, Unreachable
+
+        seen = self.hl.seen_cube_tops(self._photo_tops(None), self.T_base_camera_guess, self.cube_size,
+                                      exclude_ids=tuple(self.scene.box_marker_ids))
+        obstacles = Obstacles(cube_centers_m=seen.centres_m, cube_yaws_rad=seen.yaws_rad, cube_size_m=self.cube_size)
+        why = list(seen.rejected)
+        for top in seen.candidates:
+            if self.marker_id is not None and top.marker_id != self.marker_id:
+                continue
+            x, y, z_top = (float(v) for v in top.T_base_marker[:3, 3])
+            centre = (x, y, z_top - 0.5 * self.cube_size)
+            for turn in (0.0, 0.5 * math.pi):
+                request = PickRequest(cube_center_m=centre, finger_yaw_rad=top.yaw_rad + turn, place_center_m=centre,
+                                      place_finger_yaw_rad=top.yaw_rad + turn,
+                                      transfer_center_z_m=max(self.args.lift_height, z_top + self.cube_size),
+                                      cube_size_m=self.cube_size)
+                try:
+                    segments = self.motion.plan_pick_and_place(request, self.q_ref, obstacles)
+                except Unreachable as exc:
+                    why.append(f"id {top.marker_id} at ({x:.3f}, {y:.3f}, {z_top:.3f}), fingers "
+                               f"{math.degrees(top.yaw_rad + turn):.0f} deg: {exc}")
+                    continue
+                print(f"cube to pick (--pick-free): marker {top.marker_id} at ({x:.3f}, {y:.3f}, {z_top:.3f}) m "
+                      f"through the guessed camera pose, {top.distance_xy_m * 1000:.0f} mm from the nearest other "
+                      f"cube, fingers at {math.degrees(top.yaw_rad + turn):.1f} deg")
+                self.marker_id = top.marker_id if self.marker_id is None else self.marker_id
+                self.pick_xy = (x, y)
+                return segments
+        raise CliError("--pick-free: no cube seen can be picked: " + ("; ".join(why) or "no cube marker facing up")
+                       + "; put one alone on the table within reach, or give --pick X Y")
 
     def load_by_operator(self) -> None:
         """No --pick: the tool down above the table, fingers open, the operator puts the cube
