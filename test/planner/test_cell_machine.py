@@ -60,6 +60,7 @@ class Cell:
         self.log: list[str] = []
         self.pending: list = []                           # events to deliver on the next tick
         self.refuse_labels: set[str] = set()
+        self.extra_seen: tuple = ()                       # cubes in every photo's markers, not picked
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
@@ -103,7 +104,7 @@ class Cell:
             self.pending.append(ev.TriggerAnswer(True, "frame"))
             stamp_ns = int(round(self.t[0] * 1e9))
             self.pending.append(ev.MarkersEvent(stamp_ns, tuple(SeenCube(p.center_m, p.yaw_rad, p.layer)
-                                                                for p in picks)))
+                                                                for p in picks) + tuple(self.extra_seen)))
             self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), (), ((10, 0),),
                                                  0, ""))
         elif isinstance(c, ev.Log):
@@ -505,3 +506,22 @@ def test_the_markers_of_a_photo_are_awaited_when_they_come_seconds_after_its_pic
             cell.feed(e)
     assert not any("no vision/markers message" in line for line in cell.log)
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_a_neighbour_along_the_planners_finger_axis_makes_it_grasp_across_the_other_axis(kinematics):
+    """A cube 18 mm (face to face) from the picked one, along the finger axis the pick list
+    gives: no finger fits there, so the machine plans the grasp a quarter turn round (the cube
+    still lands square in its box) and says so in the report."""
+    axis = (math.cos(0.3), math.sin(0.3))
+    neighbour = SeenCube((CUBE[0] + 0.058 * axis[0], CUBE[1] + 0.058 * axis[1], CUBE[2]), 0.3, 0)
+    motion = MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
+    cell = Cell(kinematics, [(_pick(),), ()], motion=motion)
+    cell.extra_seen = (neighbour,)
+    assert cell.run() == 0
+    cube = cell.recorder.cubes[0]
+    assert cube.outcome is Outcome.SORTED and cube.attempts == 1
+    assert cube.grasp.startswith("the other finger axis (the planner's: ") and "cube" in cube.grasp, cube.grasp
+    # the same cube alone: the planner's axis is used
+    alone = Cell(kinematics, [(_pick(),), ()])
+    assert alone.run() == 0
+    assert alone.recorder.cubes[0].grasp.startswith("the planner's finger axis")

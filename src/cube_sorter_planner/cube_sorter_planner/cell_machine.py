@@ -508,7 +508,7 @@ class CellMachine:
         wall0 = self.clock()[1]
         req = self._request(pick)
         try:
-            segments = self.motion.plan_pick_and_place(req, self.q_start())
+            segments, rec.grasp = self._plan_either_axis(req)
         except (Unreachable, ValueError) as exc:
             self._no_motion(pick, req, rec, exc, wall0)
             return
@@ -518,6 +518,24 @@ class CellMachine:
                           f"{sum(s.duration_s for s in segments):.1f} s of motion)")
         self._cube_t0 = self.clock()
         self._run(segments, JobEnd.PLACED, cube=rec)
+
+    def _plan_either_axis(self, req: PickRequest) -> tuple[list[Segment], str]:
+        """The pick and place with the planner's finger axis or, when no motion fits it, the
+        other axis of the cube's faces (fingers and place turned a quarter turn: the cube lands
+        as square to its box); the first failure is raised when neither fits. Also says how."""
+        try:
+            segments = self.motion.plan_pick_and_place(req, self.q_start())
+            axis = "the planner's finger axis"
+        except Unreachable as first:
+            turned = replace(req, finger_yaw_rad=req.finger_yaw_rad + 0.5 * math.pi,
+                             place_finger_yaw_rad=req.place_finger_yaw_rad + 0.5 * math.pi)
+            try:
+                segments = self.motion.plan_pick_and_place(turned, self.q_start())
+            except Unreachable:
+                raise first from None
+            axis = f"the other finger axis (the planner's: {first})"
+        notes = sorted({s.note for s in segments if s.note})
+        return segments, "; ".join([axis, *notes])
 
     def _no_motion(self, pick: PickView, req: PickRequest, rec: CubeRecord, exc: Exception, wall0: float) -> None:
         blocked = isinstance(exc, Unreachable) and exc.blocked_by_cube

@@ -56,6 +56,7 @@ class CubeRecord:
     blocks: int = 0                   # times its motion was found blocked by other cubes
     parks: int = 0                    # times it was set down on the table for later
     box: int = -1
+    grasp: str = ""                   # how its last planned grasp was made (the axis; tilt or narrow opening)
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]
 
     def matches(self, marker_id: int, xyz_m) -> bool:

@@ -99,7 +99,7 @@ class RunRecorder:
                        "parked": sum(c.parks for c in self.cubes)},
             "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy_m), "outcome": c.outcome_name,
                        "reason": c.reason_text, "reason_kind": c.reason.name.lower(), "box": c.box,
-                       "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks}
+                       "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks, "grasp": c.grasp}
                       for c in self.cubes],
             "timings": {
                 "total_sim_s": sim, "total_wall_s": wall,
