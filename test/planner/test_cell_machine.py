@@ -218,7 +218,7 @@ def test_a_cube_blocked_at_the_pick_is_sent_to_the_planner_then_tried_again(kine
 
         def plan_pick_and_place(self, request, q_start, obstacles=None):
             BlockedPick.calls += 1
-            if BlockedPick.calls == 1:
+            if BlockedPick.calls <= 2:                    # the first try, either finger axis
                 raise Unreachable("descend: the forearm would hit the cube at (0.5, 0, 0.1)", phase="descend",
                                   part="forearm", obstacle="the cube at (0.5, 0, 0.1)", obstacle_kind=OBSTACLE_CUBE)
             return super().plan_pick_and_place(request, q_start, obstacles)

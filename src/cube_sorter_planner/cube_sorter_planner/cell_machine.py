@@ -520,13 +520,16 @@ class CellMachine:
         self._run(segments, JobEnd.PLACED, cube=rec)
 
     def _plan_either_axis(self, req: PickRequest) -> tuple[list[Segment], str]:
-        """The pick and place with the planner's finger axis or, when no motion fits it, the
-        other axis of the cube's faces (fingers and place turned a quarter turn: the cube lands
-        as square to its box); the first failure is raised when neither fits. Also says how."""
+        """The pick and place with the planner's finger axis or, when no motion fits it on the
+        way to the cube (a place that fails is a matter for parking), the other axis of the
+        cube's faces (fingers and place turned a quarter turn: the cube lands as square to its
+        box); the first failure is raised when neither fits. Also says how."""
         try:
             segments = self.motion.plan_pick_and_place(req, self.q_start())
             axis = "the planner's finger axis"
         except Unreachable as first:
+            if first.phase in PLACE_PHASES:
+                raise
             turned = replace(req, finger_yaw_rad=req.finger_yaw_rad + 0.5 * math.pi,
                              place_finger_yaw_rad=req.place_finger_yaw_rad + 0.5 * math.pi)
             try:
