@@ -17,3 +17,6 @@ planner_node:
     relax_when_stuck: true       # when every remaining cube has neighbours on both axes, plan them
                                  # anyway (the motion planner's finger check decides; the seed stopped)
     collision_aware_transfer: false  # carry a cube just above what stands in the way
+    per_stack: true              # plan the top cube of every stack (highest layer first, the seed's order
+                                 # in each layer), not only the highest layer's: one cube that cannot be
+                                 # taken up high does not keep every other stack waiting

@@ -687,3 +687,31 @@ def test_relax_when_stuck_plans_a_cluster_the_neighbour_rule_leaves():
     free = [cube(10, 0.45, 0.0), cube(11, 0.45, 0.2)]
     assert run(free, config=PlannerConfig(relax_when_stuck=True)).picks == run(free).picks
     assert run(free, config=PlannerConfig(relax_when_stuck=True)).relaxed is False
+
+
+def test_per_stack_plans_the_top_of_every_stack_highest_layer_first():
+    # a tower of three and, apart, a stack of two and a lone cube: the seed's rule plans the
+    # tower's top only; per stack, the three tops, layer 2 first, then layer 1, then layer 0
+    tower = [cube(10, 0.45, 0.0, layer=k) for k in range(3)]
+    pair = [cube(11, 0.45, 0.20, layer=k) for k in range(2)]
+    lone = cube(12, 0.50, -0.20)
+    seed = run(tower + pair + [lone])
+    assert [p.layer for p in seed.picks] == [2] and seed.working_layer == 2
+    stacked = run(tower + pair + [lone], config=PlannerConfig(per_stack=True))
+    assert [(p.marker_id, p.layer) for p in stacked.picks] == [(10, 2), (11, 1), (12, 0)]
+    assert stacked.working_layer == 2
+    # what stands under a picked top is left for the next photo, reported as covered
+    covered = {(u.marker_id, u.layer) for u in stacked.unsolvable}
+    assert (10, 1) in covered and (11, 0) in covered and (10, 0) in covered
+    # the tower's top without a motion (the coordinator says so): the other stacks go on
+    blocked = run(tower + pair + [lone], config=PlannerConfig(per_stack=True),
+                  motion_blocked_m=[tower[2].position_m])
+    assert [(p.marker_id, p.layer) for p in blocked.picks] == [(11, 1), (12, 0)]
+
+
+def test_per_stack_shares_the_boxes_free_slots_between_layers():
+    config = PlannerConfig(per_stack=True, use_slots=True)
+    stacks = [cube(10, 0.45, 0.0, layer=1), cube(10, 0.45, 0.0), cube(10, 0.50, 0.15)]
+    result = run(stacks, config=config)
+    slots = [(p.box_marker_id, p.slot_index) for p in result.picks]
+    assert len(result.picks) == 2 and len(set(slots)) == 2, slots

@@ -23,6 +23,8 @@ Parameters (the algorithm is planning.py's; the defaults are the seed's rules):
     slot_layers (1, 1..3)            with use_slots: levels of slots stacked in a box
     relax_when_stuck (false)         when no cube is graspable by the neighbour rule, plan the
                                      rest anyway (fingers along the axis with more room)
+    per_stack (false)                plan the top cube of every stack, highest layer first,
+                                     not only the highest layer's cubes
 A message the planner refuses (NaN pose, duplicate cube, cube id among the box ids, cube under
 the table, no boxes at the first photo) is dropped with a warning, and the pick list carries the
 reason in ``message`` with no picks; the node never crashes on input.
@@ -58,6 +60,7 @@ ALGORITHM_PARAMS = {
     "relax_when_stuck": (False, "when every remaining cube has neighbours on both axes, plan them "
                          "anyway (the motion planner's finger check decides)", None),
     "collision_aware_transfer": (False, "carry just above what stands in the way", None),
+    "per_stack": (False, "plan the top of every stack, highest layer first, not only the highest layer", None),
 }
 
 

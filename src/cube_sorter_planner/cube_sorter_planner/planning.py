@@ -219,6 +219,12 @@ class PlannerConfig:
         has neighbours along and across its marker: the seed's run ends there), plan them
         anyway, fingers closing along the axis whose nearest neighbour in the fingers' way is
         farthest; the motion planner's collision check of the fingers decides.
+    per_stack: plan every stack's top, not only the highest layer's cubes: from the top layer
+        down, every layer's graspable cubes (nothing stands on them, the neighbour rule allows
+        them, the coordinator found a motion) are picked, the highest layer first and the seed's
+        order within each layer; ``Plan.working_layer`` is the highest of them. With the seed's
+        rule (False) a cube on a high layer that cannot be taken keeps every lower cube of
+        every other stack waiting for the next photo.
     """
 
     cube_size_m: float = 0.04
@@ -240,6 +246,7 @@ class PlannerConfig:
     collision_margin_m: Optional[float] = None
     slot_layers: int = 1
     relax_when_stuck: bool = False
+    per_stack: bool = False
 
     def __post_init__(self):
         def positive(name):
@@ -264,7 +271,7 @@ class PlannerConfig:
                      "box_wall_height_m"):
             non_negative(name)
         for name in ("allow_box_sharing", "order_unsorted_only", "use_slots",
-                     "collision_aware_transfer", "relax_when_stuck"):
+                     "collision_aware_transfer", "relax_when_stuck", "per_stack"):
             boolean(name)
         if not _is_finite_number(self.dot_threshold) or not 0.0 <= self.dot_threshold <= 1.0:
             raise ValueError(
@@ -719,14 +726,17 @@ def _xyz(row) -> tuple:
     return (float(row[0]), float(row[1]), float(row[2]))
 
 
-def _find_working_layer(top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box,
-                        config, wrist_yaw_rad, motion_blocked, relaxed: bool):
+def _find_working_layers(top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box,
+                         config, wrist_yaw_rad, motion_blocked, relaxed: bool):
     """From the top layer down, the first layer with a graspable cube (``relaxed``: the
-    neighbour rule waived, see ``PlannerConfig.relax_when_stuck``): ``(working or None,
-    unsolvable cubes of the layers above it, virtual cubes)``."""
+    neighbour rule waived, see ``PlannerConfig.relax_when_stuck``), or with ``per_stack`` every
+    such layer: ``(working layers, highest first; unsolvable cubes of the layers without a
+    graspable cube; virtual cubes)``. Below a working layer (``per_stack``) every unsorted
+    cube of it counts as staying for the layers under it: its column is covered, and where
+    the camera saw nothing under it a virtual cube takes part in the neighbour rule."""
     unsolvable = []
     virtual = []
-    working = None
+    working = []
     above_xy = np.zeros((0, 2))            # every cube (real or virtual) of the layer above
     blocked_xy = np.zeros((0, 2))          # the unsolvable and virtual cubes of the layer above
     blocked_yaw = np.zeros(0)
@@ -738,10 +748,12 @@ def _find_working_layer(top_layer, layers, positions, yaws, is_sorted, ids, box_
                                     relaxed)
         virtual.extend(evaluated.virtual_cubes())
         if evaluated.graspable.any():
-            working = evaluated
-            break
-        unsolvable.extend(evaluated.unsolvable_entry(k, ids, positions, box_ids, cube_box)
-                          for k in np.flatnonzero(evaluated.unsorted))
+            working.append(evaluated)
+            if not config.per_stack:
+                break
+        else:
+            unsolvable.extend(evaluated.unsolvable_entry(k, ids, positions, box_ids, cube_box)
+                              for k in np.flatnonzero(evaluated.unsorted))
         stuck = evaluated.unsorted
         real = evaluated.real
         above_xy = evaluated.xy
@@ -838,25 +850,28 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
 
     # ---- layers from the top down: the working layer, virtual cubes, unsolvable cubes -------
     top_layer = int(layers.max()) if n_cubes else -1
-    working, unsolvable, virtual = _find_working_layer(
+    working, unsolvable, virtual = _find_working_layers(
         top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box, config,
         wrist_yaw_rad, motion_blocked, relaxed=False)
     relaxed = False
-    if working is None and config.relax_when_stuck and np.any(~is_sorted & ~motion_blocked):
-        working, unsolvable, virtual = _find_working_layer(
+    if not working and config.relax_when_stuck and np.any(~is_sorted & ~motion_blocked):
+        working, unsolvable, virtual = _find_working_layers(
             top_layer, layers, positions, yaws, is_sorted, ids, box_ids, cube_box, config,
             wrist_yaw_rad, motion_blocked, relaxed=True)
-        relaxed = working is not None
+        relaxed = bool(working)
 
-    # ---- order, placement and transfer height in the working layer ---------------------------
+    # ---- order, placement and transfer height in the working layer(s) ------------------------
     picks = []
     full_boxes = ()
-    working_layer = None if working is None else working.layer
-    if working is not None:
-        picks, working_unsolvable, full_boxes = _order_and_place(
-            working, ids, positions, yaws, layers, cube_box, box_ids, box_xyz, box_yaw, config,
-            robot_xy, occupied)
-        unsolvable.extend(working_unsolvable)
+    working_layer = working[0].layer if working else None
+    if working:
+        places: dict = {}                  # the boxes' free places, shared by the layers' picks
+        for evaluated in working:
+            layer_picks, working_unsolvable, full_boxes = _order_and_place(
+                evaluated, ids, positions, yaws, layers, cube_box, box_ids, box_xyz, box_yaw, config,
+                robot_xy, occupied, places)
+            picks.extend(layer_picks)
+            unsolvable.extend(working_unsolvable)
         picks = _with_transfer_heights(picks, ids, positions, layers, virtual, box_xyz,
                                        box_index_of_id, highest_initial_layer, config)
     elif config.use_slots:
@@ -944,9 +959,10 @@ def _pile_tops_m(positions: np.ndarray, layers: np.ndarray, box_xyz: np.ndarray,
 
 
 def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cube_box, box_ids,
-                     box_xyz, box_yaw, config, robot_xy, occupied=None):
+                     box_xyz, box_yaw, config, robot_xy, occupied=None, places=None):
     """The picks' fields in order (all but the transfer height), the working layer's unsolvable
-    cubes and the full boxes."""
+    cubes and the full boxes. ``places``: a dict that carries the boxes' free places from one
+    call to the next (several working layers in one plan); None: this layer's alone."""
     real = working.real
     m = real.size
     n_members = working.xy.shape[0]
@@ -972,11 +988,16 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
     else:
         sequence = None
 
-    pile_counts = [0] * len(box_ids)
+    places = {} if places is None else places
+    pile_counts = places.setdefault("pile_counts", [0] * len(box_ids))
     if config.use_slots:
-        free_slots = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+        if "free_slots" not in places:
+            places["free_slots"] = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+        free_slots = places["free_slots"]
     else:
-        pile_tops = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
+        if "pile_tops" not in places:
+            places["pile_tops"] = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
+        pile_tops = places["pile_tops"]
 
     picks, unsolvable = [], []
 
