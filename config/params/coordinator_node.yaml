@@ -2,8 +2,10 @@
 # The values scripts/sort_cubes.sh runs it with:
 #   ros2 run cube_sorter_planner coordinator_node --ros-args \
 #       --params-file config/params/coordinator_node.yaml
-# Set per run, not here: scene_file (the cell's geometry), report_dir (run_report.json, images,
-# timeline) and use_sim_time:=true.
+# Set per run, not here: cell_file (the cell's sizes, no positions: sort_cubes.sh writes the run's
+# into the report directory; default config/cell.yaml), report_dir (run_report.json, images,
+# timeline), run_name ('' = the cell's name) and use_sim_time:=true. The boxes it avoids are the
+# ones the photos show.
 coordinator_node:
   ros__parameters:
     speed_scale: 0.95            # fraction (0.05..1) of the A465 velocity and acceleration limits planned with

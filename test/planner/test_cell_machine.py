@@ -17,14 +17,15 @@ from cube_sorter_planner.cell_events import TRANSITIONS, State, Trigger
 from cube_sorter_planner.cell_machine import CellMachine, MachineConfig
 from cube_sorter_planner.cube_ledger import Outcome, Reason
 from cube_sorter_planner.run_report import RunRecorder
-from cube_sorter_planner.workspace import BoxPlace, CellGeometry, SeenCube
+from cube_sorter_planner.workspace import BOX_POSE_MARGIN_M, BoxPlace, CellGeometry, SeenCube
 from cube_sorter_robot.kinematics import CrsKinematics
 from cube_sorter_robot.motion import OBSTACLE_CUBE, MotionConfig, MotionPlanner, Unreachable
 from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING, StatusView
 
 SIZE = 0.04
 GEOMETRY = CellGeometry(cube_size_m=SIZE, box_inner_size_m=(0.14, 0.14), box_wall_thickness_m=0.005,
-                        box_wall_height_m=0.05, boxes=(BoxPlace(0.33, -0.33, -1.5708), BoxPlace(0.33, 0.33, 1.5708)))
+                        box_wall_height_m=0.05, box_marker_offset_m=0.115)
+BOXES = (BoxPlace(0.33, -0.33, -1.5708, 0), BoxPlace(0.33, 0.33, 1.5708, 1))   # what the photos show
 CUBE = (0.45, -0.05, 0.5 * SIZE)
 TICK_S = 0.05
 
@@ -60,6 +61,7 @@ class Cell:
         self.log: list[str] = []
         self.pending: list = []                           # events to deliver on the next tick
         self.refuse_labels: set[str] = set()
+        self.boxes = BOXES                                # the boxes of the next photo
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
@@ -103,7 +105,7 @@ class Cell:
             self.pending.append(ev.TriggerAnswer(True, "frame"))
             stamp_ns = int(round(self.t[0] * 1e9))
             self.pending.append(ev.MarkersEvent(stamp_ns, tuple(SeenCube(p.center_m, p.yaw_rad, p.layer)
-                                                                for p in picks)))
+                                                                for p in picks), tuple(self.boxes)))
             self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), (), ((10, 0),),
                                                  0, ""))
         elif isinstance(c, ev.Log):
@@ -505,3 +507,37 @@ def test_the_markers_of_a_photo_are_awaited_when_they_come_seconds_after_its_pic
             cell.feed(e)
     assert not any("no vision/markers message" in line for line in cell.log)
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_the_boxes_avoided_are_the_ones_seen_and_a_missed_box_keeps_its_last_pose(kinematics):
+    # photo 1 shows both boxes; photo 2 only box 1, moved 3 cm; photo 3 (empty table) neither
+    moved = BoxPlace(0.30, 0.36, 1.6, 1)
+    first, second = _pick(), _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.30, 0.36, 0.005 + 0.5 * SIZE))
+    cell = Cell(kinematics, [(first, second), (second,), ()])
+    shown = [BOXES, (moved,), ()]
+    obstacles = []
+    original = cell.answer
+
+    def per_photo(c):
+        if isinstance(c, ev.TriggerPhoto):
+            cell.boxes = shown.pop(0) if len(shown) > 1 else shown[0]
+        original(c)
+
+    def planned(req, q):
+        obstacles.append(cell.machine.motion.obstacles)
+        return plan(req, q)
+
+    plan = cell.motion.plan_pick_and_place
+    cell.motion.plan_pick_and_place = planned
+    cell.answer = per_photo
+    assert cell.run() == 0
+    seen = [{round(b.center_xy_m[0], 3): b for b in o.boxes} for o in obstacles]
+    assert set(seen[0]) == {0.33} and len(obstacles[0].boxes) == 2          # both, as photo 1 showed them
+    last = {(round(b.center_xy_m[0], 3), round(b.center_xy_m[1], 3)) for b in obstacles[-1].boxes}
+    assert last == {(0.33, -0.33), (0.30, 0.36)}                              # box 0 kept, box 1 moved
+    box = obstacles[0].boxes[0]
+    # wider by the margin on each side: the walls thicker inward and outward, the floor as it is
+    assert box.inner_size_m == pytest.approx((0.14 - 2 * BOX_POSE_MARGIN_M,) * 2)
+    assert box.wall_thickness_m == pytest.approx(0.005 + 2 * BOX_POSE_MARGIN_M)
+    assert box.floor_thickness_m == pytest.approx(0.005)
+    assert any("box id(s) [0] not in this photo" in line for line in cell.log)

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from cube_sorter_planner.workspace import (PARK_BOX_CLEARANCE_M, PARK_CLEARANCE_M,
+from cube_sorter_planner.workspace import (BOX_POSE_MARGIN_M, PARK_BOX_CLEARANCE_M, PARK_CLEARANCE_M,
                                           RELEASE_ABOVE_WALL_M, park_spots, release_height_m)
 
 SIZE, WALL, FLOOR = 0.04, 0.05, 0.005
@@ -35,7 +35,7 @@ def test_park_spots_keep_clear_of_cubes_and_boxes_nearest_first():
     assert len(spots) > 10
     for x, y in spots:
         assert min(math.hypot(x - cx, y - cy) for cx, cy in cubes) >= PARK_CLEARANCE_M
-        assert min(math.hypot(x - bx, y - by) for bx, by in boxes) >= PARK_BOX_CLEARANCE_M
+        assert min(math.hypot(x - bx, y - by) for bx, by in boxes) >= PARK_BOX_CLEARANCE_M + BOX_POSE_MARGIN_M
         assert 0.39 < math.hypot(x, y) < 0.53 and abs(math.atan2(y, x)) <= math.radians(50) + 1e-9
     distances = [math.hypot(x - 0.45, y) for x, y in spots]
     assert distances == sorted(distances)
@@ -43,3 +43,27 @@ def test_park_spots_keep_clear_of_cubes_and_boxes_nearest_first():
     crowded = [(r * math.cos(a), r * math.sin(a)) for r in (0.40, 0.44, 0.48, 0.52)
                for a in [math.radians(d) for d in range(-50, 51, 5)]]
     assert park_spots(crowded, boxes, (0.45, 0.0)) == []
+
+
+def test_a_box_is_found_from_its_marker_as_the_scene_puts_the_marker(repo_root):
+    # the inverse of where the simulator puts a box's marker tab, with the cell's sizes only
+    from cube_sorter_planner.workspace import CellGeometry
+    from cube_sorter_robot.cell import load_cell
+    from cube_sorter_robot.scene import box_marker_pose, load_scene
+
+    scene = load_scene(repo_root / "config/scenes/default.yaml")
+    geometry = CellGeometry.of_cell(load_cell(repo_root / "config/cell.yaml"))
+    for box in scene.boxes:
+        position, rotation = box_marker_pose(scene, box)
+        found = geometry.box_of_marker(box.marker_id, position, math.atan2(rotation[1, 0], rotation[0, 0]))
+        assert (found.x_m, found.y_m) == pytest.approx((box.x_m, box.y_m), abs=1e-9)
+        assert found.yaw_rad == pytest.approx(box.yaw_rad) and found.marker_id == box.marker_id
+
+
+def test_seen_boxes_follow_each_photo_and_keep_a_missed_box():
+    from cube_sorter_planner.workspace import BoxPlace, SeenBoxes
+
+    boxes = SeenBoxes()
+    assert boxes.update([BoxPlace(0.3, -0.3, 0.0, 0), BoxPlace(0.3, 0.3, 0.0, 1)]) == []
+    assert boxes.update([BoxPlace(0.31, 0.29, 0.1, 1)]) == [0]           # box 0 missed: kept
+    assert boxes.places() == (BoxPlace(0.3, -0.3, 0.0, 0), BoxPlace(0.31, 0.29, 0.1, 1))

@@ -14,7 +14,7 @@ import numpy as np
 
 from cube_sorter_robot.robot_client import StatusView
 
-from .workspace import SeenCube
+from .workspace import BoxPlace, SeenCube
 
 
 class State(enum.Enum):
@@ -133,6 +133,7 @@ class PickListEvent:
 class MarkersEvent:
     stamp_ns: int
     cubes: tuple[SeenCube, ...]
+    boxes: tuple[BoxPlace, ...] = ()     # the boxes of the photo, from their markers
 
 
 @dataclass(frozen=True)

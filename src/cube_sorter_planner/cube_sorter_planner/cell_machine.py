@@ -43,7 +43,7 @@ from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, Marke
                           State, Trigger, TriggerAnswer, TriggerPhoto)
 from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
 from .run_report import RunRecorder
-from .workspace import PARK_TRIES, CellGeometry, park_spots, photo_obstacles, release_height_m
+from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_obstacles, release_height_m
 
 #: Phases of a pick-and-place after the grasp: blocked there, the cube is parked on the table.
 PLACE_PHASES = ("transfer", "lower", "place", "retreat")
@@ -132,13 +132,15 @@ def _throttled(last: dict, key: str, now_s: float, every_s: float = 5.0) -> bool
 
 class CellMachine:
     """The run. ``motion``: a cube_sorter_robot.motion.MotionPlanner; ``home_q_rad``: the soft
-    home; ``geometry``: the cell's sizes and boxes; ``clock``: () -> (node s, wall s)."""
+    home; ``geometry``: the cell's sizes (the boxes are only ever seen: ``boxes``, from the photos'
+    box markers); ``clock``: () -> (node s, wall s)."""
 
     def __init__(self, motion, home_q_rad, geometry: CellGeometry, config: MachineConfig,
                  recorder: RunRecorder, clock: Callable[[], tuple[float, float]] | None = None):
         self.motion = motion
         self.home_q_rad = np.asarray(home_q_rad, dtype=float)
         self.geometry = geometry
+        self.boxes = SeenBoxes()                  # obstacles and park spots avoid them as last seen
         self.config = config
         self.recorder = recorder
         self.clock = clock or (lambda: (time.monotonic(), time.monotonic()))
@@ -470,9 +472,21 @@ class CellMachine:
         markers = self.inputs.markers.get(pl.stamp_ns)
         if markers is None:
             self._log("warning", "no vision/markers message with the pick list's stamp: the motions avoid only "
-                                 "the cubes of the working layer", throttle_key="no markers")
+                                 "the cubes of the working layer and the boxes as last seen", throttle_key="no markers")
+        else:
+            new = [b for b in markers.boxes if b.marker_id not in self.boxes.by_id]
+            missed = self.boxes.update(markers.boxes)
+            if new:
+                self._log("info", "boxes seen: " + ", ".join(f"id {b.marker_id} at ({b.x_m:.3f}, {b.y_m:.3f}), yaw "
+                                                            f"{math.degrees(b.yaw_rad):.1f} deg" for b in new))
+            if missed:
+                self._log("warning", f"box id(s) {missed} not in this photo: kept where they were last seen",
+                          throttle_key="box missed")
+        if not self.boxes.by_id and pl.picks:
+            self._log("warning", "no box seen yet: the motions avoid no box", throttle_key="no box")
         fallback = [(p.center_m, p.yaw_rad) for p in pl.picks] + [(u.center_m, u.yaw_rad) for u in pl.unsolvable]
-        return photo_obstacles(self.geometry, list(markers.cubes) if markers is not None else None, fallback)
+        return photo_obstacles(self.geometry, self.boxes.places(),
+                               list(markers.cubes) if markers is not None else None, fallback)
 
     # ORDER / SORT_CUBE --------------------------------------------------------------------------
     def _do_order(self) -> bool:
@@ -551,7 +565,7 @@ class CellMachine:
         set it down on a free spot of the table instead, to be sorted from there later."""
         obstacles = self.motion.obstacles
         cube_xy = obstacles.cube_centers_m[:, :2] if obstacles is not None else np.zeros((0, 2))
-        boxes = [(b.x_m, b.y_m) for b in self.geometry.boxes]
+        boxes = [(b.x_m, b.y_m) for b in self.boxes.places()]
         half = 0.5 * self.geometry.cube_size_m
         for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
             try:

@@ -13,10 +13,11 @@ from sensor_msgs.msg import JointState
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, Marker, MarkerArray, PickList
 from cube_sorter_robot.robot_client import StatusView, stamp_s
 from cube_sorter_robot.trajectory import JOINT_NAMES
+from cube_sorter_robot.transforms import matrix_from_quat_wxyz
 
 from .cell_events import (JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked, PublishState,
                           RobotStatusEvent, UnsolvableView)
-from .workspace import SeenCube
+from .workspace import CellGeometry, SeenCube
 
 def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -58,16 +59,22 @@ def pick_list_event(msg: PickList) -> PickListEvent:
                          refused=bool(msg.refused))
 
 
-def markers_event(msg: MarkerArray) -> MarkersEvent:
-    """The cubes of one photo (flat ones with their layer, tilted ones refused by the detector)."""
-    cubes = []
+def markers_event(msg: MarkerArray, geometry: CellGeometry) -> MarkersEvent:
+    """The cubes of one photo (flat ones with their layer, tilted ones refused by the detector) and
+    its boxes (their floor's centre from the marker, ``geometry`` giving the tab's offset)."""
+    cubes, boxes = [], []
     for m in msg.markers:
+        if m.kind == Marker.KIND_BOX:
+            q = m.pose.orientation
+            R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)   # its x axis on the table, as the planner takes it
+            boxes.append(geometry.box_of_marker(int(m.marker_id), _xyz(m.pose.position), math.atan2(R[1, 0], R[0, 0])))
+            continue
         if m.kind not in (Marker.KIND_CUBE, Marker.KIND_REFUSED_CUBE):
             continue
         tilted = m.kind == Marker.KIND_REFUSED_CUBE
         cubes.append(SeenCube(_xyz(m.pose.position), 0.0 if tilted else _yaw(m.pose.orientation), int(m.layer),
                               tilted))
-    return MarkersEvent(stamp_ns(msg.header.stamp), tuple(cubes))
+    return MarkersEvent(stamp_ns(msg.header.stamp), tuple(cubes), tuple(boxes))
 
 
 def log(logger, cmd: Log) -> None:

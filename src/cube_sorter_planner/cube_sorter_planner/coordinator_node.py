@@ -12,7 +12,8 @@ Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (Coo
     TRANSIENT_LOCAL), coordinator/blocked_cubes (geometry_msgs/PoseArray, TRANSIENT_LOCAL)
 Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
 Parameters: config/params/coordinator_node.yaml has each, with its unit; the declarations below
-    give defaults and ranges.
+    give defaults and ranges. It reads only the cell file (sizes, no positions): the boxes it
+    avoids and parks away from are the ones the photos show (cell_machine, workspace.SeenBoxes).
 """
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, MarkerArray, PickList, RobotStatus
 from cube_sorter_interfaces.srv import WriteFinalState
-from cube_sorter_robot.files import check_writable_dir, default_scene_file
+from cube_sorter_robot.cell import default_cell_file, load_cell
+from cube_sorter_robot.files import check_writable_dir
 from cube_sorter_robot.node_main import declare_read_only, run_node
 from cube_sorter_robot.robot_client import stamp_s
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
@@ -49,7 +51,8 @@ class CoordinatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("coordinator_node", **kwargs)
         p = functools.partial(declare_read_only, self)
-        scene_file = p("scene_file", default_scene_file(), "scene YAML giving the cell's geometry")
+        cell_file = p("cell_file", default_cell_file(), "cell YAML: cube and box sizes (no positions)")
+        self.run_name = p("run_name", "", "name of the run in run_report.json and final_state.json; '' = the cell's")
         self.report_dir = p("report_dir", "", "directory for run_report.json, before/after images, timeline; '' = none")
         speed = p("speed_scale", 0.95, "fraction of the A465 velocity/acceleration limits used", (0.05, 1.0))
         config = cm.MachineConfig(
@@ -68,14 +71,13 @@ class CoordinatorNode(Node):
             check_writable_dir(self.report_dir, "report_dir")
         from cube_sorter_robot.kinematics import CrsKinematics
         from cube_sorter_robot.motion import MotionConfig, MotionPlanner
-        from cube_sorter_robot.scene import load_scene
 
         from .workspace import CellGeometry
 
-        self.scene = load_scene(scene_file)
+        cell = load_cell(cell_file)
         kin = CrsKinematics()
         self.machine = cm.CellMachine(MotionPlanner(kin, MotionConfig(speed_scale=speed)), kin.q_default_seed,
-                                      CellGeometry.of_scene(self.scene), config, RunRecorder(self.scene.name),
+                                      CellGeometry.of_cell(cell), config, RunRecorder(self.run_name or cell.name),
                                       clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
         self._lock = threading.Lock()    # one step of the machine at a time
         self.finished = False            # the run is over and everything is written
@@ -90,7 +92,8 @@ class CoordinatorNode(Node):
         self.trigger = self.create_client(Trigger, "camera/trigger")
         self.final_state_client = self.create_client(WriteFinalState, "sim/write_final_state")
         self.create_subscription(PickList, "planner/pick_list", lambda m: self._feed(io.pick_list_event(m)), LATCHED)
-        self.create_subscription(MarkerArray, "vision/markers", lambda m: self._feed(io.markers_event(m)), RELIABLE)
+        self.create_subscription(MarkerArray, "vision/markers",
+                                 lambda m: self._feed(io.markers_event(m, self.machine.geometry)), RELIABLE)
         self.create_subscription(RobotStatus, "robot/status", lambda m: self._feed(io.status_event(m)), LATCHED)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
@@ -174,7 +177,7 @@ class CoordinatorNode(Node):
             self.finished = True
             return
         path = os.path.join(os.path.abspath(self.report_dir), "final_state.json")
-        fut = self.final_state_client.call_async(WriteFinalState.Request(path=path, scene_name=self.scene.name))
+        fut = self.final_state_client.call_async(WriteFinalState.Request(path=path, scene_name=self.run_name))
 
         def written(f) -> None:
             res = f.result()

@@ -1,6 +1,7 @@
 """What stands on the table and where a carried cube may go (no rclpy).
 
-* ``CellGeometry``: the sizes of the cell (cube, box walls) and where the boxes are.
+* ``CellGeometry``: the sizes of the cell (cube, box walls, box marker tab), from the cell file.
+* ``SeenBoxes``: where the boxes are, as the photos showed them (never from a file).
 * ``photo_obstacles``: the collision obstacles of the motions planned from one photo.
 * ``park_spots``: free places on the table to set a cube down for later.
 * ``release_height_m``: where the fingers open over a place in a box.
@@ -24,36 +25,73 @@ PARK_AZIMUTHS_DEG = tuple(range(-50, 51, 5))
 PARK_CLEARANCE_M = 0.09
 PARK_BOX_CLEARANCE_M = 0.16
 PARK_TRIES = 8
+#: A box's pose from its marker is off by up to this much at its walls (xy) [m]: the marker's
+#: position error (below 1 mm in the sim) plus its yaw error (0.5 deg moves a corner of a 0.15 m
+#: box 0.7 mm). Box obstacles are this much wider on each side (walls thicker inward and
+#: outward; floor and height as the cell says) and park spots keep it further from a box.
+BOX_POSE_MARGIN_M = 0.003
 
 
 @dataclass(frozen=True)
 class BoxPlace:
-    """A box on the table: the centre of its floor [m] and its yaw [rad] (base_link)."""
+    """A box on the table: the centre of its floor [m] and its yaw [rad] (base_link), its marker id."""
 
     x_m: float
     y_m: float
     yaw_rad: float
+    marker_id: int = -1
 
 
 @dataclass(frozen=True)
 class CellGeometry:
+    """The cell's sizes [m]; ``box_marker_offset_m``: from a box marker's centre to the box floor's
+    centre, along the box's local +x (the tab lies outside its -x wall)."""
+
     cube_size_m: float
     box_inner_size_m: tuple[float, float]
     box_wall_thickness_m: float
     box_wall_height_m: float
-    boxes: tuple[BoxPlace, ...]
+    box_marker_offset_m: float
 
     @classmethod
-    def of_scene(cls, scene) -> "CellGeometry":
-        """From a cube_sorter_robot Scene."""
-        return cls(cube_size_m=scene.cube_size_m, box_inner_size_m=tuple(scene.box_inner_size_m),
-                   box_wall_thickness_m=scene.box_wall_thickness_m, box_wall_height_m=scene.box_wall_height_m,
-                   boxes=tuple(BoxPlace(b.x_m, b.y_m, b.yaw_rad) for b in scene.boxes))
+    def of_cell(cls, cell) -> "CellGeometry":
+        """From a cube_sorter_robot.cell.Cell (no box positions: a cell has none)."""
+        return cls(cube_size_m=cell.cube_size_m, box_inner_size_m=tuple(cell.box_inner_size_m),
+                   box_wall_thickness_m=cell.box_wall_thickness_m, box_wall_height_m=cell.box_wall_height_m,
+                   box_marker_offset_m=cell.box_outer_size_m[0] / 2.0 + cell.box_tab_size_m / 2.0)
 
-    def box_obstacles(self) -> tuple[BoxObstacle, ...]:
-        return tuple(BoxObstacle(center_xy_m=(b.x_m, b.y_m), yaw_rad=b.yaw_rad, inner_size_m=self.box_inner_size_m,
-                                 wall_thickness_m=self.box_wall_thickness_m, wall_height_m=self.box_wall_height_m)
-                     for b in self.boxes)
+    def box_of_marker(self, marker_id: int, marker_xyz_m, yaw_rad: float) -> BoxPlace:
+        """The box whose marker is seen at ``marker_xyz_m`` turned by ``yaw_rad`` (its local x)."""
+        x, y = float(marker_xyz_m[0]), float(marker_xyz_m[1])
+        d = self.box_marker_offset_m
+        return BoxPlace(x + d * math.cos(yaw_rad), y + d * math.sin(yaw_rad), float(yaw_rad), int(marker_id))
+
+    def box_obstacles(self, boxes) -> tuple[BoxObstacle, ...]:
+        """The ``boxes`` (BoxPlace) as obstacles, BOX_POSE_MARGIN_M wider on each side."""
+        m = BOX_POSE_MARGIN_M
+        inner = tuple(v - 2.0 * m for v in self.box_inner_size_m)
+        return tuple(BoxObstacle(center_xy_m=(b.x_m, b.y_m), yaw_rad=b.yaw_rad, inner_size_m=inner,
+                                 wall_thickness_m=self.box_wall_thickness_m + 2.0 * m,
+                                 wall_height_m=self.box_wall_height_m, floor_thickness_m=self.box_wall_thickness_m)
+                     for b in boxes)
+
+
+class SeenBoxes:
+    """Where the boxes are, from the box markers of the photos: each photo's pose of a box
+    replaces the one before; a box a photo misses (a passing arm, a glare) keeps the pose it
+    was last seen at. Nothing here comes from a file."""
+
+    def __init__(self):
+        self.by_id: dict[int, BoxPlace] = {}
+
+    def update(self, seen) -> list[int]:
+        """Take one photo's boxes (BoxPlace); the ids of known boxes it missed (kept as they were)."""
+        for box in seen:
+            self.by_id[int(box.marker_id)] = box
+        return sorted(set(self.by_id) - {int(b.marker_id) for b in seen})
+
+    def places(self) -> tuple[BoxPlace, ...]:
+        return tuple(self.by_id[i] for i in sorted(self.by_id))
 
 
 @dataclass(frozen=True)
@@ -67,8 +105,8 @@ class SeenCube:
     tilted: bool = False
 
 
-def photo_obstacles(geometry: CellGeometry, seen: list[SeenCube] | None, fallback) -> Obstacles:
-    """What stands on the table according to one photo and the boxes: every cube ``seen`` in it,
+def photo_obstacles(geometry: CellGeometry, boxes, seen: list[SeenCube] | None, fallback) -> Obstacles:
+    """What stands on the table according to one photo and the ``boxes`` seen (BoxPlace): every cube ``seen`` in it,
     with the column of cubes a stacked one stands on, which the camera cannot see. Without the
     photo's cubes (``seen`` None): ``fallback``, the (centre, yaw) of the pick list's cubes."""
     size = geometry.cube_size_m
@@ -89,14 +127,15 @@ def photo_obstacles(geometry: CellGeometry, seen: list[SeenCube] | None, fallbac
                 yaws.append(cube.yaw_rad)
     return Obstacles(cube_centers_m=np.array(centres, dtype=float).reshape(-1, 3),
                      cube_yaws_rad=np.array(yaws, dtype=float), cube_size_m=size,
-                     boxes=geometry.box_obstacles())
+                     boxes=geometry.box_obstacles(boxes))
 
 
 def park_spots(cube_xy_m, box_xy_m, from_xy_m) -> list[tuple[float, float]]:
     """Free places on the table to set a cube down for later, nearest to ``from_xy_m`` first:
-    the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M of a box."""
+    the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M (plus
+    BOX_POSE_MARGIN_M) of a box."""
     free = clear_points(polar_grid(PARK_RADII_M, PARK_AZIMUTHS_DEG), cube_xy_m, PARK_CLEARANCE_M,
-                        box_xy_m, PARK_BOX_CLEARANCE_M)
+                        box_xy_m, PARK_BOX_CLEARANCE_M + BOX_POSE_MARGIN_M)
     spots = [(float(x), float(y)) for x, y in free]
     start = np.asarray(from_xy_m, dtype=float)
     return sorted(spots, key=lambda q: (math.hypot(q[0] - start[0], q[1] - start[1]), q))
