@@ -9,7 +9,9 @@
 # Starts every node with `ros2 run` (robot_node, camera_node, marker_detector_node, planner_node,
 # coordinator_node), prints one line per state change and per cube, stops every node at the end
 # or on Ctrl-C, prints a summary and writes the report directory (default reports/<scene>-<time>):
-# final_state.json (the simulator's ground truth), run_report.json, before.png, after.png,
+# cell.yaml (the cell file the nodes but the simulator read: the scene's cell part, no cube or box
+# position, with this run's calibration files), final_state.json (the simulator's ground truth),
+# run_report.json, before.png, after.png,
 # timeline.png, verdict.json, detections.jsonl (per camera frame: detection time, detections and
 # refusals), camera_truth.jsonl (per frame: the simulator's pose of every cube) and the nodes' logs.
 # An earlier run's files in DIR are first moved to DIR/previous-<time>/ (never judged).
@@ -34,7 +36,8 @@
 # Parameters: each node gets `--ros-args --params-file DIR/<node>.yaml` (standard ROS 2 params
 # files), DIR being --params (default config/params); a node whose file DIR lacks takes
 # config/params/<node>.yaml, so a DIR may hold only the files it changes. On top come `-p` flags
-# for what changes per run only: scene file, calibration, report files, use_sim_time, --realtime,
+# for what changes per run only: scene file (robot_node, camera_node), cell file (the others),
+# calibration, report files, use_sim_time, --realtime,
 # --viewer. The files used are copied into the report directory's params/.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -118,7 +121,7 @@ set_aside_earlier_run() {
         case $base in previous-*) continue ;; esac
         entries+=("$e")
         case $base in
-            run_report.json|verdict.json|final_state.json|scene.yaml|scene_summary.txt|log_*.txt|params|calibration|\
+            run_report.json|verdict.json|final_state.json|scene.yaml|cell.yaml|scene_summary.txt|log_*.txt|params|calibration|\
             detections.jsonl|camera_truth.jsonl|before.png|after.png|timeline.png) known=1 ;;
         esac
     done
@@ -179,6 +182,10 @@ trap 'on_signal SIGTERM' TERM
 python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim >/dev/null
 INFO="$REPORT/calibration/camera_info/sim.yaml"
 HANDEYE="$REPORT/calibration/hand_eye/sim.yaml"
+# the cell file of this run: all that the nodes but the simulator (robot_node, camera_node) know of the cell
+CELL="$REPORT/cell.yaml"
+python "$ROOT/scripts/make_cell.py" --scene "$SCENE" --camera-info "$INFO" --hand-eye "$HANDEYE" --out "$CELL" >/dev/null \
+    || refuse "could not write the run's cell file $CELL (see above)"
 
 # the parameter files of this run, --params' where it has one, into the report (the nodes read them there)
 mkdir -p "$REPORT/params"
@@ -256,11 +263,11 @@ start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node
 start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
     -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
 start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
-    -p scene_file:="$SCENE" -p hand_eye_file:="$HANDEYE" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
+    -p cell_file:="$CELL" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
 start planner cube_sorter_planner planner_node --ros-args --params-file "$P/planner_node.yaml" \
-    -p scene_file:="$SCENE" "${sim[@]}"
+    -p cell_file:="$CELL" "${sim[@]}"
 start coordinator cube_sorter_planner coordinator_node --ros-args --params-file "$P/coordinator_node.yaml" \
-    -p scene_file:="$SCENE" -p report_dir:="$REPORT" "${sim[@]}"
+    -p cell_file:="$CELL" -p report_dir:="$REPORT" "${sim[@]}"
 
 # progress: the coordinator's transitions and cubes, as they happen
 t0=$(date +%s%3N)

@@ -8,7 +8,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 PURE = ["cube_sorter_planner.cell_machine", "cube_sorter_planner.cell_events", "cube_sorter_planner.cube_ledger",
         "cube_sorter_planner.workspace", "cube_sorter_planner.planning", "cube_sorter_robot.robot_client",
-        "cube_sorter_robot.motion", "cube_sorter_robot.scene", "cube_sorter_robot.kinematics",
+        "cube_sorter_robot.motion", "cube_sorter_robot.scene", "cube_sorter_robot.cell", "cube_sorter_robot.kinematics",
         "cube_sorter_robot.transforms", "cube_sorter_vision.detection"]
 
 

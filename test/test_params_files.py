@@ -293,11 +293,11 @@ def test_the_declarations_are_read():
     robot = declared_parameters(node_source("robot_node"))
     assert robot["publish_rate_hz"] == 50.0 and robot["viewer"] is False and robot["scene_file"] == ""
     planner = declared_parameters(node_source("planner_node"))
-    assert planner["slot_layers"] == 1 and planner["order_metric"] == "row_sum" and "scene_file" in planner
+    assert planner["slot_layers"] == 1 and planner["order_metric"] == "row_sum" and "cell_file" in planner
     camera = declared_parameters(node_source("camera_node"))
     assert camera["device"] == "0" and camera["camera_info_file"] == ""
     coordinator = declared_parameters(node_source("coordinator_node"))
-    assert {"scene_file", "report_dir", "speed_scale", "photo_timeout_s", "move_timeout_s",
+    assert {"cell_file", "run_name", "report_dir", "speed_scale", "photo_timeout_s", "move_timeout_s",
             "exit_when_done", "max_photos"} <= set(coordinator)
 
 

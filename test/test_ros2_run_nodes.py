@@ -57,7 +57,8 @@ def test_planner_node_plans_published_markers(env, repo_root):
 
     scene_file = repo_root / "config/scenes/small.yaml"
     scene = load_scene(scene_file)
-    proc = start_ros2_run(["cube_sorter_planner", "planner_node", "--ros-args", "-p", f"scene_file:={scene_file}"], env)
+    proc = start_ros2_run(["cube_sorter_planner", "planner_node", "--ros-args", "-p",
+                           f"cell_file:={repo_root / 'config/cell.yaml'}"], env)
     try:
         markers = []
         for box in scene.boxes:

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from cube_sorter_robot.scene import DEFAULT_CAMERA
+from cube_sorter_robot.cell import cell_of_scene, save_cell
+from cube_sorter_robot.scene import DEFAULT_CAMERA, load_scene
 from cube_sorter_vision import verify
 from cube_sorter_vision.verify import CubePose, PlaceCheck
 from ros_procs import ros2_nodes
@@ -205,6 +206,8 @@ def test_without_robot_node_exits_1_naming_it(ros_env, tmp_path):
 def test_live_verification_on_the_simulated_cell(repo_root, ros_env, tmp_path, executor, spin_until):
     scene = tmp_path / "scene.yaml"
     scene.write_text(yaml.safe_dump(SCENE, sort_keys=False))
+    cell = save_cell(cell_of_scene(load_scene(scene), hand_eye_file=repo_root / "config/hand_eye/sim_default.yaml"),
+                     tmp_path / "cell.yaml")          # what the detector (and so the tool) knows: no positions
     out = tmp_path / "report.json"
     nodes = {
         "robot": ["cube_sorter_robot", "robot_node", "--ros-args", "-p", f"scene_file:={scene}",
@@ -212,9 +215,8 @@ def test_live_verification_on_the_simulated_cell(repo_root, ros_env, tmp_path, e
         "camera": ["cube_sorter_vision", "camera_node", "--ros-args", "-p", "backend:=sim",
                    "-p", f"scene_file:={scene}", "-p", "rate_hz:=0.0", "-p", "reliable:=true", "-p", "encoding:=mono8",
                    "-p", f"camera_info_file:={repo_root / 'config/camera_info/sim_default.yaml'}"],
-        "detector": ["cube_sorter_vision", "marker_detector_node", "--ros-args", "-p", f"scene_file:={scene}",
-                     "-p", "reliable_images:=true", "-p", "publish_debug_image:=false",
-                     "-p", f"hand_eye_file:={repo_root / 'config/hand_eye/sim_default.yaml'}"],
+        "detector": ["cube_sorter_vision", "marker_detector_node", "--ros-args", "-p", f"cell_file:={cell}",
+                     "-p", "reliable_images:=true", "-p", "publish_debug_image:=false"],
     }
     with ros2_nodes(nodes, ros_env, tmp_path) as node_logs:
         run = subprocess.run(_tool("--live", "--cube-id", "10", "--places", "3", "--truth", str(scene),

@@ -1,7 +1,8 @@
 # camera_node (cube_sorter_vision): publishes camera frames and the camera's intrinsics.
 # The values scripts/sort_cubes.sh runs it with (the simulated camera, one frame per trigger):
 #   ros2 run cube_sorter_vision camera_node --ros-args --params-file config/params/camera_node.yaml
-# Set per run, not here: scene_file (the scene YAML the robot node simulates), camera_info_file
+# Set per run, not here: scene_file (the scene YAML the robot node simulates: the sim backend
+# renders it; the only other node that reads a scene), camera_info_file
 # (the run's calibration, written by scripts/write_sim_ground_truth.py), truth_log (a file in the
 # report directory) and use_sim_time:=true (the robot node publishes /clock).
 camera_node:

@@ -2,8 +2,10 @@
 # The values scripts/sort_cubes.sh runs it with:
 #   ros2 run cube_sorter_vision marker_detector_node --ros-args \
 #       --params-file config/params/marker_detector_node.yaml
-# Set per run, not here: scene_file (dictionary, cube and marker sizes, box ids), hand_eye_file
-# (the run's T_base_camera), frame_log (a file in the report directory) and use_sim_time:=true.
+# Set per run, not here: cell_file (dictionary, cube and marker sizes, box ids, the run's hand-eye
+# file; sort_cubes.sh writes it into the report directory; default config/cell.yaml), hand_eye_file
+# ('' = the cell's; a path to use another T_base_camera), frame_log (a file in the report directory)
+# and use_sim_time:=true.
 marker_detector_node:
   ros__parameters:
     max_layers: 16               # cubes are looked for in layers 0 .. max_layers - 1 (1..64)

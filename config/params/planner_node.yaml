@@ -1,7 +1,8 @@
 # planner_node (cube_sorter_planner): turns each photo's markers into a pick list.
 # The values scripts/sort_cubes.sh runs it with (the seed's rules plus the improvements below):
 #   ros2 run cube_sorter_planner planner_node --ros-args --params-file config/params/planner_node.yaml
-# Set per run, not here: scene_file (cube size, box ids and sizes) and use_sim_time:=true.
+# Set per run, not here: cell_file (cube size, box ids and sizes, no positions; default
+# config/cell.yaml) and use_sim_time:=true.
 planner_node:
   ros__parameters:
     sorted_distance_m: 0.1       # a cube closer (in xy) than this to its box counts as sorted [m]

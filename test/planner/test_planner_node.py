@@ -22,7 +22,13 @@ def _marker(kind, marker_id, x, y, z, yaw=0.0, layer=-1):
 
 @pytest.fixture
 def scene_file(repo_root):
+    """The test's world (where it puts markers); the node reads only the cell file."""
     return str(repo_root / "config" / "scenes" / "small.yaml")
+
+
+@pytest.fixture
+def cell_file(repo_root):
+    return str(repo_root / "config" / "cell.yaml")
 
 
 def _box_marker(scene, marker_id, x, y, yaw=0.0):
@@ -38,9 +44,9 @@ def _photo(scene, cubes):
     return msg
 
 
-def test_markers_become_a_latched_pick_list(ros_context, executor, spin_until, scene_file):
+def test_markers_become_a_latched_pick_list(ros_context, executor, spin_until, scene_file, cell_file):
     scene = load_scene(scene_file)
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("scene_file", value=scene_file)])
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
     pub_node = rclpy.create_node("test_markers", context=ros_context)
     executor.add_node(node)
     executor.add_node(pub_node)
@@ -70,9 +76,9 @@ def test_markers_become_a_latched_pick_list(ros_context, executor, spin_until, s
     assert plan.transfer_height_m > 0.04
 
 
-def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_until, scene_file):
+def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_until, scene_file, cell_file):
     scene = load_scene(scene_file)
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("scene_file", value=scene_file)])
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
     probe = rclpy.create_node("probe", context=ros_context)
     executor.add_node(node)
     executor.add_node(probe)
@@ -113,8 +119,8 @@ def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_un
     assert not got[-1].refused and 49 in {a.cube_marker_id for a in got[-1].assignment}
 
 
-def test_parameters_are_validated(ros_context, scene_file):
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("scene_file", value=scene_file)])
+def test_parameters_are_validated(ros_context, cell_file):
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
     try:
         res = node.set_parameters([Parameter("order_metric", value="alphabetical")])
         assert not res[0].successful and "order_metric" in res[0].reason
@@ -124,14 +130,14 @@ def test_parameters_are_validated(ros_context, scene_file):
         node.destroy_node()
     with pytest.raises(ValueError, match="order_metric"):
         PlannerNode(context=ros_context, parameter_overrides=[
-            Parameter("scene_file", value=scene_file), Parameter("order_metric", value="random")])
+            Parameter("cell_file", value=cell_file), Parameter("order_metric", value="random")])
 
 
-def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, executor, spin_until, scene_file):
+def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, executor, spin_until, scene_file, cell_file):
     from geometry_msgs.msg import Pose, PoseArray
 
     scene = load_scene(scene_file)
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("scene_file", value=scene_file)])
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
     other = rclpy.create_node("test_blocked", context=ros_context)
     executor.add_node(node)
     executor.add_node(other)

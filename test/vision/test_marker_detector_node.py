@@ -42,7 +42,7 @@ class Rig:
     """The node under test and a probe node publishing frames and collecting its output."""
 
     def __init__(self, ros_context, executor, spin_until, repo_root, **params):
-        overrides = [Parameter("scene_file", value=str(repo_root / "config/scenes/default.yaml")),
+        overrides = [Parameter("cell_file", value=str(repo_root / "config/cell.yaml")),
                      Parameter("hand_eye_file",
                                value=str(repo_root / "config/hand_eye/sim_default.yaml"))]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
@@ -182,7 +182,7 @@ def test_bad_hand_eye_file_stops_the_node(ros_context, repo_root, tmp_path, ros_
     broken = tmp_path / "hand_eye.yaml"
     broken.write_text("translation: [0, 0]\nrotation: [1, 0, 0]\n")
     params = [Parameter("hand_eye_file", value=str(broken)),
-              Parameter("scene_file", value=str(repo_root / "config/scenes/default.yaml"))]
+              Parameter("cell_file", value=str(repo_root / "config/cell.yaml"))]
     with pytest.raises(ValueError, match="translation needs 3 numbers"):
         MarkerDetectorNode(context=ros_context, parameter_overrides=params)
     result = subprocess.run(
@@ -226,6 +226,6 @@ def test_frame_log_that_cannot_be_written_stops_the_node(ros_context, repo_root,
     blocker.write_text("not a folder")
     with pytest.raises(ValueError, match="frame_log"):
         MarkerDetectorNode(context=ros_context, parameter_overrides=[
-            Parameter("scene_file", value=str(repo_root / "config/scenes/default.yaml")),
+            Parameter("cell_file", value=str(repo_root / "config/cell.yaml")),
             Parameter("hand_eye_file", value=str(repo_root / "config/hand_eye/sim_default.yaml")),
             Parameter("frame_log", value=str(blocker / "detections.jsonl"))])

@@ -14,8 +14,9 @@ Publishes:
 Services:
     planner/reset       std_srvs/Trigger     forget boxes and assignment (a new run)
 Parameters (the algorithm is planning.py's; the defaults are the seed's rules):
-    scene_file (str, read-only)      geometry of the cell: cube size, box ids and sizes, box
-                                     marker placement (config/scenes/default.yaml)
+    cell_file (str, read-only)       the cell file: cube size, box ids and sizes, box marker
+                                     placement, no positions (config/cell.yaml); the boxes are
+                                     the ones the first photo shows
     sorted_distance_m (0.100), neighbour_distance_m (0.070), dot_threshold (0.70),
     transfer_clearance_m (0.03), allow_box_sharing (true)
     order_unsorted_only (false), order_metric ("row_sum" | "nearest_to_robot"),
@@ -40,7 +41,7 @@ from std_srvs.srv import Trigger
 from cube_sorter_interfaces.msg import BoxAssignment, Marker, MarkerArray, Pick, PickList, UnsolvableCube
 
 from .planning import BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
-from cube_sorter_robot.files import default_scene_file
+from cube_sorter_robot.cell import default_cell_file, load_cell
 from cube_sorter_robot.node_main import run_node
 from cube_sorter_robot.transforms import matrix_from_quat_wxyz, quat_wxyz_of_yaw
 
@@ -76,8 +77,8 @@ def _point(p) -> Point:
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("planner_node", **kwargs)
-        self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(
-            description="scene YAML giving the cell's geometry (cube size, boxes)", read_only=True))
+        self.declare_parameter("cell_file", default_cell_file(), ParameterDescriptor(
+            description="cell YAML: cube size, box ids and sizes (no positions)", read_only=True))
         for name, (default, text, rng) in ALGORITHM_PARAMS.items():
             desc = ParameterDescriptor(description=text)
             if rng is not None and isinstance(default, int) and not isinstance(default, bool):
@@ -86,10 +87,10 @@ class PlannerNode(Node):
                 desc.floating_point_range = [FloatingPointRange(from_value=rng[0], to_value=rng[1], step=0.0)]
             self.declare_parameter(name, default, desc)
 
-        from cube_sorter_robot.scene import aruco_dictionary_size, load_scene  # geometry only
+        from cube_sorter_robot.scene import aruco_dictionary_size
 
-        self.scene = load_scene(self.get_parameter("scene_file").value)
-        self.dictionary_size = aruco_dictionary_size(self.scene.dictionary)
+        self.cell = load_cell(self.get_parameter("cell_file").value)
+        self.dictionary_size = aruco_dictionary_size(self.cell.dictionary)
         self.config = self._make_config({})  # raises ValueError naming a bad parameter
         self.state = PlannerState()
         self.plans_published = 0
@@ -103,8 +104,8 @@ class PlannerNode(Node):
         self.create_service(Trigger, "planner/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
-            f"planner_node: scene '{self.scene.name}' (cube {self.scene.cube_size_m} m, box ids "
-            f"{list(self.scene.box_marker_ids)}), order {self.config.order_metric}, "
+            f"planner_node: cell '{self.cell.name}' (cube {self.cell.cube_size_m} m, box ids "
+            f"{list(self.cell.box_marker_ids)}), order {self.config.order_metric}, "
             f"slots {self.config.use_slots}")
 
     # -- configuration ---------------------------------------------------------------------
@@ -112,10 +113,10 @@ class PlannerNode(Node):
         values = {name: self.get_parameter(name).value for name in ALGORITHM_PARAMS}
         values.update(overrides)
         return PlannerConfig(
-            cube_size_m=self.scene.cube_size_m,
-            box_marker_ids=tuple(self.scene.box_marker_ids),
-            box_inner_size_m=tuple(self.scene.box_inner_size_m),
-            box_wall_height_m=self.scene.box_wall_height_m,
+            cube_size_m=self.cell.cube_size_m,
+            box_marker_ids=tuple(self.cell.box_marker_ids),
+            box_inner_size_m=tuple(self.cell.box_inner_size_m),
+            box_wall_height_m=self.cell.box_wall_height_m,
             **values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -141,7 +142,7 @@ class PlannerNode(Node):
         if msg.header.frame_id != "base_link":
             raise ValueError(f"markers are in frame '{msg.header.frame_id}', expected base_link "
                              "(marker_detector_node publishes them there)")
-        size = self.scene.cube_size_m
+        size = self.cell.cube_size_m
         cubes, boxes, refused = [], [], []
         for k, m in enumerate(msg.markers):
             p = m.pose.position
@@ -149,7 +150,7 @@ class PlannerNode(Node):
             if not all(math.isfinite(v) for v in pos):
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): NaN or infinite position")
             if not 0 <= m.marker_id < self.dictionary_size:
-                raise ValueError(f"markers[{k}]: id {m.marker_id} is not in {self.scene.dictionary} "
+                raise ValueError(f"markers[{k}]: id {m.marker_id} is not in {self.cell.dictionary} "
                                  f"(ids 0..{self.dictionary_size - 1})")
             if m.kind == Marker.KIND_CUBE and m.layer >= 0 and abs(p.z - (m.layer + 0.5) * size) > 0.5 * size:
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): layer {m.layer} does not match its height "
@@ -160,7 +161,7 @@ class PlannerNode(Node):
             q = m.pose.orientation
             R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)
             if m.kind == Marker.KIND_BOX:
-                x, y, yaw = box_from_marker_pose(self.scene, pos, R)
+                x, y, yaw = box_from_marker_pose(self.cell, pos, R)
                 boxes.append(BoxDetection(int(m.marker_id), (x, y, 0.0), yaw))
             elif m.kind == Marker.KIND_CUBE:
                 yaw = math.atan2(R[1, 0], R[0, 0])

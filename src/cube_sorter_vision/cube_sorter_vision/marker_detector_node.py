@@ -23,11 +23,11 @@ Publishes:
                          outlined, their axes, ids and layers drawn (refused ones in red),
                          scaled by ``debug_image_scale``; only while someone subscribes
 Parameters:
-    scene_file (str, read-only)          scene YAML: dictionary, cube and marker sizes in
-                                         metres, box ids and geometry
-                                         (default $CUBE_SORTER_CONFIG/scenes/default.yaml)
-    hand_eye_file (str, read-only)       T_base_camera YAML (calibrate_hand_eye's output;
-                                         default $CUBE_SORTER_CONFIG/hand_eye/sim_default.yaml)
+    cell_file (str, read-only)           the cell file: dictionary, cube and marker sizes in
+                                         metres, box ids and geometry, hand-eye file; no
+                                         positions (default $CUBE_SORTER_CONFIG/cell.yaml)
+    hand_eye_file (str, read-only)       T_base_camera YAML (calibrate_hand_eye's output) to use
+                                         instead of the cell's ("" = the cell's hand_eye_file)
     max_layers (int, read-only, 1..64)   cubes are looked for in layers 0 .. max_layers - 1 (16)
     frames_to_average (int, 1..100)      average this many frames of a static scene into one
                                          message (1: every frame on its own)
@@ -41,7 +41,7 @@ first time for each id and kind of reason, at debug after that.
 A frame is refused with a warning (at most one every 5 s per kind of problem), never a crash:
 before any valid camera_info, with a camera_info that describes no camera, of another size
 than the camera_info, or malformed (unknown encoding, wrong data length). A missing or
-malformed scene or hand-eye file stops the node at start with exit status 1 and the reason.
+malformed cell or hand-eye file stops the node at start with exit status 1 and the reason.
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ from .detection import (FACE_TOP, KIND_BOX, FrameResult, MarkerDetector, MultiFr
                         draw_detections)
 from .hand_eye import load_hand_eye
 from .ros_image import ImageEncodingError, image_to_msg, msg_to_image, msg_to_intrinsics, to_gray
-from cube_sorter_robot.files import config_path, default_scene_file
+from cube_sorter_robot.cell import default_cell_file, load_cell
 from cube_sorter_robot.node_main import run_node
 from cube_sorter_robot.transforms import quat_wxyz_of_yaw
 
@@ -100,14 +100,14 @@ def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
 class MarkerDetectorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("marker_detector_node", **kwargs)
-        self.declare_parameter("scene_file", default_scene_file(),
-                               ParameterDescriptor(description="scene YAML: dictionary, cube and "
-                                                   "marker sizes [m], box ids and geometry",
-                                                   read_only=True))
-        self.declare_parameter("hand_eye_file", config_path("hand_eye", "sim_default.yaml"),
+        self.declare_parameter("cell_file", default_cell_file(),
+                               ParameterDescriptor(description="cell YAML: dictionary, cube and "
+                                                   "marker sizes [m], box ids and geometry, "
+                                                   "hand-eye file (no positions)", read_only=True))
+        self.declare_parameter("hand_eye_file", "",
                                ParameterDescriptor(description="hand-eye YAML with T_base_camera "
-                                                   "(camera_optical_frame in base_link)",
-                                                   read_only=True))
+                                                   "(camera_optical_frame in base_link); \"\" = "
+                                                   "the cell file's hand_eye_file", read_only=True))
         self.declare_parameter("max_layers", 16, ParameterDescriptor(
             description="cubes are looked for in layers 0 .. max_layers - 1", read_only=True,
             integer_range=[IntegerRange(from_value=1, to_value=64, step=1)]))
@@ -127,16 +127,14 @@ class MarkerDetectorNode(Node):
                         "detection and refusal (\"\" = none; the benchmark reads it)", read_only=True))
 
         from cube_sorter_robot.files import JsonLinesLog
-        from cube_sorter_robot.scene import load_scene
-
-        self.scene = load_scene(self.get_parameter("scene_file").value)  # SceneError: exit 1
-        hand_eye_file = self.get_parameter("hand_eye_file").value
+        self.cell = load_cell(self.get_parameter("cell_file").value)      # CellError: exit 1
+        hand_eye_file = self.get_parameter("hand_eye_file").value or self.cell.hand_eye_file
         self.T_base_camera = load_hand_eye(hand_eye_file)                 # HandEyeError: exit 1
         self.max_layers = int(self.get_parameter("max_layers").value)
         self.detector: MarkerDetector | None = None
         self.camera_info_problem = "no camera_info received yet on camera/camera_info"
         self._intrinsics_key = None
-        self.averager = MultiFrameAverager(radius_m=self.scene.cube_size_m / 2.0)
+        self.averager = MultiFrameAverager(radius_m=self.cell.cube_size_m / 2.0)
         self.frames_received = 0
         self.frames_processed = 0
         self.frames_dropped = 0
@@ -161,9 +159,9 @@ class MarkerDetectorNode(Node):
         self.create_subscription(Image, "camera/image_raw", self._on_image, image_qos)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
-            f"marker_detector_node: scene '{self.scene.name}' ({self.scene.dictionary}, cube "
-            f"{self.scene.cube_size_m} m with {self.scene.cube_marker_size_m} m markers, box ids "
-            f"{list(self.scene.box_marker_ids)} with {self.scene.box_marker_size_m} m markers), "
+            f"marker_detector_node: cell '{self.cell.name}' ({self.cell.dictionary}, cube "
+            f"{self.cell.cube_size_m} m with {self.cell.cube_marker_size_m} m markers, box ids "
+            f"{list(self.cell.box_marker_ids)} with {self.cell.box_marker_size_m} m markers), "
             f"camera pose from {hand_eye_file}; waiting for camera/camera_info")
 
     # -- configuration ---------------------------------------------------------------------
@@ -180,7 +178,7 @@ class MarkerDetectorNode(Node):
         self._intrinsics_key = key
         try:
             intrinsics = msg_to_intrinsics(msg)
-            self.detector = MarkerDetector.from_scene(self.scene, self.T_base_camera, intrinsics,
+            self.detector = MarkerDetector.from_scene(self.cell, self.T_base_camera, intrinsics,
                                                       max_layers=self.max_layers)
         except ValueError as exc:
             self.detector = None

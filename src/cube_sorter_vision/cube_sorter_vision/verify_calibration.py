@@ -15,13 +15,13 @@ motions are cube_sorter_robot's MotionPlanner (collision-checked, tool down).
 In order:
 1. Connect (--connect-timeout): robot/status and joint_states ("is robot_node running?"),
    camera/image_raw and camera/trigger, vision/markers; a robot in error or e-stop is
-   refused. marker_detector_node's parameters give the default --scene and --hand-eye.
+   refused. marker_detector_node's parameters (cell_file, hand_eye_file) give the default sizes and --hand-eye.
 2. Photo: the arm out of the camera's view (MotionPlanner.plan_photo), --settle-s of robot
    time after robot/status reports the move finished, a frame triggered, and the
    vision/markers message of that frame (stamped at or after that moment).
 3. The cube: --cube-id ID (exactly one cube of that id seen) or the cube seen nearest
    --pick X Y (within --pick-radius). The other cubes, the refused (tilted) ones and the
-   boxes (seen, else the scene's) are the motions' obstacles and keep the places free.
+   boxes (seen, else --scene's) are the motions' obstacles and keep the places free.
 4. Check A: --places free places of --grid (verify.free_places: away from every cube seen,
    the moved one's start included, and from the boxes; spread out) are visited in turn: pick
    the cube where the camera saw it last (as the seed did, so landing errors do not add up;
@@ -122,7 +122,8 @@ class LiveVerification:
         self.kin = CrsKinematics()
         self.motion = MotionPlanner(self.kin, MotionConfig(speed_scale=args.speed_scale))
         self.result = verify.Verification(places_wanted=args.places)
-        self.scene = None
+        self.scene = None                 # a Scene (--scene) or the detector's Cell: the sizes
+        self.known_boxes: tuple = ()      # --scene's boxes, for those a photo misses
         self.T_base_camera = None
         self.q_ref: np.ndarray | None = None
         self.photos = 0
@@ -187,7 +188,7 @@ class LiveVerification:
 
     def obstacles(self, photo: Photo):
         """What the motions avoid: the photo's cubes (a stacked one with the column under it),
-        its refused cubes, and the boxes (seen, else the scene's)."""
+        its refused cubes, and the boxes (seen, else the --scene's)."""
         from cube_sorter_robot.motion import BoxObstacle, Obstacles
 
         size = self.scene.cube_size_m
@@ -211,7 +212,7 @@ class LiveVerification:
     def boxes(self, photo: Photo) -> list[tuple[int, float, float, float]]:
         seen = {b[0] for b in photo.boxes}
         return photo.boxes + [(b.marker_id, b.x_m, b.y_m, b.yaw_rad)
-                              for b in self.scene.boxes if b.marker_id not in seen]
+                              for b in self.known_boxes if b.marker_id not in seen]
 
     # -- photos -------------------------------------------------------------------------------
     def photo(self, label: str) -> Photo:
@@ -337,6 +338,7 @@ class LiveVerification:
         return verify.PlaceCheck(index, commanded, seen.pose, self.centre_z_from_size(photo, seen), truth)
 
     def connect(self) -> None:
+        from cube_sorter_robot.cell import load_cell
         from cube_sorter_robot.scene import load_scene
 
         from .hand_eye import load_hand_eye
@@ -347,17 +349,22 @@ class LiveVerification:
         cell.wait_idle(args.move_timeout)
         cell.connect_camera(args.connect_timeout)
         cell.connect_detector(args.connect_timeout)
-        detector = cell.remote_parameters(DETECTOR_NODE, ["scene_file", "hand_eye_file"], 3.0)
-        hand_eye = args.hand_eye or detector.get("hand_eye_file")
-        scene = args.scene or detector.get("scene_file")
-        if not hand_eye or not scene:
-            raise CliError(f"{DETECTOR_NODE} did not tell its scene_file and hand_eye_file: pass --scene and "
-                           "--hand-eye (the files marker_detector_node was started with)")
-        self.scene = load_scene(scene)
+        detector = cell.remote_parameters(DETECTOR_NODE, ["cell_file", "hand_eye_file"], 3.0)
+        cell_file = detector.get("cell_file")
+        if not args.scene and not cell_file:
+            raise CliError(f"{DETECTOR_NODE} did not tell its cell_file: pass --scene (or start it with "
+                           "-p cell_file:=...)")
+        # the sizes: the scene given (its boxes stand in for any a photo misses), else the detector's cell
+        self.scene = load_scene(args.scene) if args.scene else load_cell(cell_file)
+        self.known_boxes = tuple(self.scene.boxes) if args.scene else ()
+        hand_eye = args.hand_eye or detector.get("hand_eye_file") or (None if args.scene else self.scene.hand_eye_file)
+        if not hand_eye:
+            raise CliError(f"{DETECTOR_NODE} did not tell its hand-eye file: pass --hand-eye")
+        scene = args.scene or cell_file
         self.T_base_camera = load_hand_eye(hand_eye)
         print(f"checking the calibration of {DETECTOR_NODE}: hand-eye {hand_eye}; scene {scene}", flush=True)
         self.result.info.update({"tool": "verify_calibration --live", "robot_backend": cell.backend,
-                                 "scene_file": str(scene), "hand_eye_file": str(hand_eye),
+                                 "scene_file" if args.scene else "cell_file": str(scene), "hand_eye_file": str(hand_eye),
                                  "grid": args.grid.describe(), "places_wanted": args.places,
                                  "turn_deg": round(math.degrees(args.turn), 3), "speed_scale": args.speed_scale})
         self.q_ref = cell.joint_positions()
@@ -508,8 +515,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="verify_calibration.json", metavar="FILE",
                         help="the report, .json or .yaml, written atomically (default %(default)s)")
     parser.add_argument("--scene", default=None, metavar="FILE",
-                        help=f"scene YAML: cube size, marker size, box geometry (default: {DETECTOR_NODE}'s "
-                        "scene_file)")
+                        help=f"scene YAML: cube size, marker size, box geometry, and boxes for those a photo misses "
+                        f"(default: {DETECTOR_NODE}'s cell_file: sizes only, boxes as seen)")
     parser.add_argument("--hand-eye", default=None, metavar="FILE",
                         help=f"the hand-eye YAML {DETECTOR_NODE} uses, for the height from the marker size "
                         f"(default: its hand_eye_file parameter)")
