@@ -58,3 +58,44 @@ def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp
     top = [c for c in rr["cubes"] if c["marker_id"] == 10]
     assert len(top) == 1 and top[0]["outcome"] == "sorted" and top[0]["parks"] >= 1
     assert run.returncode == 0
+
+
+#: config/scenes/small.yaml with both boxes moved (5-14 cm) and turned: where no file the nodes read puts them
+MOVED_BOXES = [{"marker_id": 0, "x": 0.45, "y": -0.27, "yaw": -1.0}, {"marker_id": 1, "x": 0.38, "y": 0.32, "yaw": 1.8}]
+
+
+@pytest.mark.slow
+def test_boxes_standing_elsewhere_than_any_file_says_are_found_by_the_camera(repo_root, tmp_path, ros_env):
+    """Only the simulator knows where the boxes are: the other nodes read the run's cell file (no
+    positions at all), so the places, the box obstacles and the park spots must come from the
+    photo. Every cube must end in its box by ground truth, and the coordinator's boxes must be
+    where the simulator put them."""
+    import re
+
+    import yaml
+
+    from cube_sorter_robot.cell import load_cell
+
+    doc = yaml.safe_load((repo_root / "config/scenes/small.yaml").read_text())
+    doc["name"], doc["boxes"] = "small_boxes_moved", MOVED_BOXES
+    scene_file = tmp_path / "moved.yaml"
+    scene_file.write_text(yaml.safe_dump(doc, sort_keys=False))
+    scene = load_scene(scene_file)                  # a valid scene (visible tabs, in the sector)
+    report = tmp_path / "report"
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", "400"], env=env, capture_output=True, text=True, timeout=600)
+    out = run.stdout + run.stderr
+    cell_text = (report / "cell.yaml").read_text()
+    assert "boxes" not in yaml.safe_load(cell_text) and load_cell(report / "cell.yaml").name == "small_boxes_moved"
+    assert (report / "final_state.json").exists(), out[-3000:]
+    verdict = judge(scene, json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    assert all(c.box is not None for c in verdict.cubes)
+    seen = {int(i): (float(x), float(y)) for i, x, y in re.findall(
+        r"id (\d+) at \((-?[\d.]+), (-?[\d.]+)\), yaw", (report / "log_coordinator.txt").read_text())}
+    assert set(seen) == {0, 1}, seen
+    for box in MOVED_BOXES:
+        x, y = seen[box["marker_id"]]
+        assert abs(x - box["x"]) < 0.005 and abs(y - box["y"]) < 0.005, (box, seen)
+    assert run.returncode == 0, out[-3000:]
