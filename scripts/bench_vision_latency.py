@@ -277,7 +277,7 @@ def detector_command(args, frame_log: Path) -> list[str]:
     if ros2 is None:
         raise BenchError("no 'ros2' on the PATH: source scripts/env.sh first")
     command = [ros2, "run", "cube_sorter_vision", "marker_detector_node", "--ros-args",
-               "-p", f"scene_file:={config_path('scenes', 'default.yaml')}",
+               "-p", f"cell_file:={config_path('cell.yaml')}",
                "-p", f"hand_eye_file:={config_path('hand_eye', 'sim_default.yaml')}",
                "-p", "publish_debug_image:=false",
                "-p", f"reliable_images:={'true' if args.reliable else 'false'}",

@@ -1,5 +1,6 @@
 """As a user would: `ros2 run` a node of each package, `ros2 topic echo --once` its topic."""
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,9 @@ def _echo(topic, env, extra=(), timeout=60):
                          text=True, timeout=timeout)
     assert out.returncode == 0, out.stderr
     return out.stdout
+
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -83,6 +87,12 @@ def test_planner_node_plans_published_markers(env, repo_root):
     (("cube_sorter_planner", "coordinator_node"), ["-p", "photo_timeout_s:=-5.0"], "photo_timeout_s"),
     (("cube_sorter_planner", "coordinator_node"), ["-p", "report_dir:=/proc/no/such/dir"], "report_dir"),
     (("cube_sorter_planner", "planner_node"), ["-p", "slot_layers:=7"], "slot_layers"),
+    # a scene file is no cell file: the nodes outside the simulator refuse to read where boxes stand
+    (("cube_sorter_planner", "coordinator_node"), ["-p", f"cell_file:={ROOT / 'config/scenes/small.yaml'}"],
+     "boxes: a cell file holds no box positions"),
+    (("cube_sorter_planner", "planner_node"), ["-p", f"cell_file:={ROOT / 'config/scenes/small.yaml'}"], "boxes: a cell file"),
+    (("cube_sorter_vision", "marker_detector_node"), ["-p", f"cell_file:={ROOT / 'config/no-such-cell.yaml'}"],
+     "cannot read the cell file"),
 ])
 def test_a_bad_parameter_at_start_is_one_line_and_exit_1(env, node, args, named):
     out = subprocess.run(["ros2", "run", *node, "--ros-args", *args], env=env, capture_output=True, text=True,
