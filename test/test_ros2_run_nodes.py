@@ -90,7 +90,8 @@ def test_planner_node_plans_published_markers(env, repo_root):
     # a scene file is no cell file: the nodes outside the simulator refuse to read where boxes stand
     (("cube_sorter_planner", "coordinator_node"), ["-p", f"cell_file:={ROOT / 'config/scenes/small.yaml'}"],
      "boxes: a cell file holds no box positions"),
-    (("cube_sorter_planner", "planner_node"), ["-p", f"cell_file:={ROOT / 'config/scenes/small.yaml'}"], "boxes: a cell file"),
+    (("cube_sorter_planner", "planner_node"), ["-p", f"cell_file:={ROOT / 'config/scenes/small.yaml'}"],
+     "boxes: a cell file"),
     (("cube_sorter_vision", "marker_detector_node"), ["-p", f"cell_file:={ROOT / 'config/no-such-cell.yaml'}"],
      "cannot read the cell file"),
 ])

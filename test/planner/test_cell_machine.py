@@ -24,7 +24,7 @@ from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING
 
 SIZE = 0.04
 GEOMETRY = CellGeometry(cube_size_m=SIZE, box_inner_size_m=(0.14, 0.14), box_wall_thickness_m=0.005,
-                        box_wall_height_m=0.05, box_marker_offset_m=0.115)
+                        box_wall_height_m=0.05, box_marker_offset_m=0.11)
 BOXES = (BoxPlace(0.33, -0.33, -1.5708, 0), BoxPlace(0.33, 0.33, 1.5708, 1))   # what the photos show
 CUBE = (0.45, -0.05, 0.5 * SIZE)
 TICK_S = 0.05

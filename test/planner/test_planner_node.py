@@ -133,7 +133,8 @@ def test_parameters_are_validated(ros_context, cell_file):
             Parameter("cell_file", value=cell_file), Parameter("order_metric", value="random")])
 
 
-def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, executor, spin_until, scene_file, cell_file):
+def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, executor, spin_until, scene_file,
+                                                                  cell_file):
     from geometry_msgs.msg import Pose, PoseArray
 
     scene = load_scene(scene_file)

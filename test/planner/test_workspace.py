@@ -67,3 +67,25 @@ def test_seen_boxes_follow_each_photo_and_keep_a_missed_box():
     assert boxes.update([BoxPlace(0.3, -0.3, 0.0, 0), BoxPlace(0.3, 0.3, 0.0, 1)]) == []
     assert boxes.update([BoxPlace(0.31, 0.29, 0.1, 1)]) == [0]           # box 0 missed: kept
     assert boxes.places() == (BoxPlace(0.3, -0.3, 0.0, 0), BoxPlace(0.31, 0.29, 0.1, 1))
+
+
+def test_the_coordinator_reads_a_photos_boxes_from_their_markers_and_drops_a_broken_one(repo_root):
+    from cube_sorter_interfaces.msg import Marker, MarkerArray
+    from cube_sorter_planner.coordinator_io import markers_event
+    from cube_sorter_planner.workspace import CellGeometry
+    from cube_sorter_robot.cell import load_cell
+    from cube_sorter_robot.scene import BoxSpec, box_marker_pose, load_scene
+    from cube_sorter_robot.transforms import quat_wxyz_of_yaw
+
+    scene = load_scene(repo_root / "config/scenes/default.yaml")
+    geometry = CellGeometry.of_cell(load_cell(repo_root / "config/cell.yaml"))
+    box = BoxSpec(marker_id=2, x_m=0.5, y_m=0.1, yaw_rad=0.4)
+    position, _ = box_marker_pose(scene, box)
+    good, broken = Marker(marker_id=2, kind=Marker.KIND_BOX), Marker(marker_id=1, kind=Marker.KIND_BOX)
+    good.pose.position.x, good.pose.position.y, good.pose.position.z = (float(v) for v in position)
+    good.pose.orientation.w, _, _, good.pose.orientation.z = quat_wxyz_of_yaw(0.4)
+    broken.pose.position.x, broken.pose.orientation.w = float("nan"), 1.0
+    event = markers_event(MarkerArray(markers=[good, broken]), geometry)
+    assert len(event.boxes) == 1 and event.cubes == ()
+    seen = event.boxes[0]
+    assert (seen.marker_id, seen.x_m, seen.y_m, seen.yaw_rad) == pytest.approx((2, 0.5, 0.1, 0.4))

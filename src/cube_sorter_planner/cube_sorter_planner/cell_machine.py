@@ -472,7 +472,8 @@ class CellMachine:
         markers = self.inputs.markers.get(pl.stamp_ns)
         if markers is None:
             self._log("warning", "no vision/markers message with the pick list's stamp: the motions avoid only "
-                                 "the cubes of the working layer and the boxes as last seen", throttle_key="no markers")
+                                 "the cubes of the working layer and the boxes as last seen",
+                      throttle_key="no markers")
         else:
             new = [b for b in markers.boxes if b.marker_id not in self.boxes.by_id]
             missed = self.boxes.update(markers.boxes)

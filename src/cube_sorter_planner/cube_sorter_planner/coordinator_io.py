@@ -61,13 +61,16 @@ def pick_list_event(msg: PickList) -> PickListEvent:
 
 def markers_event(msg: MarkerArray, geometry: CellGeometry) -> MarkersEvent:
     """The cubes of one photo (flat ones with their layer, tilted ones refused by the detector) and
-    its boxes (their floor's centre from the marker, ``geometry`` giving the tab's offset)."""
+    its boxes (their floor's centre from the marker, ``geometry`` giving the tab's offset; a box
+    pose that is not finite is left out: the planner refuses that photo anyway)."""
     cubes, boxes = [], []
     for m in msg.markers:
         if m.kind == Marker.KIND_BOX:
             q = m.pose.orientation
             R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)   # its x axis on the table, as the planner takes it
-            boxes.append(geometry.box_of_marker(int(m.marker_id), _xyz(m.pose.position), math.atan2(R[1, 0], R[0, 0])))
+            box = geometry.box_of_marker(int(m.marker_id), _xyz(m.pose.position), math.atan2(R[1, 0], R[0, 0]))
+            if all(math.isfinite(v) for v in (box.x_m, box.y_m, box.yaw_rad)):
+                boxes.append(box)
             continue
         if m.kind not in (Marker.KIND_CUBE, Marker.KIND_REFUSED_CUBE):
             continue

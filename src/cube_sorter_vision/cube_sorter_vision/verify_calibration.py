@@ -364,7 +364,8 @@ class LiveVerification:
         self.T_base_camera = load_hand_eye(hand_eye)
         print(f"checking the calibration of {DETECTOR_NODE}: hand-eye {hand_eye}; scene {scene}", flush=True)
         self.result.info.update({"tool": "verify_calibration --live", "robot_backend": cell.backend,
-                                 "scene_file" if args.scene else "cell_file": str(scene), "hand_eye_file": str(hand_eye),
+                                 "scene_file" if args.scene else "cell_file": str(scene),
+                                 "hand_eye_file": str(hand_eye),
                                  "grid": args.grid.describe(), "places_wanted": args.places,
                                  "turn_deg": round(math.degrees(args.turn), 3), "speed_scale": args.speed_scale})
         self.q_ref = cell.joint_positions()
