@@ -272,6 +272,17 @@ class Crs97Arm:
         return (float(adc) - GRIPPER_CLOSED_ADC) / span * self._gripper_opening_max_m
 
     # ------------------------------------------------------------------ jobs
+    def probe(self) -> str | None:
+        """Whether a MARS unit answers on the line: a ``STAMP`` handshake within ``io_timeout_s``,
+        under the io lock, before any connection (nothing is set, nothing moves; a pre-flight
+        check). None when it answers, else why not."""
+        try:
+            with self._io_lock:
+                self._probe()
+        except Exception as exc:  # noqa: BLE001 (a serial error of any kind is the answer)
+            return _describe(exc)
+        return None
+
     def start_initialize(self, home: bool = True) -> None:
         """Start connecting and initialising on the worker (non-blocking); see :meth:`initialize`."""
         self._submit("initialize", lambda: self._do_initialize(bool(home)), "initialising")
