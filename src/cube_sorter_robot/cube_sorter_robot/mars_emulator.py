@@ -123,7 +123,16 @@ Time
     All motion runs on an emulated clock that advances ``time_scale`` times faster than the
     wall clock, so a test can home and move in a fraction of a second. Replies are written at
     once (no 19200 Bd pacing); output the host does not read is dropped when the pty's buffer
-    is full, as a UART would overrun.
+    is full, as a UART would overrun. With ``external_clock=True`` the clock stands still
+    until its owner calls :meth:`MarsEmulator.advance` (the digital twin, ``twin.py``, steps
+    it with its physics, so emulated time is simulated time).
+
+A plant outside the emulator (the twin)
+    :meth:`MarsEmulator.advance` returns a :class:`MarsSnapshot` with the joint positions and
+    the gripper's set-point (what its position controller drives the fingers to), and
+    :meth:`MarsEmulator.set_gripper_feedback` gives the emulator the gripper position the
+    plant measured: ``APH?`` then answers it, as the real unit answers its position sensor,
+    while the set-point goes on as commanded (fingers stopped by a cube read the cube's width).
 """
 
 from __future__ import annotations
@@ -320,6 +329,11 @@ class MarsSnapshot:
     errors: dict
     #: Emulated time since the start [s].
     emulated_time_s: float
+    #: The gripper's set-point [ADC units]: where its controller drives the fingers (equals
+    #: ``gripper_adc`` unless a plant reports another position, ``set_gripper_feedback``).
+    gripper_setpoint_adc: float = math.nan
+    #: True while the gripper is released (unpowered: ``RELEASEH:``, ``RELEASE:``).
+    gripper_released: bool = False
 
 
 class MarsEmulator:
@@ -339,6 +353,8 @@ class MarsEmulator:
             overflow error.
         firmware: the text ``VER?`` answers.
         tick_s: wall period of the emulator's loop [s].
+        external_clock: when True emulated time advances only in :meth:`advance` (its
+            owner's clock, e.g. a physics simulation); ``time_scale`` is then unused.
     """
 
     def __init__(
@@ -353,6 +369,7 @@ class MarsEmulator:
         coord_queue_capacity: int = 64,
         firmware: str = "MARS8 emulator (cube_sorter)",
         tick_s: float = 0.002,
+        external_clock: bool = False,
     ) -> None:
         if not (math.isfinite(time_scale) and time_scale > 0.0):
             raise ValueError(f"time_scale must be a positive number, got {time_scale!r}")
@@ -402,6 +419,8 @@ class MarsEmulator:
         self._queue_capacity = int(coord_queue_capacity)
         self._firmware = firmware
         self._tick_s = float(tick_s)
+        self._external_clock = bool(external_clock)
+        self._gripper_feedback_adc: float | None = None
 
         self._group: str = ""
         self._coord_queue: collections.deque = collections.deque()  # (goal ndarray, min_time_s)
@@ -448,14 +467,47 @@ class MarsEmulator:
     def snapshot(self) -> MarsSnapshot:
         """A consistent copy of the unit's state."""
         with self._lock:
-            return MarsSnapshot(
-                q_irc=np.array([self._axes[a].position for a in ARM_AXES]),
-                gripper_adc=self._axes[GRIPPER_AXIS].position,
-                homed=tuple(self._axes[a].homed for a in ARM_AXES),
-                status_word=self._status_word(),
-                errors={a.name: a.error for a in self._axes.values() if a.error},
-                emulated_time_s=self._emulated_time_s,
-            )
+            return self._snapshot()
+
+    def _snapshot(self) -> MarsSnapshot:
+        gripper = self._axes[GRIPPER_AXIS]
+        return MarsSnapshot(
+            q_irc=np.array([self._axes[a].position for a in ARM_AXES]),
+            gripper_adc=self._gripper_position_adc(),
+            homed=tuple(self._axes[a].homed for a in ARM_AXES),
+            status_word=self._status_word(),
+            errors={a.name: a.error for a in self._axes.values() if a.error},
+            emulated_time_s=self._emulated_time_s,
+            gripper_setpoint_adc=gripper.position,
+            gripper_released=gripper.released,
+        )
+
+    def advance(self, dt_s: float) -> MarsSnapshot:
+        """With ``external_clock``: move everything on by ``dt_s`` emulated seconds, answer the
+        ``R:`` waits that became due, and return the state after it. Raises ``RuntimeError``
+        without ``external_clock`` (the emulator's own thread keeps the time then)."""
+        if not self._external_clock:
+            raise RuntimeError("advance() needs MarsEmulator(external_clock=True)")
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"dt_s must be >= 0, got {dt_s!r}")
+        with self._lock:
+            self._advance(dt_s)
+            self._apply_due_faults(time.monotonic())
+            self._service_waiters()
+            return self._snapshot()
+
+    def set_gripper_feedback(self, position_adc: float | None) -> None:
+        """The gripper position a plant measured [ADC units]: ``APH?`` and snapshots report
+        it from now on; None: the emulator's own position again."""
+        if position_adc is not None and not math.isfinite(position_adc):
+            raise ValueError(f"position_adc must be finite or None, got {position_adc!r}")
+        with self._lock:
+            self._gripper_feedback_adc = None if position_adc is None else float(position_adc)
+
+    def _gripper_position_adc(self) -> float:
+        if self._gripper_feedback_adc is not None:
+            return self._gripper_feedback_adc
+        return self._axes[GRIPPER_AXIS].position
 
     def q_irc(self) -> np.ndarray:
         """Actual joint positions A..F [IRC], shape (6,)."""
@@ -551,7 +603,8 @@ class MarsEmulator:
                     time.sleep(self._tick_s)
             with self._lock:
                 now_s = time.monotonic()
-                self._advance((now_s - last_wall_s) * self._time_scale)
+                if not self._external_clock:
+                    self._advance((now_s - last_wall_s) * self._time_scale)
                 last_wall_s = now_s
                 self._apply_due_faults(now_s)
                 if data and not self._silent:
@@ -621,7 +674,9 @@ class MarsEmulator:
         else:
             match = _AXIS_COMMAND.match(head)
             if match and match.group(1) == "AP":
-                self._reply(f"{head}={int(round(self._axes[match.group(2)].position))}")
+                letter = match.group(2)
+                position = self._gripper_position_adc() if letter == GRIPPER_AXIS else self._axes[letter].position
+                self._reply(f"{head}={int(round(position))}")
             elif match and match.group(1).startswith("REG"):
                 value = self._axes[match.group(2)].registers.get(match.group(1))
                 if value is None:
