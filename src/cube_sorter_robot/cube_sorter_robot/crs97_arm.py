@@ -44,7 +44,11 @@ Gripper (``ctu_crs.gripper.Gripper``, axis H, position control on a 10-bit ADC v
     the real gripper's stroke in metres and the linearity of its position sensor are not known
     here; measure the opening at 48 and 1001 and pass ``gripper_opening_max_m`` (and check that
     48 is about 0 m). ``control_position(48)`` waits for the gripper and then releases it
-    (unpowers the motor), as the driver does.
+    (unpowers the motor), as the driver does. The opening is measured, not assumed: while the
+    gripper moves the worker polls ``APH?`` (its ADC) with the unit's status word (``ST?``, busy
+    bit; the arm stands still during a gripper job) until the unit is ready, then waits with
+    the driver's ``wait_for_motion_stop``; :meth:`~Crs97Arm.gripper_opening_m` reports the
+    latest reading (fingers stopped by a cube read the cube's width, not the command).
 
 Workarounds of driver behaviour (``ctu_crs`` 1.0.6, ``ctu_mars_control_unit`` 0.1.3)
     - The driver waits for every answer for ever (``read_response`` with a 10 ms serial time-out
@@ -59,6 +63,15 @@ Workarounds of driver behaviour (``ctu_crs`` 1.0.6, ``ctu_mars_control_unit`` 0.
     - ``move_to_q`` and ``initialize`` check with ``assert`` (gone under ``python -O``); the
       limits are checked here, before sending.
     - The driver is not thread-safe; every call goes through one lock.
+    - ``Gripper.wait_for_motion_stop`` reads each ``APH?`` answer with one 10 ms read and cuts
+      the number out with ``response.find("\\r\\n")``, which is always -1 there
+      (``read_response`` already turned ``"\\r\\n"`` into ``"\\n"``): an answer late by one
+      poll arrives with the next in one read (``"827\\nAPH=827"``) or cut in two (``"APH=8"``),
+      and ``float`` raises. :class:`Crs97Arm` replaces the method on its ``Gripper`` instance
+      (``control_position`` calls it too) with the same protocol, ``RH:`` until ``RH!`` or
+      ``FAIL!``, then ``APH?`` until two readings differ by less than the driver's
+      ``gripper_poll_diff``, then its ``gripper_poll_time`` pause, each answer read whole with
+      ``MarsControlUnit.query``.
     Private driver members used: ``CRS97._mars`` (the unit, for ``coordmv(min_time=...)``,
     ``wait_ready``, ``query``, ``sync_cmd_fifo`` and the guards), ``_joint_values_to_irc``,
     ``_deg_to_irc``, ``_default_speed_irc256_per_ms``, ``_default_acceleration_irc_per_ms``
@@ -86,6 +99,18 @@ TIMINGS: Final[tuple[str, ...]] = ("point_times", "fastest")
 #: Gripper ADC values of ``params_crs97.yaml`` (``gripper.bounds``): open, closed.
 GRIPPER_OPEN_ADC: Final[int] = 1001
 GRIPPER_CLOSED_ADC: Final[int] = 48
+
+
+def gripper_adc_to_opening_m(adc: float, opening_max_m: float = GRIPPER_OPENING_MAX_M) -> float:
+    """A gripper ADC value as the opening [m] (linear, 48 -> 0, 1001 -> ``opening_max_m``;
+    unclamped). The one mapping of the driver's values to metres, for the arm and its twin."""
+    return (float(adc) - GRIPPER_CLOSED_ADC) / (GRIPPER_OPEN_ADC - GRIPPER_CLOSED_ADC) * opening_max_m
+
+
+def gripper_opening_m_to_adc(opening_m: float, opening_max_m: float = GRIPPER_OPENING_MAX_M) -> float:
+    """An opening [m] as the gripper's ADC value (the inverse of gripper_adc_to_opening_m; not
+    rounded, not clamped)."""
+    return GRIPPER_CLOSED_ADC + (GRIPPER_OPEN_ADC - GRIPPER_CLOSED_ADC) * float(opening_m) / opening_max_m
 
 
 class Crs97Error(RuntimeError):
@@ -229,6 +254,8 @@ class Crs97Arm:
         self._job_generation = 0
         self._trajectory_count = 0
         self._q_cache_rad: np.ndarray | None = None
+        self._gripper_adc_cache: float | None = None
+        self._gripper_read_s = -math.inf  # monotonic time of the last gripper reading
         self._closed = False
         self._worker = threading.Thread(target=self._work, name="crs97-arm", daemon=True)
         self._worker.start()
@@ -263,13 +290,11 @@ class Crs97Arm:
             raise ValueError(
                 f"gripper opening {opening_m} m is outside [0, {self._gripper_opening_max_m}] m"
             )
-        span = GRIPPER_OPEN_ADC - GRIPPER_CLOSED_ADC
-        return int(round(GRIPPER_CLOSED_ADC + span * opening_m / self._gripper_opening_max_m))
+        return int(round(gripper_opening_m_to_adc(opening_m, self._gripper_opening_max_m)))
 
     def gripper_adc_to_opening_m(self, adc: float) -> float:
         """The driver's gripper ADC value as an opening [m] (the inverse mapping, unclamped)."""
-        span = GRIPPER_OPEN_ADC - GRIPPER_CLOSED_ADC
-        return (float(adc) - GRIPPER_CLOSED_ADC) / span * self._gripper_opening_max_m
+        return gripper_adc_to_opening_m(adc, self._gripper_opening_max_m)
 
     # ------------------------------------------------------------------ jobs
     def start_initialize(self, home: bool = True) -> None:
@@ -391,6 +416,27 @@ class Crs97Arm:
         with self._cond:
             self._q_cache_rad = q.copy()
         return q
+
+    def gripper_opening_m(self, max_age_s: float = 0.5) -> float | None:
+        """The measured gripper opening [m] (``APH?`` as metres), None before the first reading.
+        While a job runs, the worker's latest reading; otherwise a reading at most ``max_age_s``
+        old (read now when older). A failed read keeps the last reading."""
+        with self._cond:
+            busy = self._busy
+            cached, read_s = self._gripper_adc_cache, self._gripper_read_s
+        robot = self._robot
+        if robot is not None and not busy and time.monotonic() - read_s > max_age_s \
+                and self._io_lock.acquire(timeout=self._io_timeout_s):
+            try:
+                axis = robot.gripper._axis
+                cached = float(self._guarded(lambda: robot._mars.query(f"AP{axis}"), self._io_timeout_s,
+                                             f"reading the gripper (AP{axis}?)"))
+                self._store_gripper(cached)
+            except Exception:  # noqa: BLE001 - a reading is best effort; the jobs report failures
+                pass
+            finally:
+                self._io_lock.release()
+        return None if cached is None else self.gripper_adc_to_opening_m(cached)
 
     def close(self) -> None:
         """Stop any job, end the worker thread, close the serial line. Safe to call twice."""
@@ -527,6 +573,33 @@ class Crs97Arm:
         mars.send_cmd = guarded_send
         self._raw_send = send
 
+    def _install_gripper_wait(self, robot) -> None:
+        """``robot.gripper.wait_for_motion_stop`` that parses whole answers (module docstring)."""
+        gripper, mars = robot.gripper, robot._mars
+
+        def wait_for_motion_stop() -> bool:
+            axis = gripper._axis
+            mars.send_cmd(f"\nR{axis}:\n")
+            buf = "\n"
+            while f"R{axis}!" not in buf:
+                response = mars.read_response()
+                if response is None:
+                    return False
+                buf += response
+                if "\nFAIL!" in buf:
+                    return False
+            last = math.inf
+            while True:
+                position = float(mars.query(f"AP{axis}"))
+                self._store_gripper(position)
+                if abs(last - position) < gripper.gripper_poll_diff:
+                    break
+                last = position
+            time.sleep(gripper.gripper_poll_time)
+            return True
+
+        gripper.wait_for_motion_stop = wait_for_motion_stop
+
     def _recover(self, halt: bool) -> None:
         """After a failed or stopped job: halt the arm if asked, then drain stale answers
         (``sync_cmd_fifo``: ``STAMP`` round trip). Failures here only log into the status."""
@@ -551,6 +624,19 @@ class Crs97Arm:
     def _store_q(self, q_rad: np.ndarray) -> None:
         with self._cond:
             self._q_cache_rad = np.asarray(q_rad, dtype=float).copy()
+
+    def _store_gripper(self, adc: float) -> None:
+        with self._cond:
+            self._gripper_adc_cache = float(adc)
+            self._gripper_read_s = time.monotonic()
+
+    def _read_gripper_adc(self) -> float:
+        """``APx?`` of the gripper axis on the worker, stored as the latest reading."""
+        robot = self._robot
+        axis = robot.gripper._axis
+        adc = float(self._call(lambda: robot._mars.query(f"AP{axis}"), self._io_timeout_s, f"AP{axis}?"))
+        self._store_gripper(adc)
+        return adc
 
     # ------------------------------------------------------------------ job bodies
     def _probe(self) -> None:
@@ -582,12 +668,14 @@ class Crs97Arm:
             self._probe()
             robot = self._robot_factory(self._tty_dev, self._baudrate)
             self._install_guards(robot._mars)
+            self._install_gripper_wait(robot)
             self._robot = robot
         robot = self._robot
         budget_s = self._homing_timeout_s / self._speedup if home else 10.0 * self._io_timeout_s
         self._call(lambda: robot.initialize(home=home), budget_s, "initialize" + (" and homing" if home else ""))
         q = self._call(robot.get_q, self._io_timeout_s, "reading the joints (COORDAP?)")
         self._store_q(q)
+        self._read_gripper_adc()
         with self._cond:
             self._status = dataclasses.replace(self._status, initialized=True)
         return "initialised, homed" if home else "initialised (not homed)"
@@ -643,13 +731,20 @@ class Crs97Arm:
     def _do_gripper(self, adc: int, opening_m: float) -> str:
         robot = self._robot
         budget_s = self._gripper_timeout_s / self._speedup + self._io_timeout_s
+        deadline = time.monotonic() + budget_s
         self._call(lambda: robot.gripper.control_position(adc), budget_s, f"gripper to {adc} (GH)")
+        while True:  # sample the ADC while the gripper moves, so that its opening is seen moving
+            self._check_abort()
+            self._read_gripper_adc()
+            if self._call(robot._mars.check_ready, self._io_timeout_s, "status word (ST?)"):
+                break
+            if time.monotonic() > deadline:
+                raise Crs97Timeout(f"the gripper did not stop within {budget_s:.2f} s")
+            time.sleep(self._poll_period_s)
         settled = self._call(robot.gripper.wait_for_motion_stop, budget_s, "gripper motion (RH:, APH?)")
         if not settled:
             raise Crs97Error("the control unit answered FAIL! while the gripper moved")
-        axis = robot.gripper._axis
-        actual = self._call(lambda: robot._mars.query(f"AP{axis}"), self._io_timeout_s, f"AP{axis}?")
-        actual_adc = float(actual)
+        actual_adc = self._read_gripper_adc()
         return (
             f"gripper at ADC {actual_adc:.0f} ({self.gripper_adc_to_opening_m(actual_adc):.4f} m); "
             f"commanded ADC {adc} ({opening_m:.4f} m)"
