@@ -4,11 +4,13 @@
 scene (mjcf.py), servo references sampled from the running trajectory at every physics step,
 the gripper's position servo, and ground-truth read-outs (``snapshot``, ``final_state``).
 
-``MujocoBackend`` runs a ``MujocoSim`` on a thread of its own: it steps physics in slices of
+``SimRunner`` runs a simulation on a thread of its own: it steps physics in slices of
 ``publish_period_s`` of sim time, paced at ``real_time_factor`` (0 = as fast as the machine
 allows), and after each slice hands a ``SimSnapshot`` to a callback (robot_node publishes
-/clock, /joint_states and /sim/world_state from it). Cubes are held by contact and friction
-only: nothing here ever sets a cube's pose.
+/clock, /joint_states and /sim/world_state from it). ``MujocoBackend`` is a ``SimRunner`` of a
+``MujocoSim`` behind robot_node's RobotBackend interface; the digital twin (twin.py) runs its
+``TwinSim`` (the same MujocoSim, its servos following the MARS emulator) in a plain
+``SimRunner``. Cubes are held by contact and friction only: nothing here ever sets a cube's pose.
 """
 from __future__ import annotations
 
@@ -98,6 +100,15 @@ class MujocoSim:
         return float(self.model.opt.timestep)
 
     # -- commands --------------------------------------------------------------------------
+    def step_servo(self, q_ref_rad: np.ndarray, dq_ref_rad_s: np.ndarray, gripper_opening_m: float) -> None:
+        """One physics step with servo references from outside (the twin: the emulated MARS
+        unit's axes): the arm's position and rate references, the gripper's opening. No
+        trajectory of this class may run meanwhile."""
+        self._hold_q = q_ref_rad
+        self.index.set_arm_command(self.data, q_ref_rad, dq_ref_rad_s)
+        self.set_gripper(gripper_opening_m)
+        self._mujoco.mj_step(self.model, self.data)
+
     def start_trajectory(self, trajectory: Trajectory) -> None:
         self._trajectory = trajectory
         self._t0 = self.time_s
@@ -183,24 +194,40 @@ def write_json_atomic(doc: dict, path: str | os.PathLike) -> Path:
     return write_text_atomic(path, json.dumps(doc, indent=2) + "\n", make_parents=False)
 
 
-class MujocoBackend(RobotBackend):
-    """A MujocoSim stepped on its own thread, paced at ``real_time_factor``."""
+def load_scene_file(path: str) -> Scene:
+    """The scene of ``path``; a bad file raises BackendError with the loader's one-line reason."""
+    try:
+        return load_scene(path)
+    except SceneError as exc:
+        raise BackendError(str(exc)) from None
 
-    name = "mujoco"
-    gripper_max_opening_m = mjcf.GRIPPER_OPENING_MAX_M
 
-    def __init__(self, scene: Scene, real_time_factor: float = 1.0, publish_period_s: float = 0.02,
-                 idle_real_time_factor: float = 1.0):
+class SimRunner:
+    """A simulation stepped on its own thread, paced at ``real_time_factor``.
+
+    ``sim`` is a MujocoSim or anything with its stepping interface: ``scene``, ``model``,
+    ``data``, ``time_s``, ``timestep_s``, ``step(n)``, ``snapshot()``, ``final_state(name)``
+    (and optionally ``close()``).
+
+    Pace: ``real_time_factor`` sim seconds per wall second (0 = as fast as possible); once
+    nothing moved for ``IDLE_AFTER_S`` of sim time, ``idle_real_time_factor`` instead: with
+    ``idle_always`` False (the mujoco backend) only when ``real_time_factor`` is 0, with True
+    (the twin) whatever it is.
+    """
+
+    def __init__(self, sim, real_time_factor: float = 1.0, publish_period_s: float = 0.02,
+                 idle_real_time_factor: float = 1.0, idle_always: bool = False):
         if real_time_factor < 0 or not math.isfinite(real_time_factor):
             raise ValueError(f"real_time_factor must be >= 0 (0 = as fast as possible), got {real_time_factor}")
-        self.sim = MujocoSim(scene)
-        self.scene = scene
+        self.sim = sim
+        self.scene = sim.scene
         self._lock = threading.Lock()
         self._rtf = float(real_time_factor)
         # with real_time_factor 0 (as fast as possible), time still passes at this pace while
         # nothing moves: waiting for perception then costs simulated time as it would on the
         # real cell, instead of racing the clock ahead for nothing
         self._idle_rtf = max(0.0, float(idle_real_time_factor))
+        self._idle_always = bool(idle_always)
         self._last_activity_s = 0.0
         self._steps_per_slice = max(1, round(publish_period_s / self.sim.timestep_s))
         self._stop = threading.Event()
@@ -208,14 +235,6 @@ class MujocoBackend(RobotBackend):
         self._viewer = None
         self._error: str | None = None
         self.wall_time_s = 0.0
-
-    @classmethod
-    def from_scene_file(cls, path: str, **kwargs) -> "MujocoBackend":
-        try:
-            scene = load_scene(path)
-        except SceneError as exc:
-            raise BackendError(str(exc)) from None
-        return cls(scene, **kwargs)
 
     def set_real_time_factor(self, rtf: float) -> None:
         self._rtf = max(0.0, float(rtf))
@@ -241,6 +260,7 @@ class MujocoBackend(RobotBackend):
     def _run(self, on_tick) -> None:
         wall0 = time.monotonic()
         sim0 = self.sim.time_s
+        last_rtf = None
         while not self._stop.is_set():
             with self._lock:
                 self.sim.step(self._steps_per_slice)
@@ -255,8 +275,10 @@ class MujocoBackend(RobotBackend):
                     on_tick(snap)
                 except Exception as exc:  # noqa: BLE001 - physics goes on; the status reports it
                     self._error = f"publishing the simulation state failed: {exc!r}"
-            rtf = self._rtf if self._rtf > 0 or not at_rest else self._idle_rtf
-            if rtf > 0:
+            rtf = self._idle_rtf if at_rest and (self._rtf == 0 or self._idle_always) else self._rtf
+            if rtf != last_rtf:  # a new pace counts from now
+                wall0, sim0, last_rtf = time.monotonic(), snap.sim_time_s, rtf
+            elif rtf > 0:
                 ahead = (snap.sim_time_s - sim0) / rtf - (time.monotonic() - wall0)
                 if ahead > 0:
                     self._stop.wait(ahead)
@@ -266,6 +288,47 @@ class MujocoBackend(RobotBackend):
             else:
                 wall0 = time.monotonic()
                 sim0 = snap.sim_time_s
+
+    def take_error(self) -> str | None:
+        err, self._error = self._error, None
+        return err
+
+    def snapshot(self) -> SimSnapshot:
+        with self._lock:
+            return self.sim.snapshot()
+
+    def final_state(self, scene_name: str = "") -> dict:
+        with self._lock:
+            return self.sim.final_state(scene_name)
+
+    def stop_soon(self) -> None:
+        """Let the simulation thread end after this slice (called from its own callback)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self._viewer is not None:
+            self._viewer.close()
+        if hasattr(self.sim, "close"):
+            self.sim.close()
+
+
+class MujocoBackend(SimRunner, RobotBackend):
+    """A MujocoSim stepped on its own thread (SimRunner), driven through RobotBackend."""
+
+    name = "mujoco"
+    gripper_max_opening_m = mjcf.GRIPPER_OPENING_MAX_M
+
+    def __init__(self, scene: Scene, real_time_factor: float = 1.0, publish_period_s: float = 0.02,
+                 idle_real_time_factor: float = 1.0):
+        super().__init__(MujocoSim(scene), real_time_factor=real_time_factor, publish_period_s=publish_period_s,
+                         idle_real_time_factor=idle_real_time_factor)
+
+    @classmethod
+    def from_scene_file(cls, path: str, **kwargs) -> "MujocoBackend":
+        return cls(load_scene_file(path), **kwargs)
 
     # -- RobotBackend ----------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
@@ -303,26 +366,3 @@ class MujocoBackend(RobotBackend):
 
     def gripper_target(self) -> float:
         return self.sim.gripper_target
-
-    def take_error(self) -> str | None:
-        err, self._error = self._error, None
-        return err
-
-    def snapshot(self) -> SimSnapshot:
-        with self._lock:
-            return self.sim.snapshot()
-
-    def final_state(self, scene_name: str = "") -> dict:
-        with self._lock:
-            return self.sim.final_state(scene_name)
-
-    def stop_soon(self) -> None:
-        """Let the simulation thread end after this slice (called from its own callback)."""
-        self._stop.set()
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        if self._viewer is not None:
-            self._viewer.close()

@@ -129,7 +129,7 @@ class RobotNode(Node):
                 real_time_factor=self.get_parameter("real_time_factor").value,
                 idle_real_time_factor=self.get_parameter("idle_real_time_factor").value,
                 publish_period_s=1.0 / self.get_parameter("publish_rate_hz").value)
-            self.sim_publisher = SimPublisher(self, backend)
+            self.sim_publisher = SimPublisher(self, backend, self.publish_joint_states, self.publish_status)
             return backend
         from .crs97_robot import Crs97RobotBackend
 

@@ -1,9 +1,12 @@
-"""ROS side of the mujoco backend: /clock, /joint_states, /sim/world_state, final_state.json.
+"""ROS side of a simulation (the mujoco backend, the twin's world): /clock, /sim/world_state,
+final_state.json, and through the node's callbacks /joint_states and robot/status.
 
 Called from the simulation thread after every slice of physics (``on_sim_tick``); rclpy
 publishers may be used from any thread.
 """
 from __future__ import annotations
+
+from typing import Callable
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -14,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from cube_sorter_interfaces.msg import BoxState, CubeState, WorldState
 from cube_sorter_interfaces.srv import WriteFinalState
 
-from .mujoco_backend import BodyPose, MujocoBackend, SimSnapshot, write_json_atomic
+from .mujoco_backend import BodyPose, SimRunner, SimSnapshot, write_json_atomic
 from .trajectory import JOINT_NAMES
 
 
@@ -38,9 +41,18 @@ def pose_from_matrix(T: np.ndarray) -> Pose:
 
 
 class SimPublisher:
-    def __init__(self, node, backend: MujocoBackend):
+    """Publishes what ``backend`` (a SimRunner) simulates, through ``node``'s publishers.
+
+    ``joint_states(stamp)`` is called with every slice's sim time (robot_node publishes
+    /joint_states from its backend there; None: the node publishes none, the twin's world);
+    ``motion_ended()`` when a trajectory has just ended (robot_node's status, at once)."""
+
+    def __init__(self, node, backend: SimRunner, joint_states: Callable[[Time], None] | None = None,
+                 motion_ended: Callable[[], None] | None = None):
         self.node = node
         self.backend = backend
+        self._joint_states = joint_states
+        self._motion_ended = motion_ended
         self.clock_pub = node.create_publisher(Clock, "clock", QoSProfile(depth=10))
         self.world_pub = node.create_publisher(WorldState, "sim/world_state", 10)
         node.create_service(WriteFinalState, "sim/write_final_state", self._on_write_final_state)
@@ -68,7 +80,8 @@ class SimPublisher:
         self.last_snapshot = snap
         stamp = sim_time_msg(snap.sim_time_s)
         self.clock_pub.publish(Clock(clock=stamp))
-        self.node.publish_joint_states(stamp)
+        if self._joint_states is not None:
+            self._joint_states(stamp)
         ws = WorldState()
         ws.header.stamp = stamp
         ws.header.frame_id = "base_link"
@@ -80,8 +93,8 @@ class SimPublisher:
                               pose=pose_from(c.position_m, c.quaternion_wxyz)) for c in snap.cubes]
         ws.boxes = self._box_msgs(snap.boxes)
         self.world_pub.publish(ws)
-        if was_moving and not snap.moving:  # a trajectory ended: say so at once
-            self.node.publish_status()
+        if was_moving and not snap.moving and self._motion_ended is not None:  # say so at once
+            self._motion_ended()
 
     def _on_write_final_state(self, request, response):
         try:
