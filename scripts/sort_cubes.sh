@@ -5,6 +5,7 @@
 #                         [--params DIR] [--realtime] [--viewer] [--timeout SECONDS] [--respawn N]
 #                         [--restart-coordinator-after SECONDS]   (robustness check: stop the
 #                          coordinator mid-run and start it again; the run must still finish)
+#                         [--twin]   (the digital twin of the real cell, below)
 #
 # Starts every node with `ros2 run` (robot_node, camera_node, marker_detector_node, planner_node,
 # coordinator_node), prints one line per state change and per cube, stops every node at the end
@@ -36,11 +37,20 @@
 # config/params/<node>.yaml, so a DIR may hold only the files it changes. On top come `-p` flags
 # for what changes per run only: scene file, calibration, report files, use_sim_time, --realtime,
 # --viewer. The files used are copied into the report directory's params/.
+#
+# --twin: the digital twin of the real cell. robot_node runs with backend:=crs97 and drives the
+# ctu_crs driver (serial protocol, homing, coordinated moves, gripper ADC) over a pseudo-terminal
+# (DIR/mars_tty) into twin_world_node's emulated MARS 8 control unit, whose axis positions (IRC)
+# and gripper set-point (ADC) drive the MuJoCo arm's and gripper's servos; the cubes move by
+# physics only. twin_world_node publishes /clock (the unit's emulated time, config/params/
+# twin_world_node.yaml: time_scale while the unit is busy, idle_time_scale while nothing moves),
+# sim/world_state (the sim camera renders it) and writes final_state.json: the run is judged by
+# ground truth as in simulation. --realtime sets its time_scale to 1; --viewer opens its viewer.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 SCENE="$ROOT/config/scenes/default.yaml"
-RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3
+RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3 TWIN=0
 DEFAULT_PARAMS="$ROOT/config/params" PARAMS=""
 usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "${BASH_SOURCE[0]}"; }
 refuse() { echo "sort_cubes.sh: $*" >&2; exit 2; }
@@ -72,6 +82,7 @@ while [ $# -gt 0 ]; do
         --restart-coordinator-after) need "$1" "${2:-}"; positive "$1" "$2"; RESTART_AFTER=$2; shift 2 ;;
         --realtime) REALTIME=1; shift ;;
         --viewer) VIEWER=1; shift ;;
+        --twin) TWIN=1; shift ;;
         -h|--help) usage; exit 0 ;;
         *) echo "sort_cubes.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
     esac
@@ -79,7 +90,7 @@ done
 TIMEOUT_MS=$(ms_of "$TIMEOUT")
 RESTART_AFTER_MS=""
 [ -n "$RESTART_AFTER" ] && RESTART_AFTER_MS=$(ms_of "$RESTART_AFTER")
-NODES=(robot_node camera_node marker_detector_node planner_node coordinator_node)
+NODES=(robot_node camera_node marker_detector_node planner_node coordinator_node twin_world_node)
 if [ -n "$PARAMS" ]; then
     [ -d "$PARAMS" ] || refuse "--params '$PARAMS' is not a directory"
     PARAMS=$(cd "$PARAMS" && pwd)
@@ -119,7 +130,7 @@ set_aside_earlier_run() {
         entries+=("$e")
         case $base in
             run_report.json|verdict.json|final_state.json|scene.yaml|scene_summary.txt|log_*.txt|params|calibration|\
-            detections.jsonl|camera_truth.jsonl|before.png|after.png|timeline.png) known=1 ;;
+            detections.jsonl|camera_truth.jsonl|before.png|after.png|timeline.png|mars_tty) known=1 ;;
         esac
     done
     shopt -u nullglob dotglob
@@ -191,8 +202,14 @@ done
 [ -n "$PARAMS" ] && echo "sort_cubes.sh: parameters from $PARAMS: ${from_dir[*]:-none}; the rest from $DEFAULT_PARAMS"
 P="$REPORT/params"
 robot_run=()   # the files' values unless this run's options say otherwise
-[ $REALTIME = 1 ] && robot_run+=(-p real_time_factor:=1.0)
-[ $VIEWER = 1 ] && robot_run+=(-p viewer:=true)
+world_run=()   # --twin: twin_world_node's, likewise
+if [ $TWIN = 1 ]; then
+    [ $REALTIME = 1 ] && world_run+=(-p time_scale:=1.0)
+    [ $VIEWER = 1 ] && world_run+=(-p viewer:=true)
+else
+    [ $REALTIME = 1 ] && robot_run+=(-p real_time_factor:=1.0)
+    [ $VIEWER = 1 ] && robot_run+=(-p viewer:=true)
+fi
 echo "sort_cubes.sh: scene $SCENE ($(sed -n 3p "$REPORT/scene_summary.txt" | sed 's/^ *//')), report $REPORT"
 
 # --- the nodes: each under a short name, with its command line (for a restart) and its log ---
@@ -250,9 +267,25 @@ coordinator_state() {  # the coordinator's final_state in this run's run_report.
 # the verdict: no errexit (a Ctrl-C also kills the command it waits for, `sleep` say).
 set +e
 PHASE=run
-sim=(-p use_sim_time:=true)   # the robot node publishes /clock; every other node runs on it
-start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
-    -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
+sim=(-p use_sim_time:=true)   # the robot node (--twin: twin_world_node) publishes /clock; the others run on it
+SIMULATOR=robot   # the node that serves sim/write_final_state
+if [ $TWIN = 1 ]; then
+    SIMULATOR=twin TTY="$REPORT/mars_tty"
+    rm -f "$TTY"
+    start twin cube_sorter_robot twin_world_node --ros-args --params-file "$P/twin_world_node.yaml" \
+        -p scene_file:="$SCENE" -p tty_link:="$TTY" ${world_run[@]+"${world_run[@]}"}
+    for _ in $(seq 600); do   # the emulator's pty, before the driver opens it (60 s at most)
+        [ -e "$TTY" ] || ! alive twin || [ -n "$STOP_REQUESTED" ] && break
+        sleep 0.1
+    done
+    [ -e "$TTY" ] && echo "sort_cubes.sh: twin: MARS emulator on $(readlink "$TTY") ($TTY)" \
+        || echo "sort_cubes.sh: twin_world_node gave no pty ($TTY): see ${LOG[twin]}" >&2
+    start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
+        -p backend:=crs97 -p tty_dev:="$TTY" "${sim[@]}"
+else
+    start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
+        -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
+fi
 start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
     -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
 start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
@@ -271,12 +304,13 @@ tailer=$!
 # supervision: until the coordinator ends the run, or the run must stop (the coordinator looked at
 # first: at its end a node that dies with it is no reason to start that one again)
 WATCH=(coordinator robot camera detector planner)
+[ $TWIN = 1 ] && WATCH+=(twin)
 # robot_node is started again only once the coordinator can have seen it gone (robot/status silent
 # for its robot_silence_s, plus 1 s): back sooner, it looks alive, and the coordinator waits for the
 # motion the dead one was running (move_timeout_s) instead of recovering (ERROR, home, a fresh photo)
 silence=$(awk '$1 == "robot_silence_s:" { print $2 }' "$P/coordinator_node.yaml")
 [[ $silence =~ ^[0-9]{1,9}([.][0-9]+)?$ ]] || silence=2
-declare -A DELAY=([robot]=$(( $(ms_of "$silence") + 1000 ))) DUE=()
+declare -A DELAY=([robot]=$(( $(ms_of "$silence") + 1000 )) [twin]=$(( $(ms_of "$silence") + 1000 ))) DUE=()
 ending="" why=""
 while [ -z "$ending" ]; do
     if [ -n "$STOP_REQUESTED" ]; then ending=interrupted why="$STOP_REQUESTED"; break; fi
@@ -339,18 +373,18 @@ case $ending in
         stop_nodes 3 coordinator ;;
 esac
 if [ "$ending" != done ] && [ "$ending" != error ] || [ ! -f "$REPORT/final_state.json" ]; then
-    if alive robot; then
+    if alive "$SIMULATOR"; then
         q="'"
         request="{path: '${REPORT//$q/$q$q}/final_state.json', scene_name: ''}"
         if timeout -k 2 15 ros2 service call /sim/write_final_state cube_sorter_interfaces/srv/WriteFinalState \
                 "$request" > "$REPORT/log_write_final_state.txt" 2>&1 \
                 && grep -q "success=True" "$REPORT/log_write_final_state.txt"; then
-            echo "sort_cubes.sh: robot_node wrote the ground truth of the end (sim/write_final_state)"
+            echo "sort_cubes.sh: ${EXE[$SIMULATOR]} wrote the ground truth of the end (sim/write_final_state)"
         else
-            echo "sort_cubes.sh: robot_node did not write the ground truth (see $REPORT/log_write_final_state.txt)" >&2
+            echo "sort_cubes.sh: ${EXE[$SIMULATOR]} did not write the ground truth (see $REPORT/log_write_final_state.txt)" >&2
         fi
     else
-        echo "sort_cubes.sh: robot_node is not running: no ground truth of the end" >&2
+        echo "sort_cubes.sh: ${EXE[$SIMULATOR]} is not running: no ground truth of the end" >&2
     fi
 fi
 stop_nodes 5 "${NAMES[@]}"
