@@ -47,6 +47,7 @@ NODES = {
     "marker_detector_node": ("cube_sorter_vision", "marker_detector_node", []),
     "planner_node": ("cube_sorter_planner", "planner_node", []),
     "coordinator_node": ("cube_sorter_planner", "coordinator_node", []),
+    "twin_world_node": ("cube_sorter_robot", "twin_world_node", []),
 }
 SIGNALS = (signal.SIGTERM, signal.SIGINT)
 

@@ -22,7 +22,8 @@ LIMIT_S = 2.0
 
 NODE_CASES = [("planner_node", signal.SIGTERM), ("planner_node", signal.SIGINT), ("planner_node", signal.SIGTERM),
               ("coordinator_node", signal.SIGINT), ("coordinator_node", signal.SIGTERM),
-              ("coordinator_node", signal.SIGINT), ("robot_node", signal.SIGTERM)]
+              ("coordinator_node", signal.SIGINT), ("robot_node", signal.SIGTERM),
+              ("twin_world_node", signal.SIGTERM)]
 
 PROBE_SOURCE = r'''
 import sys

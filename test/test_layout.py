@@ -9,7 +9,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PURE = ["cube_sorter_planner.cell_machine", "cube_sorter_planner.cell_events", "cube_sorter_planner.cube_ledger",
         "cube_sorter_planner.workspace", "cube_sorter_planner.planning", "cube_sorter_robot.robot_client",
         "cube_sorter_robot.motion", "cube_sorter_robot.scene", "cube_sorter_robot.kinematics",
-        "cube_sorter_robot.transforms", "cube_sorter_vision.detection"]
+        "cube_sorter_robot.transforms", "cube_sorter_vision.detection", "cube_sorter_robot.twin",
+        "cube_sorter_robot.crs97_robot"]
 
 
 @pytest.mark.parametrize("module", PURE)
@@ -22,6 +23,6 @@ def test_an_algorithm_module_does_not_load_rclpy(module):
 
 def test_nodes_are_thin():
     sizes = {p.name: len(p.read_text().splitlines()) for p in SRC.glob("*/*/*_node.py")}
-    assert len(sizes) == 5, sizes
+    assert len(sizes) == 6, sizes
     assert sizes["coordinator_node.py"] <= 200, sizes
     assert all(n <= 300 for n in sizes.values()), sizes

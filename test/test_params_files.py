@@ -23,12 +23,13 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS_DIR = ROOT / "config" / "params"
-NODES = ("robot_node", "camera_node", "marker_detector_node", "planner_node", "coordinator_node")
+NODES = ("robot_node", "camera_node", "marker_detector_node", "planner_node", "coordinator_node",
+         "twin_world_node")
 #: Parameters every rclpy node declares itself (name: type of the value).
 RCLPY_PARAMETERS = {"use_sim_time": bool}
 #: Node parameters sort_cubes.sh may still set with -p although a params file sets them: its
-#: --realtime and --viewer options.
-SCRIPT_OPTIONS = {"real_time_factor", "viewer"}
+#: --realtime and --viewer options, and --twin's backend, tty_dev and time_scale (with --realtime).
+SCRIPT_OPTIONS = {"real_time_factor", "viewer", "backend", "tty_dev", "time_scale"}
 
 
 class Unknown:
