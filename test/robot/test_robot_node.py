@@ -165,3 +165,42 @@ def test_crs97_backend_against_the_mars_emulator(ros_context, executor, spin_unt
         assert h.status[-1].last_error
     finally:
         emu.close()
+
+
+def test_the_twin_world_under_the_crs97_backend(ros_context, executor, spin_until, repo_root, tmp_path):
+    """twin_world_node and robot_node (crs97 over the emulator's pty, on the twin's sim time):
+    one publisher each of /clock and /joint_states, and the MuJoCo arm and gripper follow the
+    driver's commands."""
+    from sensor_msgs.msg import JointState
+
+    from cube_sorter_robot.twin_world_node import TwinWorldNode
+
+    link = tmp_path / "mars_tty"
+    twin = TwinWorldNode(context=ros_context, parameter_overrides=[
+        Parameter("scene_file", value=str(repo_root / "config/scenes/small.yaml")),
+        Parameter("tty_link", value=str(link)), Parameter("time_scale", value=20.0),
+        Parameter("idle_time_scale", value=20.0)])
+    executor.add_node(twin)
+    node = RobotNode(context=ros_context, parameter_overrides=[
+        Parameter("backend", value="crs97"), Parameter("tty_dev", value=str(link)),
+        Parameter("home_on_start", value=False), Parameter("use_sim_time", value=True)])
+    h = Harness(ros_context, executor, spin_until, node)
+    joints = []
+    h.probe.create_subscription(JointState, "joint_states", joints.append, 10)
+    assert h.until(lambda: joints and h.world and h.clock)
+    assert h.probe.count_publishers("/clock") == 1 and h.probe.count_publishers("/joint_states") == 1
+    q0 = node.backend.joint_positions()
+    target = q0 + np.array([0.3, -0.2, 0.2, 0.1, 0.2, -0.3])
+    h.traj_pub.publish(traj_msg(rest_to_rest(q0, target, JointLimits.a465(), max_step_s=0.3), "twin-1"))
+    assert h.until(lambda: h.status[-1].last_finished_trajectory == "twin-1", 30.0)
+    assert h.until(lambda: np.max(np.abs(np.array(h.world[-1].joint_positions) - target)) < 2e-3, 5.0)
+    stamp = h.status[-1].header.stamp
+    assert stamp.sec + stamp.nanosec * 1e-9 > 1.0  # robot_node runs on the twin's clock
+    h.grip_pub.publish(GripperCommand(opening_m=0.03, max_force_n=0.0))
+    assert h.until(lambda: abs(h.world[-1].gripper_opening_m - 0.03) < 5e-4
+                   and abs(joints[-1].position[-1] - 0.03) < 5e-4, 20.0)
+    res = h.call(WriteFinalState, "sim/write_final_state",
+                 WriteFinalState.Request(path=str(tmp_path / "final_state.json"), scene_name=""))
+    assert res.success, res.message
+    assert len(json.loads((tmp_path / "final_state.json").read_text())["cubes"]) == 5
+    assert twin.sim.emulator.rejected_commands == []
