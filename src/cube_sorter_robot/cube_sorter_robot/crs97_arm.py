@@ -75,7 +75,7 @@ Workarounds of driver behaviour (``ctu_crs`` 1.0.6, ``ctu_mars_control_unit`` 0.
     Private driver members used: ``CRS97._mars`` (the unit, for ``coordmv(min_time=...)``,
     ``wait_ready``, ``query``, ``sync_cmd_fifo`` and the guards), ``_joint_values_to_irc``,
     ``_deg_to_irc``, ``_default_speed_irc256_per_ms``, ``_default_acceleration_irc_per_ms``
-    (for time-out estimates).
+    (for time-out estimates), ``Gripper._axis`` (for ``APH?``).
 """
 
 from __future__ import annotations

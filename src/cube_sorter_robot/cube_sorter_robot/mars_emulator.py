@@ -332,8 +332,6 @@ class MarsSnapshot:
     #: The gripper's set-point [ADC units]: where its controller drives the fingers (equals
     #: ``gripper_adc`` unless a plant reports another position, ``set_gripper_feedback``).
     gripper_setpoint_adc: float = math.nan
-    #: True while the gripper is released (unpowered: ``RELEASEH:``, ``RELEASE:``).
-    gripper_released: bool = False
 
 
 class MarsEmulator:
@@ -470,7 +468,6 @@ class MarsEmulator:
             return self._snapshot()
 
     def _snapshot(self) -> MarsSnapshot:
-        gripper = self._axes[GRIPPER_AXIS]
         return MarsSnapshot(
             q_irc=np.array([self._axes[a].position for a in ARM_AXES]),
             gripper_adc=self._gripper_position_adc(),
@@ -478,8 +475,7 @@ class MarsEmulator:
             status_word=self._status_word(),
             errors={a.name: a.error for a in self._axes.values() if a.error},
             emulated_time_s=self._emulated_time_s,
-            gripper_setpoint_adc=gripper.position,
-            gripper_released=gripper.released,
+            gripper_setpoint_adc=self._axes[GRIPPER_AXIS].position,
         )
 
     def advance(self, dt_s: float) -> MarsSnapshot:
