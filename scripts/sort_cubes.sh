@@ -419,7 +419,8 @@ if (report / "final_state.json").exists():
     sim = json.loads((report / "final_state.json").read_text())["sim_time"]
     print(f"summary: {verdict.sorted_count}/{len(verdict.cubes)} cubes in their box by ground truth{so_far} "
           f"({verdict.reachable_count} reachable, {verdict.lost} lost, {verdict.misplaced} misplaced)")
-    since = " since robot_node's last start" if restarts.get("robot_node") else ""
+    simulator = "twin_world_node" if "twin_world_node" in restarts else "robot_node"   # its sim time
+    since = f" since {simulator}'s last start" if restarts.get(simulator) else ""
     print(f"time: {sim:.1f} s simulated{since}, {wall:.0f} s wall (x{sim / max(wall, 1e-9):.1f} real time); "
           f"{60 * verdict.sorted_count / max(sim, 1e-9):.1f} cubes per simulated minute")
     ph = run.get("timings", {}).get("phases", {})
