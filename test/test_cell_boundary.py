@@ -28,6 +28,8 @@ ALLOWED = {
     "cube_sorter_robot/cube_sorter_robot/robot_node.py": "its scene_file parameter feeds the mujoco backend only",
     "cube_sorter_vision/cube_sorter_vision/camera_node.py": "its scene_file parameter feeds the sim backend only",
     "cube_sorter_vision/cube_sorter_vision/sim_camera.py": "the sim camera renders the scene",
+    "cube_sorter_robot/cube_sorter_robot/twin_world_node.py": "the digital twin's world: the simulator of --twin",
+    "cube_sorter_robot/cube_sorter_robot/twin.py": "the digital twin's world model (emulator + MuJoCo)",
     "cube_sorter_robot/cube_sorter_robot/files.py": "defines default_scene_file (for the simulator's nodes)",
     # the judges
     "cube_sorter_robot/cube_sorter_robot/outcome.py": "judges a run against the scene",
@@ -74,14 +76,14 @@ def test_the_check_finds_a_scene_read_where_it_is_not_allowed():
 def _starts(script: str) -> dict[str, str]:
     """sort_cubes.sh's ``start NAME ...`` command lines (continuations joined), by NAME."""
     joined = script.replace("\\\n", " ")
-    return {m.group(1): m.group(0) for m in re.finditer(r"^start (\w+) .*$", joined, re.MULTILINE)}
+    return {m.group(1): m.group(0) for m in re.finditer(r"^\s*start (\w+) .*$", joined, re.MULTILINE)}
 
 
 def test_sort_cubes_gives_the_scene_to_the_simulator_only_and_the_cell_to_the_others():
     script = (ROOT / "scripts" / "sort_cubes.sh").read_text()
     starts = _starts(script)
-    assert set(starts) == {"robot", "camera", "detector", "planner", "coordinator"}
-    for name in ("robot", "camera"):
+    assert set(starts) == {"twin", "robot", "camera", "detector", "planner", "coordinator"}
+    for name in ("twin", "robot", "camera"):      # robot: its mujoco start (under --twin it has no scene)
         assert "scene_file:=" in starts[name] and "cell_file:=" not in starts[name]
     for name in ("detector", "planner", "coordinator"):
         line = starts[name]
