@@ -6,6 +6,8 @@
 #                         [--restart-coordinator-after SECONDS]   (robustness check: stop the
 #                          coordinator mid-run and start it again; the run must still finish)
 #                         [--calibrate] [--twin]   (the digital twin of the real cell, below)
+#   scripts/sort_cubes.sh --real [--cell FILE] [--tty DEV] [--camera basler|device] [--yes]
+#                         [--report DIR] [--params DIR] [--timeout SECONDS] [--respawn N]
 #
 # Starts every node with `ros2 run` (robot_node, camera_node, marker_detector_node, planner_node,
 # coordinator_node), prints one line per state change and per cube, stops every node at the end
@@ -40,6 +42,17 @@
 # died with no restart left). At an early end the coordinator is stopped first (SIGTERM, 3 s: it
 # writes run_report.json as INTERRUPTED), then robot_node writes the ground truth of that moment
 # (sim/write_final_state), so the summary says what was sorted so far.
+# --real: the real cell (README, "On the real cell"). No simulator and no ground truth: robot_node
+# runs backend:=crs97 on --tty (default /dev/ttyUSB0), camera_node the --camera backend (default
+# basler, or device), every node on the wall clock; the cell file (--cell, default
+# config/cell.yaml) gives the calibration files. camera_node and marker_detector_node start first,
+# then `ros2 run cube_sorter_planner preflight` checks the cell file, its calibration files, the
+# controller (nothing moves), the camera's frames and the box markers; the first part not ready
+# stops the run with one line (ending "preflight", exit 4). Then it asks before the first motion
+# (robot_node homes the arm) unless --yes, and sorts. The summary is what the camera saw before and
+# after, per box (scripts/seen_summary.py, seen_by_camera.json); --twin prints it too. Exit 0 when
+# the coordinator is done and the last photo shows no cube outside the boxes.
+#
 # Exit 0 only when the run is done and every reachable cube is in its box by the simulator's
 # ground truth; 1: done, but not all sorted (or no ground truth); 2: error, or a refused option;
 # 3: node_died or calibration; 124: timeout; 130: interrupted.
@@ -64,6 +77,7 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 
 SCENE="$ROOT/config/scenes/default.yaml"
 RANDOM_N="" SEED=0 LAYERS=3 REPORT="" REALTIME=0 VIEWER=0 TIMEOUT=3000 RESTART_AFTER="" RESPAWN=3 CALIBRATE=0 TWIN=0
+REAL=0 CELL_ARG="" TTY_DEV="" CAMERA="" YES=0 SCENE_GIVEN=0
 DEFAULT_PARAMS="$ROOT/config/params" PARAMS=""
 usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "${BASH_SOURCE[0]}"; }
 refuse() { echo "sort_cubes.sh: $*" >&2; exit 2; }
@@ -84,7 +98,7 @@ ms_of() {  # ms_of SECONDS: whole milliseconds of a checked decimal number
 }
 while [ $# -gt 0 ]; do
     case "$1" in
-        --scene) need "$1" "${2:-}"; SCENE=$2; shift 2 ;;
+        --scene) need "$1" "${2:-}"; SCENE=$2; SCENE_GIVEN=1; shift 2 ;;
         --random) need "$1" "${2:-}"; whole "$1" "$2" 0; RANDOM_N=$2; shift 2 ;;
         --seed) need "$1" "${2:-}"; whole "$1" "$2" 0; SEED=$2; shift 2 ;;
         --layers) need "$1" "${2:-}"; whole "$1" "$2" 1; LAYERS=$2; shift 2 ;;
@@ -97,10 +111,31 @@ while [ $# -gt 0 ]; do
         --viewer) VIEWER=1; shift ;;
         --calibrate) CALIBRATE=1; shift ;;
         --twin) TWIN=1; shift ;;
+        --real) REAL=1; shift ;;
+        --cell) need "$1" "${2:-}"; CELL_ARG=$2; shift 2 ;;
+        --tty) need "$1" "${2:-}"; TTY_DEV=$2; shift 2 ;;
+        --camera) need "$1" "${2:-}"; case $2 in basler|device) CAMERA=$2 ;; *) refuse "--camera takes basler or device, not '$2'" ;; esac; shift 2 ;;
+        --yes) YES=1; shift ;;
         -h|--help) usage; exit 0 ;;
         *) echo "sort_cubes.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
     esac
 done
+if [ $REAL = 1 ]; then
+    for o in "SCENE_GIVEN:--scene" "RANDOM_N:--random" "TWIN:--twin" "CALIBRATE:--calibrate" "REALTIME:--realtime" \
+             "VIEWER:--viewer" "RESTART_AFTER:--restart-coordinator-after"; do
+        var=${o%%:*} v=${!var}
+        [ -z "$v" ] || [ "$v" = 0 ] || refuse "${o#*:} is for the simulated cell, not with --real"
+    done
+    CELL_ARG=${CELL_ARG:-$ROOT/config/cell.yaml} TTY_DEV=${TTY_DEV:-/dev/ttyUSB0} CAMERA=${CAMERA:-basler}
+    [ -f "$CELL_ARG" ] || refuse "cell file '$CELL_ARG' does not exist (write one: README, 'The cell file')"
+    CELL_ARG="$(cd "$(dirname "$CELL_ARG")" && pwd)/$(basename "$CELL_ARG")"
+else
+    for o in "CELL_ARG:--cell" "TTY_DEV:--tty" "CAMERA:--camera"; do
+        var=${o%%:*}
+        [ -z "${!var}" ] || refuse "${o#*:} is for the real cell: give --real too"
+    done
+    [ $YES = 0 ] || refuse "--yes is for the real cell: give --real too"
+fi
 TIMEOUT_MS=$(ms_of "$TIMEOUT")
 RESTART_AFTER_MS=""
 [ -n "$RESTART_AFTER" ] && RESTART_AFTER_MS=$(ms_of "$RESTART_AFTER")
@@ -116,7 +151,7 @@ if [ -n "$PARAMS" ]; then
         esac
     done
 fi
-if [ -z "$RANDOM_N" ]; then
+if [ -z "$RANDOM_N" ] && [ $REAL = 0 ]; then
     [ -f "$SCENE" ] || refuse "scene file '$SCENE' does not exist"
     SCENE="$(cd "$(dirname "$SCENE")" && pwd)/$(basename "$SCENE")"
 fi
@@ -162,7 +197,9 @@ set_aside_earlier_run() {
 }
 
 stamp=$(date +%Y%m%d-%H%M%S)
-if [ -n "$RANDOM_N" ]; then
+if [ $REAL = 1 ]; then
+    name="real-$(basename "$CELL_ARG" .yaml)"
+elif [ -n "$RANDOM_N" ]; then
     name="random-${RANDOM_N}-s${SEED}-l${LAYERS}"
 else
     name=$(basename "$SCENE" .yaml)
@@ -176,9 +213,14 @@ if [ -n "$RANDOM_N" ]; then
     python "$ROOT/scripts/make_scene.py" --random "$RANDOM_N" --seed "$SEED" --layers "$LAYERS" --out "$SCENE" >/dev/null \
         || { echo "sort_cubes.sh: could not make the random scene (see above)" >&2; exit 1; }
 fi
-python "$ROOT/scripts/make_scene.py" --check "$SCENE" > "$REPORT/scene_summary.txt" \
-    || refuse "the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")"
-cp "$SCENE" "$REPORT/scene.yaml" 2>/dev/null || true
+if [ $REAL = 0 ]; then
+    python "$ROOT/scripts/make_scene.py" --check "$SCENE" > "$REPORT/scene_summary.txt" \
+        || refuse "the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")"
+    cp "$SCENE" "$REPORT/scene.yaml" 2>/dev/null || true
+else
+    python "$ROOT/scripts/make_cell.py" --check "$CELL_ARG" > "$REPORT/cell_check.txt" 2>&1 \
+        || refuse "the cell file is not valid: $(tail -1 "$REPORT/cell_check.txt")"
+fi
 
 # from here on every ending writes verdict.json; before the nodes run, a signal ends it at once
 PHASE=prepare STOP_REQUESTED=""
@@ -201,6 +243,11 @@ on_signal() {  # on_signal NAME
 trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
 
+if [ $REAL = 1 ]; then   # the lab's cell file and the calibration files it names
+    CELL=$CELL_ARG
+    INFO=$(python -c 'import sys; from cube_sorter_robot.cell import load_cell; print(load_cell(sys.argv[1]).camera_info_file)' \
+        "$CELL") || refuse "cannot read the cell file $CELL"
+else
 # calibration of the simulated camera for this scene (its ground truth; see scripts/write_sim_ground_truth.py)
 python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim >/dev/null
 INFO="$REPORT/calibration/camera_info/sim.yaml"
@@ -220,6 +267,7 @@ fi
 CELL="$REPORT/cell.yaml"
 python "$ROOT/scripts/make_cell.py" --scene "$SCENE" --camera-info "$INFO" --hand-eye "$HANDEYE" --out "$CELL" >/dev/null \
     || refuse "could not write the run's cell file $CELL (see above)"
+fi
 
 # the parameter files of this run, --params' where it has one, into the report (the nodes read them there)
 mkdir -p "$REPORT/params"
@@ -240,7 +288,12 @@ else
     [ $REALTIME = 1 ] && robot_run+=(-p real_time_factor:=1.0)
     [ $VIEWER = 1 ] && robot_run+=(-p viewer:=true)
 fi
-echo "sort_cubes.sh: scene $SCENE ($(sed -n 3p "$REPORT/scene_summary.txt" | sed 's/^ *//')), report $REPORT"
+if [ $REAL = 1 ]; then
+    echo "sort_cubes.sh: the real cell of $CELL (controller $TTY_DEV, camera $CAMERA), report $REPORT"
+    [ -e "$REPORT/cell.yaml" ] || ln -s "$CELL" "$REPORT/cell.yaml"
+else
+    echo "sort_cubes.sh: scene $SCENE ($(sed -n 3p "$REPORT/scene_summary.txt" | sed 's/^ *//')), report $REPORT"
+fi
 
 # --- the nodes: each under a short name, with its command line (for a restart) and its log ---
 NAMES=()
@@ -299,7 +352,11 @@ set +e
 PHASE=run
 sim=(-p use_sim_time:=true)   # the robot node (--twin: twin_world_node) publishes /clock; the others run on it
 SIMULATOR=robot   # the node that serves sim/write_final_state
-if [ $TWIN = 1 ]; then
+if [ $REAL = 1 ]; then
+    sim=() SIMULATOR=""   # the wall clock, nothing simulated
+    start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
+        -p backend:="$CAMERA" -p camera_info_file:="$INFO"
+elif [ $TWIN = 1 ]; then
     SIMULATOR=twin TTY="$REPORT/mars_tty"
     rm -f "$TTY"
     start twin cube_sorter_robot twin_world_node --ros-args --params-file "$P/twin_world_node.yaml" \
@@ -310,14 +367,15 @@ if [ $TWIN = 1 ]; then
     done
     [ -e "$TTY" ] && echo "sort_cubes.sh: twin: MARS emulator on $(readlink "$TTY") ($TTY)" \
         || echo "sort_cubes.sh: twin_world_node gave no pty ($TTY): see ${LOG[twin]}" >&2
-    start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
-        -p backend:=crs97 -p tty_dev:="$TTY" "${sim[@]}"
+    TTY_DEV=$TTY YES=1   # robot_node starts after the pre-flight, as on the real cell (below)
 else
     start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
         -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
 fi
-start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
-    -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
+if [ $REAL = 0 ]; then
+    start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \
+        -p scene_file:="$SCENE" -p camera_info_file:="$INFO" -p truth_log:="$REPORT/camera_truth.jsonl" "${sim[@]}"
+fi
 if [ $CALIBRATE = 1 ]; then
     echo "sort_cubes.sh: --calibrate: the camera's pose (calibrate_hand_eye --live --pick-free: the arm shows a cube to the camera)"
     HANDEYE="$REPORT/calibration/hand_eye/calibrated.yaml"
@@ -353,6 +411,32 @@ if [ $CALIBRATE = 1 ]; then
 fi
 start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
     -p cell_file:="$CELL" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"
+if [ $REAL = 1 ] || [ $TWIN = 1 ]; then   # the pre-flight, before anything moves; then ask, then robot_node (it homes)
+    ros2 run cube_sorter_planner preflight --cell "$CELL" --tty "$TTY_DEV" 2>&1 | tee "$REPORT/log_preflight.txt"
+    if [ "${PIPESTATUS[0]}" != 0 ] || [ -n "$STOP_REQUESTED" ]; then
+        PHASE=stop
+        why=$(grep "NOT READY" "$REPORT/log_preflight.txt" | tail -1)
+        plain_verdict preflight "${why:-the pre-flight did not finish}"
+        echo "sort_cubes.sh: the cell is not ready: nothing moved (log_preflight.txt)" >&2
+        stop_nodes 5 "${NAMES[@]}"; exit 4
+    fi
+    if [ $YES = 0 ]; then
+        answer=""
+        if [ -r /dev/tty ] && { exec 3</dev/tty; } 2>/dev/null; then
+            read -r -u 3 -p "sort_cubes.sh: the arm will home, then sort the cubes; keep clear of it. Go? [y/N] " answer
+            exec 3<&-
+        else
+            echo "sort_cubes.sh: no terminal to ask whether the arm may move: give --yes" >&2
+        fi
+        case $answer in
+            y|Y|yes) ;;
+            *) PHASE=stop; plain_verdict declined "the operator did not say yes before the first motion"
+               echo "sort_cubes.sh: not started: nothing moved" >&2; stop_nodes 5 "${NAMES[@]}"; exit 4 ;;
+        esac
+    fi
+    start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
+        -p backend:=crs97 -p tty_dev:="$TTY_DEV" ${sim[@]+"${sim[@]}"}
+fi
 start planner cube_sorter_planner planner_node --ros-args --params-file "$P/planner_node.yaml" \
     -p cell_file:="$CELL" "${sim[@]}"
 start coordinator cube_sorter_planner coordinator_node --ros-args --params-file "$P/coordinator_node.yaml" \
@@ -435,7 +519,9 @@ case $ending in
         echo "sort_cubes.sh: stopping the coordinator (SIGTERM: it writes run_report.json as INTERRUPTED)"
         stop_nodes 3 coordinator ;;
 esac
-if [ "$ending" != done ] && [ "$ending" != error ] || [ ! -f "$REPORT/final_state.json" ]; then
+if [ -z "$SIMULATOR" ]; then
+    :   # --real: no simulator, no ground truth
+elif [ "$ending" != done ] && [ "$ending" != error ] || [ ! -f "$REPORT/final_state.json" ]; then
     if alive "$SIMULATOR"; then
         q="'"
         request="{path: '${REPORT//$q/$q$q}/final_state.json', scene_name: ''}"
@@ -457,21 +543,40 @@ for n in "${NAMES[@]}"; do restarted+="${EXE[$n]}=${RESTARTS[$n]} "; done
 
 # the verdict, from the simulator's ground truth of this run only (a Ctrl-C now must not stop it)
 trap '' INT TERM
-python - "$SCENE" "$REPORT" "$wall_ms" "$ending" "$why" "$restarted" <<'PY'
+seen_rc=2   # what the camera saw, per box, before and after (--real: the only verdict; --twin: beside the truth)
+if [ $REAL = 1 ] || [ $TWIN = 1 ]; then
+    python "$ROOT/scripts/seen_summary.py" --report "$REPORT" --cell "$CELL"; seen_rc=$?
+fi
+python - "$SCENE" "$REPORT" "$wall_ms" "$ending" "$why" "$restarted" "$REAL" "$seen_rc" <<'PY'
 import json, sys
 from pathlib import Path
 from cube_sorter_robot.files import write_text_atomic
 scene_file, report, wall, ending, why = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3]) / 1000, sys.argv[4], sys.argv[5]
 restarts = {k: int(v) for k, v in (item.split("=") for item in sys.argv[6].split())}
+real, seen_rc = sys.argv[7] == "1", int(sys.argv[8])
 run = json.loads((report / "run_report.json").read_text()) if (report / "run_report.json").exists() else {}
 tail = {"restarts": restarts, "coordinator_final_state": run.get("final_state")}
 if (report / "calibration.json").exists():   # --calibrate: the files' errors against the truth
     tail["calibration"] = json.loads((report / "calibration.json").read_text())
+if (report / "seen_by_camera.json").exists():   # --real, --twin
+    tail["seen_by_camera"] = json.loads((report / "seen_by_camera.json").read_text())
 so_far = "" if ending == "done" else " so far"
 print("---")
 if any(restarts.values()):
     print("restarts: " + ", ".join(f"{k} {v}" for k, v in restarts.items() if v))
-if (report / "final_state.json").exists():
+if real:
+    # no ground truth on the real cell: done, and the last photo shows no cube outside the boxes
+    success = ending == "done" and seen_rc == 0
+    seen = tail.get("seen_by_camera", {}).get("after", {}).get("counts", {})
+    left = seen.get("outside")
+    message = ("by what the camera saw: no cube left outside the boxes" if success else
+               f"by what the camera saw: {left} cube(s) left outside the boxes" if left else
+               "the camera's last photo cannot say (no frame log)")
+    doc = {"success": success, "ending": ending, "why": why, "ground_truth": False, "message": message, **tail}
+    counts = run.get("counts") or {}
+    print(f"summary: the coordinator counted {counts.get('sorted', 0)} sorted of {counts.get('cubes_seen', 0)} "
+          f"seen (wall {wall:.0f} s); no ground truth on the real cell")
+elif (report / "final_state.json").exists():
     from cube_sorter_robot.outcome import judge_files
     from cube_sorter_robot.scene import load_scene
     verdict = judge_files(load_scene(scene_file), report / "final_state.json")
@@ -507,7 +612,7 @@ if success:
 elif ending == "done":
     print(f"verdict: FAILURE: {message}")
 else:
-    print(f"verdict: FAILURE ({ending}: {why}){'; by ground truth: ' if doc['ground_truth'] else ': '}{message}")
+    print(f"verdict: FAILURE ({ending}: {why}){'; by ground truth: ' if doc.get('ground_truth') else ': '}{message}")
 print(f"report: {report}")
 sys.exit(0 if success else 1)
 PY

@@ -76,17 +76,23 @@ def test_the_check_finds_a_scene_read_where_it_is_not_allowed():
 def _starts(script: str) -> dict[str, str]:
     """sort_cubes.sh's ``start NAME ...`` command lines (continuations joined), by NAME."""
     joined = script.replace("\\\n", " ")
-    return {m.group(1): m.group(0) for m in re.finditer(r"^\s*start (\w+) .*$", joined, re.MULTILINE)}
+    starts: dict = {}
+    for m in re.finditer(r"^\s*start (\w+) .*$", joined, re.MULTILINE):
+        starts.setdefault(m.group(1), []).append(m.group(0))
+    return starts
 
 
 def test_sort_cubes_gives_the_scene_to_the_simulator_only_and_the_cell_to_the_others():
     script = (ROOT / "scripts" / "sort_cubes.sh").read_text()
     starts = _starts(script)
     assert set(starts) == {"twin", "robot", "camera", "detector", "planner", "coordinator"}
-    for name in ("twin", "robot", "camera"):      # robot: its mujoco start (under --twin it has no scene)
-        assert "scene_file:=" in starts[name] and "cell_file:=" not in starts[name]
+    for name in ("twin", "robot", "camera"):
+        for line in starts[name]:
+            # the simulator gets the scene; --twin's and --real's robot_node (crs97) and --real's camera nothing of it
+            real = "backend:=crs97" in line or "backend:=\"$CAMERA\"" in line
+            assert ("scene_file:=" in line) != real and "cell_file:=" not in line, line
     for name in ("detector", "planner", "coordinator"):
-        line = starts[name]
+        [line] = starts[name]
         assert "cell_file:=\"$CELL\"" in line and "scene_file" not in line and "hand_eye_file" not in line, line
     # the run's cell file is the scene's cell part (make_cell.py keeps no cube or box)
     assert re.search(r'make_cell\.py" --scene "\$SCENE" --camera-info "\$INFO" --hand-eye "\$HANDEYE" '
