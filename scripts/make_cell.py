@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera-info", metavar="FILE", help="camera_info YAML the cell names")
     parser.add_argument("--hand-eye", metavar="FILE", help="hand-eye YAML the cell names")
     parser.add_argument("--out", metavar="FILE", help="cell file to write (with --scene)")
+    parser.add_argument("--present-boxes-only", action="store_true",
+                        help="with --scene: box_marker_ids = the ids of the scene's boxes (the boxes this cell has; "
+                        "the pre-flight wants every box id of a cell seen), not every id the scene reserves")
     args = parser.parse_args(argv)
     if args.scene and not args.out:
         parser.error("--scene needs --out FILE")
@@ -50,7 +53,12 @@ def main(argv: list[str] | None = None) -> int:
             for key, value in cell_to_dict(cell).items():
                 print(f"{key}: {value}")
             return 0
-        cell = cell_of_scene(load_scene(args.scene), args.camera_info, args.hand_eye)
+        scene = load_scene(args.scene)
+        cell = cell_of_scene(scene, args.camera_info, args.hand_eye)
+        if args.present_boxes_only:
+            from dataclasses import replace
+
+            cell = replace(cell, box_marker_ids=tuple(sorted(int(b.marker_id) for b in scene.boxes)))
         print(save_cell(cell, args.out))
         return 0
     except (SceneError, OSError) as exc:

@@ -265,9 +265,12 @@ if [ $CALIBRATE = 1 ]; then
 fi
 # the cell file of this run: all that the nodes but the simulator (robot_node, camera_node) know of the cell
 CELL="$REPORT/cell.yaml"
-python "$ROOT/scripts/make_cell.py" --scene "$SCENE" --camera-info "$INFO" --hand-eye "$HANDEYE" --out "$CELL" >/dev/null \
+python "$ROOT/scripts/make_cell.py" --scene "$SCENE" --camera-info "$INFO" --hand-eye "$HANDEYE" --out "$CELL" --present-boxes-only >/dev/null \
     || refuse "could not write the run's cell file $CELL (see above)"
 fi
+# a cell file made for the run is as old as its calibration (the pre-flight refuses calibration files
+# older than the cell file: on the real cell, a cell file changed after the calibration)
+[ $REAL = 1 ] || touch -r "$INFO" "$CELL"
 
 # the parameter files of this run, --params' where it has one, into the report (the nodes read them there)
 mkdir -p "$REPORT/params"
@@ -403,11 +406,12 @@ if [ $CALIBRATE = 1 ]; then
     python "$ROOT/scripts/calibration_error.py" --dir "$REPORT/calibration" --out "$REPORT/calibration.json" \
         | sed 's/^/sort_cubes.sh: /'
     if ! python "$ROOT/scripts/make_cell.py" --scene "$SCENE" --camera-info "$INFO" --hand-eye "$HANDEYE" \
-            --out "$CELL" > "$REPORT/log_make_cell.txt" 2>&1; then   # the cell file with the measured pose
+            --out "$CELL" --present-boxes-only > "$REPORT/log_make_cell.txt" 2>&1; then   # the cell file with the measured pose
         echo "sort_cubes.sh: could not write the run's cell file $CELL: $(tail -1 "$REPORT/log_make_cell.txt")" >&2
         PHASE=stop; plain_verdict calibration "could not write the cell file with the calibrated files"
         stop_nodes 5 "${NAMES[@]}"; exit 3
     fi
+    touch -r "$INFO" "$CELL"
 fi
 start detector cube_sorter_vision marker_detector_node --ros-args --params-file "$P/marker_detector_node.yaml" \
     -p cell_file:="$CELL" -p frame_log:="$REPORT/detections.jsonl" "${sim[@]}"

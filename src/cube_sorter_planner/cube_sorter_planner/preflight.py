@@ -10,8 +10,8 @@ started and before robot_node, so before anything moves. In order:
 2. its camera_info and hand-eye files exist, load, and are not older than the cell file;
 3. the MARS control unit answers on ``--tty`` (a STAMP handshake; nothing moves), unless
    ``--no-robot``;
-4. camera_node sends frames on camera/image_raw (it is triggered once, when it offers
-   camera/trigger);
+4. camera_node sends frames on camera/image_raw (triggered every few seconds while it offers
+   camera/trigger and nothing came);
 5. marker_detector_node's vision/markers of a frame show a box marker, every box id of the cell
    file, and no cube id outside the cell's dictionary.
 
@@ -27,6 +27,8 @@ import time
 from typing import Sequence
 
 PROG = "preflight"
+#: Wall seconds between the triggers of a camera that sends frames only when asked.
+TRIGGER_EVERY_S = 3.0
 
 
 class NotReady(Exception):
@@ -82,7 +84,7 @@ def check_controller(args) -> None:
 def check_camera_and_markers(args, cell) -> None:
     import cv2
     import rclpy
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import Image
     from std_srvs.srv import Trigger
 
@@ -93,26 +95,33 @@ def check_camera_and_markers(args, cell) -> None:
     rclpy.init(args=None)
     node = rclpy.create_node("preflight")
     frames, markers = [], []
-    node.create_subscription(Image, "camera/image_raw", frames.append, qos_profile_sensor_data)
-    node.create_subscription(MarkerArray, "vision/markers", markers.append, qos_profile_sensor_data)
+    # a full frame is several MB: RELIABLE where camera_node publishes so (best effort loses
+    # frames under load), and best effort for a camera_node that publishes best effort
+    for qos in (QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE), qos_profile_sensor_data):
+        node.create_subscription(Image, "camera/image_raw", frames.append, qos)
+        node.create_subscription(MarkerArray, "vision/markers", markers.append, qos)
     trigger = node.create_client(Trigger, "camera/trigger")
 
-    def wait_for(what: list, deadline: float) -> bool:
+    def wait_for(what: list, deadline: float, retrigger: bool = False) -> bool:
+        """Spin until ``what`` holds something; ``retrigger``: call camera/trigger (when offered:
+        a camera that sends frames only on demand) every TRIGGER_EVERY_S meanwhile."""
+        next_trigger = time.monotonic()
         while time.monotonic() < deadline and not what:
+            if retrigger and time.monotonic() >= next_trigger and trigger.service_is_ready():
+                trigger.call_async(Trigger.Request())
+                next_trigger = time.monotonic() + TRIGGER_EVERY_S
             rclpy.spin_once(node, timeout_sec=0.1)
         return bool(what)
 
     try:
         deadline = time.monotonic() + args.timeout
-        if trigger.wait_for_service(timeout_sec=min(3.0, args.timeout)):
-            trigger.call_async(Trigger.Request())
-        if not wait_for(frames, deadline):
+        if not wait_for(frames, deadline, retrigger=True):
             raise NotReady(f"camera_node sends no frames on camera/image_raw within {args.timeout:g} s: is the "
                            "camera connected and camera_node running (its log), the backend right?")
         frame = frames[-1]
         _ok("camera", f"{frame.width}x{frame.height} {frame.encoding} frames")
         markers.clear()
-        if not wait_for(markers, time.monotonic() + args.timeout):
+        if not wait_for(markers, time.monotonic() + args.timeout, retrigger=True):
             raise NotReady(f"marker_detector_node publishes nothing on vision/markers within {args.timeout:g} s "
                            "of a frame: is it running (its log)?")
         seen = markers[-1].markers
