@@ -127,3 +127,18 @@ def test_a_detector_killed_mid_run_is_restarted_and_the_run_still_sorts_every_cu
     assert verdict["success"] and verdict["ending"] == "done", verdict
     assert verdict["sorted"] == verdict["total"] == 5 and verdict["restarts"]["marker_detector_node"] == 1, verdict
     assert "restart 1 of marker_detector_node" in (report / "log_detector.txt").read_text()
+
+
+@pytest.mark.parametrize("args,named", [
+    (["--real", "--scene", "config/scenes/small.yaml"], "--scene"), (["--real", "--twin"], "--twin"),
+    (["--real", "--calibrate"], "--calibrate"), (["--tty", "/dev/ttyUSB0"], "--tty"), (["--yes"], "--yes"),
+    (["--real", "--camera", "gige"], "--camera"), (["--real", "--cell", "/nonexistent/cell.yaml"], "cell file"),
+    (["--cell", "config/cell.yaml"], "--cell")])
+def test_real_cell_options_that_do_not_go_together_are_refused_before_anything_starts(args, named, tmp_path):
+    report = tmp_path / "report"
+    run = subprocess.run([str(SCRIPT), *args, "--report", str(report)], capture_output=True, text=True, timeout=30,
+                         cwd=SCRIPT.parents[1])
+    assert run.returncode == 2, run.stdout + run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0], run.stderr
+    assert not report.exists()
