@@ -20,6 +20,7 @@ __all__ = [
     "row_sums_of_distances_m",
     "slot_offsets_m",
     "rotate_xy",
+    "squares_overlap_xy",
 ]
 
 # Rows per chunk in row_sums_of_distances_m: bounds each temporary array to chunk x n elements.
@@ -177,3 +178,35 @@ def rotate_xy(points_xy_m: np.ndarray, yaw_rad: float) -> np.ndarray:
     return np.column_stack([c * points[:, 0] - s * points[:, 1],
                             s * points[:, 0] + c * points[:, 1]])
 
+
+
+def squares_overlap_xy(a_xy_m: np.ndarray, a_yaw_rad: np.ndarray, a_half_m: float,
+                       b_xy_m: np.ndarray, b_yaw_rad: np.ndarray, b_half_m: float,
+                       tolerance_m: float = 1e-6) -> np.ndarray:
+    """Which squares of set a overlap which of set b, seen from above (separating axes).
+
+    ``a_xy_m`` (shape ``(n, 2)``) and ``a_yaw_rad`` (shape ``(n,)``) are the centres and yaws of
+    squares of half side ``a_half_m``; likewise for b. Returns a bool array ``(n, m)``: True
+    where the two interiors overlap by more than ``tolerance_m`` along every one of the four
+    edge normals (squares that only touch do not overlap).
+    """
+    a = np.asarray(a_xy_m, dtype=float).reshape(-1, 2)
+    b = np.asarray(b_xy_m, dtype=float).reshape(-1, 2)
+    ya = np.asarray(a_yaw_rad, dtype=float).reshape(-1)
+    yb = np.asarray(b_yaw_rad, dtype=float).reshape(-1)
+    d = b[None, :, :] - a[:, None, :]                        # (n, m, 2)
+    overlap = np.ones((a.shape[0], b.shape[0]), dtype=bool)
+    for yaws, on_a in ((ya, True), (yb, False)):
+        for extra in (0.0, 0.5 * np.pi):
+            angle = yaws + extra
+            axis = np.stack([np.cos(angle), np.sin(angle)], axis=-1)   # (n or m, 2)
+            axis = axis[:, None, :] if on_a else axis[None, :, :]
+            # the projection half-width of a square of half h with yaw t on the unit axis u:
+            # h (|cos(t - u)| + |sin(t - u)|)
+            rel_a = ya[:, None] - np.arctan2(axis[..., 1], axis[..., 0])
+            rel_b = yb[None, :] - np.arctan2(axis[..., 1], axis[..., 0])
+            reach = (a_half_m * (np.abs(np.cos(rel_a)) + np.abs(np.sin(rel_a)))
+                     + b_half_m * (np.abs(np.cos(rel_b)) + np.abs(np.sin(rel_b))))
+            gap = np.abs(np.sum(d * axis, axis=-1))
+            overlap &= gap < reach - tolerance_m
+    return overlap

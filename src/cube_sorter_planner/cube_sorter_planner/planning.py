@@ -61,13 +61,14 @@ Options in :class:`PlannerConfig` (all off by default; the seed's authors propos
   (xy) to where the robot is: ``robot_xy_m`` for the first, then the place position of the
   previous pick. Ties as above.
 - ``use_slots``: each box holds a grid of slots (``box_inner_size_m``, ``slot_gap_m``, turned
-  with the box yaw; 3 x 3 with the defaults). A slot is free when no detected cube's centre is
-  within one cube size of its centre; picks take the lowest free slot index of their box, and
+  with the box yaw; 3 x 3 with the defaults). A slot is free when no detected cube's footprint
+  (its square, turned by its yaw) overlaps the slot's square (grown by
+  ``SLOT_OVERLAP_MARGIN_M``); picks take the lowest free slot index of their box, and
   are turned square to the box at the place. A graspable cube whose box has no free slot is
   unsolvable (``box_full``) and the box is listed in ``Plan.full_boxes``.
   ``slot_layers`` (1) > 1 stacks the grid: slot s of level L (bottom face at L cube sizes
-  above the box floor) is free when no detected cube is in it and a cube is in slot s of
-  level L - 1 (placed on that cube's xy), or will be by an earlier pick of the same plan.
+  above the box floor) is free when no detected cube reaches into it and a cube stands in
+  slot s of level L - 1 (its nearest slot; placed on that cube's xy), or will be by an earlier pick of the same plan.
   All of level L is offered before any of level L + 1.
 - ``collision_aware_transfer``: the carried cube's bottom clears, by ``transfer_clearance_m``,
   the highest of: its own top, every detected or virtual cube whose centre lies within
@@ -93,6 +94,7 @@ from .geometry import (
     rotate_xy,
     row_sums_of_distances_m,
     slot_offsets_m,
+    squares_overlap_xy,
     wrap_angle_rad,
 )
 
@@ -137,6 +139,10 @@ REASON_BOX_FULL = "box_full"
 #: tower in front of its box); not graspable until the coordinator lifts the block.
 REASON_MOTION_BLOCKED = "motion_blocked"
 """Graspable, but its box has no free slot (only with ``use_slots``)."""
+
+SLOT_OVERLAP_MARGIN_M = 0.0015
+"""With ``use_slots``: a slot's square is grown by this (at most 0.3 of ``slot_gap_m``) before
+the overlap test with the cubes' footprints, for the error of where a cube was placed or seen."""
 
 # Row sums closer than this are a tie (broken by marker id, then detection index).
 _ROW_SUM_RESOLUTION_M = 1e-9
@@ -860,7 +866,7 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
         picks = _with_transfer_heights(picks, ids, positions, layers, virtual, box_xyz,
                                        box_index_of_id, highest_initial_layer, config)
     elif config.use_slots:
-        full_boxes = _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config, occupied)
+        full_boxes = _full_boxes_now(positions, yaws, box_ids, box_xyz, box_yaw, config, occupied)
 
     new_state = PlannerState(boxes=box_list, assignment=dict(assignment),
                              highest_initial_layer=highest_initial_layer,
@@ -872,39 +878,54 @@ def plan(cubes: Sequence[CubeDetection], boxes: Sequence[BoxDetection],
                 full_boxes=tuple(full_boxes), state=new_state, relaxed=relaxed)
 
 
-def _free_slots(positions: np.ndarray, box_xyz: np.ndarray, box_yaw: np.ndarray,
-                config: PlannerConfig, occupied: np.ndarray | None = None):
+def _free_slots(positions: np.ndarray, yaws: np.ndarray, box_xyz: np.ndarray,
+                box_yaw: np.ndarray, config: PlannerConfig, occupied: np.ndarray | None = None):
     """Per box, the list of its free places, each ``(slot index, level, xy)`` (xy in
     base_link), every place of level L before those of level L + 1.
 
-    A cube is in slot s of level L when its xy centre is closer than one cube size to the slot
-    centre and its bottom face is nearest to L cube sizes above the box floor (a level-0
-    cube: any cube whose footprint reaches into the slot low in the box, as with one level).
-    Slot s of level L > 0 is free when slot s of level L - 1 holds a cube and slot s of levels
-    L and up hold none; its xy is that of the cube below. A slot within one cube size (xy) of
-    an ``occupied`` point (something not resting flat) is taken at every level."""
+    A slot is a cube-sized square on the box's grid, turned with the box. A cube *reaches into*
+    slot s when its footprint (its square, turned by its yaw) overlaps the slot's square grown
+    by ``SLOT_OVERLAP_MARGIN_M`` (at most 0.3 of ``slot_gap_m``): a cube turned 45 deg whose
+    centre is 45 mm from a slot's centre still takes it. The cube counts in the level its bottom
+    face is nearest to (L cube sizes above the box floor; with one level, every cube counts in
+    level 0). A cube *stands in* the one slot it reaches into whose centre is nearest to its
+    own, if that centre is within one cube size. Slot s of level L is free when no cube reaches
+    into it at levels L and up, and, for L > 0, a cube stands in slot s of level L - 1; its xy
+    is that of the cube below. A slot within one cube size (xy) of an ``occupied`` point
+    (something not resting flat, its yaw unknown) is taken at every level."""
     offsets = config.slot_offsets_m()
     size_m = config.cube_size_m
+    half_m = 0.5 * size_m
+    margin_m = min(SLOT_OVERLAP_MARGIN_M, 0.3 * float(config.slot_gap_m))
     levels = int(config.slot_layers)
     free = []
     for b in range(box_xyz.shape[0]):
         slot_xy = rotate_xy(offsets, box_yaw[b]) + box_xyz[b, :2]
         k = slot_xy.shape[0]
         taken = np.zeros((k, levels), dtype=bool)
+        holds = np.zeros((k, levels), dtype=bool)
         below_xy = np.tile(slot_xy[:, None, :], (1, levels, 1))
-        slot_of, cube_of, _ = close_pairs_xy(slot_xy, positions[:, :2], size_m)
         if occupied is not None and occupied.shape[0]:
             taken[close_pairs_xy(slot_xy, occupied[:, :2], size_m)[0], :] = True
-        for sl, c in zip(slot_of, cube_of):
-            level = int(np.rint((positions[c, 2] - box_xyz[b, 2] - 0.5 * size_m) / size_m))
-            level = min(max(level, 0), levels - 1) if levels > 1 else 0
-            taken[sl, level] = True
-            if level + 1 < levels:
-                below_xy[sl, level + 1] = positions[c, :2]
+        if positions.shape[0]:
+            reach = squares_overlap_xy(slot_xy, np.full(k, box_yaw[b]), half_m + margin_m,
+                                       positions[:, :2], yaws, half_m)
+            for c in np.flatnonzero(reach.any(axis=0)):
+                level = int(np.rint((positions[c, 2] - box_xyz[b, 2] - 0.5 * size_m) / size_m))
+                level = min(max(level, 0), levels - 1) if levels > 1 else 0
+                slots = np.flatnonzero(reach[:, c])
+                taken[slots, level] = True
+                distance = np.hypot(*(slot_xy[slots] - positions[c, :2]).T)
+                nearest = int(np.argmin(distance))
+                if distance[nearest] < size_m:
+                    sl = int(slots[nearest])
+                    holds[sl, level] = True
+                    if level + 1 < levels:
+                        below_xy[sl, level + 1] = positions[c, :2]
         places = []
         for level in range(levels):
             for sl in range(k):
-                if taken[sl, level:].any() or (level > 0 and not taken[sl, level - 1]):
+                if taken[sl, level:].any() or (level > 0 and not holds[sl, level - 1]):
                     continue
                 places.append((int(sl), level, below_xy[sl, level].copy()))
         free.append(places)
@@ -921,8 +942,8 @@ def _take_place(free_places: list, config: PlannerConfig):
     return slot, level, xy
 
 
-def _full_boxes_now(positions, box_ids, box_xyz, box_yaw, config, occupied=None) -> tuple:
-    free = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+def _full_boxes_now(positions, yaws, box_ids, box_xyz, box_yaw, config, occupied=None) -> tuple:
+    free = _free_slots(positions, yaws, box_xyz, box_yaw, config, occupied)
     return tuple(box_ids[b] for b in range(len(box_ids)) if not free[b])
 
 
@@ -974,7 +995,7 @@ def _order_and_place(working: _LayerEvaluation, ids, positions, yaws, layers, cu
 
     pile_counts = [0] * len(box_ids)
     if config.use_slots:
-        free_slots = _free_slots(positions, box_xyz, box_yaw, config, occupied)
+        free_slots = _free_slots(positions, yaws, box_xyz, box_yaw, config, occupied)
     else:
         pile_tops = _pile_tops_m(positions, layers, box_xyz, box_yaw, config)
 
