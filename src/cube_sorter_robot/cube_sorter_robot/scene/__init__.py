@@ -12,7 +12,7 @@ back, and generates random valid scenes. Its modules, one idea each:
     validation   validate_scene and the cv2.aruco dictionary sizes
     yaml_io      scene_from_dict / scene_to_dict, scene_to_yaml, load_scene, save_scene
     summary      describe_scene, cube_nominally_reachable
-    generator    random_scene
+    generator    random_scene (with options for stress scenes), stress_scene
 
 Import from the package (``from cube_sorter_robot.scene import load_scene``); every name
 below is re-exported here.
@@ -74,9 +74,12 @@ Validation (what :func:`validate_scene` refuses)
     allowed: the system reports and skips it.
 """
 
-from .generator import (RANDOM_BOX_CLEARANCE_M, RANDOM_BOX_RADIUS_M, RANDOM_CUBE_RADIUS_M,
-                        RANDOM_FIRST_CUBE_ID, RANDOM_MAX_AZIMUTH_DEG, RANDOM_STACK_JITTER_M,
-                        RANDOM_STACK_YAW_JITTER_RAD, RANDOM_TALL_CUBE_MAX_RADIUS_M, random_scene)
+from .generator import (DENSE_MAX_LAYERS, DENSE_PATCH_COLUMNS, DENSE_PITCH_M, NEAR_WALL_GAP_M,
+                        ODD_BOX_YAW_DEG, RANDOM_BOX_CLEARANCE_M, RANDOM_BOX_RADIUS_M,
+                        RANDOM_CUBE_RADIUS_M, RANDOM_FIRST_CUBE_ID, RANDOM_MAX_AZIMUTH_DEG,
+                        RANDOM_STACK_JITTER_M, RANDOM_STACK_YAW_JITTER_RAD,
+                        RANDOM_TALL_CUBE_MAX_RADIUS_M, STRESS_BOX_LOAD, random_scene,
+                        stress_arguments, stress_scene, wall_gap_m)
 from .geometry import (Footprint, _point_inside, _rects_overlap, box_footprints,
                        box_from_marker_pose, box_marker_pose, cube_footprint, cube_top_marker_pose)
 from .model import (BASE_KEEPOUT_RADIUS_M, BOX_TAB_BORDER_RATIO, BOX_TAB_THICKNESS_M,
@@ -111,6 +114,8 @@ __all__ = [
     "RANDOM_CUBE_RADIUS_M", "RANDOM_TALL_CUBE_MAX_RADIUS_M", "RANDOM_BOX_RADIUS_M",
     "RANDOM_MAX_AZIMUTH_DEG", "RANDOM_BOX_CLEARANCE_M", "RANDOM_STACK_JITTER_M",
     "RANDOM_STACK_YAW_JITTER_RAD", "RANDOM_FIRST_CUBE_ID", "random_scene",
+    "NEAR_WALL_GAP_M", "DENSE_PITCH_M", "DENSE_PATCH_COLUMNS", "DENSE_MAX_LAYERS",
+    "ODD_BOX_YAW_DEG", "STRESS_BOX_LOAD", "wall_gap_m", "stress_arguments", "stress_scene",
     # private, for test/robot/test_scene.py (scene_module._point_inside, ...)
     "_point_inside", "_rects_overlap",
 ]
