@@ -2,12 +2,17 @@
 """Benchmark suite: run the main job on a fixed set of seeded scenes and tabulate how it did.
 
     benchmark.py [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME ...]
+    benchmark.py --stress N [--seed S] [--out DIR] [--timeout SECONDS]
 
 Builds the scenes (random_scene with fixed seeds and hand-written scenes), validates and saves
 them into OUT/scenes/, runs ``scripts/sort_cubes.sh --scene FILE --report OUT/runs/<name>`` for
 each one after the other (its output in OUT/runs/<name>.log; a failed or timed-out run is
 recorded as such and the suite goes on), then reads each run's files and writes
 OUT/benchmark.md (table, totals, command, date), OUT/benchmark.json (every figure) and PNG plots.
+
+--stress runs the stress set instead: N scenes of the stress profile, scene i from seed S + i
+(default S = 1000), with a table of seed, size, options, sorted/reachable, lost, verdict and
+failure reason classes, and a summary (scripts/benchmark_stress.py; OUT/stress.md, stress.json).
 
 Success is judged only from the simulator's ground truth: final_state.json, through
 cube_sorter_robot.outcome.judge. Figures the run files do not hold are reported as "n/a".
@@ -232,7 +237,9 @@ def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, ti
     if final is not None:
         v = judge(scene, final, reachable)
         row.update(success=bool(v.success), sorted=v.sorted_count, reachable=v.reachable_count,
-                   misplaced=v.misplaced, lost=v.lost, verdict=v.message)
+                   misplaced=v.misplaced, lost=v.lost, verdict=v.message,
+                   unsorted_reachable=list(v.unsorted_reachable),
+                   lost_cubes=[c.name for c in v.cubes if c.lost])
         sim = float(final.get("sim_time", 0.0))
     else:
         row.update(success=False, sorted=0, reachable=None, misplaced=None, lost=None,
@@ -522,16 +529,97 @@ def run_scene(scene_file: Path, run_dir: Path, timeout_s: float) -> tuple[int | 
     return rc, time.monotonic() - t0, timed_out
 
 
+def _stress_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("benchmark_stress", ROOT / "scripts" / "benchmark_stress.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: str) -> int:
+    """The stress set: N scenes of the stress profile, one run after the other; the table and
+    the summary printed and written to OUT/stress.md and OUT/stress.json."""
+    from cube_sorter_robot.scene import stress_arguments, stress_scene
+    from cube_sorter_robot.scene import SceneError
+
+    bs = _stress_module()
+    (out / "scenes").mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    rows = []
+    started = _dt.datetime.now().astimezone().isoformat(timespec="seconds")
+    commit = build_result([], "stress", command, out, started)["commit"]
+
+    def result():
+        return {"set": "stress", "date": started, "command": command, "commit": commit,
+                "out": str(out), "first_seed": first_seed, "rows": rows, "summary": bs.summary(rows)}
+
+    for i in range(n):
+        seed = first_seed + i
+        try:
+            args = stress_arguments(seed)
+            scene = stress_scene(seed)
+        except SceneError as error:
+            print(f"benchmark: stress scene {seed}: {error}", file=sys.stderr)
+            return 1
+        scene_file = out / "scenes" / f"{scene.name}.yaml"
+        save_scene(scene, scene_file)
+        scene = load_scene(scene_file)
+        run_dir = out / "runs" / scene.name
+        rc, wall, timed_out = run_scene(scene_file, run_dir, timeout_s)
+        row = bs.stress_row(scene, args, run_dir, summarize_run(scene, run_dir, rc, round(wall, 1), timed_out))
+        for key in ("xy_errors_m", "z_errors_m", "detection_ms_per_frame"):   # bulky, in the runs' files
+            row.pop(key, None)
+        rows.append(row)
+        print(f"[{i + 1}/{n}] seed {seed}: {row['cubes']} cubes, {row['max_layers']} layers, "
+              f"{row['options']}: {row['verdict_word']}, sorted {row['sorted']}/{fmt(row['reachable'])}, "
+              f"lost {fmt(row['lost'])}, {wall:.0f} s wall; {bs.reasons_text(row['reasons'])}", flush=True)
+        # partial results survive an interrupted set
+        write_text_atomic(out / "stress.json", json.dumps(result(), indent=2) + "\n")
+    final = result()
+    write_text_atomic(out / "stress.json", json.dumps(final, indent=2) + "\n")
+    text = bs.markdown(final)
+    write_text_atomic(out / "stress.md", text)
+    for name in ("stress.json", "stress.md"):
+        os.chmod(out / name, 0o644)
+    print()
+    print(bs.table(rows))
+    print()
+    print(bs.summary_text(final["summary"]))
+    print(f"\nbenchmark: {out}/stress.md")
+    s = final["summary"]
+    return 0 if s["scenes_success"] == s["scenes"] else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="benchmark.sh", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="a small subset (3 scenes, a few minutes)")
+    p.add_argument("--stress", type=int, metavar="N",
+                   help="run the stress set of N random scenes instead (see --seed)")
+    p.add_argument("--seed", type=int, metavar="S",
+                   help="with --stress: scene i is drawn with seed S + i (default 1000)")
     p.add_argument("--out", help="output directory (default reports/benchmark-<date>)")
     p.add_argument("--previous", help="a previous output directory: its figures beside this run's")
     p.add_argument("--timeout", type=float, default=600.0, help="per scene, wall seconds (default 600)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenes of the set")
     args = p.parse_args(argv)
-
+    command = "scripts/benchmark.sh " + shlex.join(argv if argv is not None else sys.argv[1:])
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    if args.stress is not None:
+        if args.stress < 1:
+            p.error(f"--stress takes a number of scenes >= 1, not {args.stress}")
+        if args.seed is not None and args.seed < 0:
+            p.error(f"--seed takes a whole number >= 0, not {args.seed}")
+        for option in ("quick", "previous", "only"):
+            if getattr(args, option):
+                p.error(f"--{option} does not go with --stress")
+        out = Path(args.out or ROOT / "reports" / f"stress-{stamp}").resolve()
+        return stress_main(args.stress, 1000 if args.seed is None else args.seed, out, args.timeout,
+                           command)
+    if args.seed is not None:
+        p.error("--seed goes with --stress only")
+
     out = Path(args.out or ROOT / "reports" / f"benchmark-{stamp}").resolve()
     previous = None
     if args.previous:
@@ -549,7 +637,6 @@ def main(argv: list[str] | None = None) -> int:
         scenes = [s for s in scenes if s.name in args.only]
     (out / "scenes").mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    command = "scripts/benchmark.sh " + shlex.join(argv if argv is not None else sys.argv[1:])
     rows = []
     for i, scene in enumerate(scenes, 1):
         scene_file = out / "scenes" / f"{scene.name}.yaml"

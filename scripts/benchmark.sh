@@ -3,6 +3,8 @@
 #
 #   scripts/benchmark.sh [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME...]
 #
+#   scripts/benchmark.sh --stress N [--seed S] [--out DIR] [--timeout SECONDS]   (the stress set)
+#
 # See scripts/benchmark.py for what it measures. Exit 0 when every scene succeeds.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
