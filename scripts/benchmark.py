@@ -2,7 +2,7 @@
 """Benchmark suite: run the main job on a fixed set of seeded scenes and tabulate how it did.
 
     benchmark.py [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME ...]
-    benchmark.py --stress N [--seed S] [--out DIR] [--timeout SECONDS]
+    benchmark.py --stress N [--seed S] [--out DIR] [--timeout SECONDS] [--rejudge]
 
 Builds the scenes (random_scene with fixed seeds and hand-written scenes), validates and saves
 them into OUT/scenes/, runs ``scripts/sort_cubes.sh --scene FILE --report OUT/runs/<name>`` for
@@ -538,9 +538,12 @@ def _stress_module():
     return mod
 
 
-def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: str) -> int:
+def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: str,
+                rejudge: bool = False) -> int:
     """The stress set: N scenes of the stress profile, one run after the other; the table and
-    the summary printed and written to OUT/stress.md and OUT/stress.json."""
+    the summary printed and written to OUT/stress.md and OUT/stress.json. With ``rejudge`` no
+    run is made: the runs already in OUT are judged and tabulated again (exit code, wall time
+    and time-out from OUT/stress.json)."""
     from cube_sorter_robot.scene import stress_arguments, stress_scene
     from cube_sorter_robot.scene import SceneError
 
@@ -550,6 +553,11 @@ def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: s
     rows = []
     started = _dt.datetime.now().astimezone().isoformat(timespec="seconds")
     commit = build_result([], "stress", command, out, started)["commit"]
+    before = {}
+    if rejudge:
+        old = _load_json(out / "stress.json") or {}
+        before = {r.get("seed"): r for r in old.get("rows", [])}
+        started, commit = old.get("date", started), old.get("commit", commit)
 
     def result():
         return {"set": "stress", "date": started, "command": command, "commit": commit,
@@ -564,10 +572,18 @@ def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: s
             print(f"benchmark: stress scene {seed}: {error}", file=sys.stderr)
             return 1
         scene_file = out / "scenes" / f"{scene.name}.yaml"
-        save_scene(scene, scene_file)
-        scene = load_scene(scene_file)
         run_dir = out / "runs" / scene.name
-        rc, wall, timed_out = run_scene(scene_file, run_dir, timeout_s)
+        if rejudge:
+            if not run_dir.is_dir():
+                print(f"benchmark: --rejudge: no run {run_dir}", file=sys.stderr)
+                return 2
+            scene = load_scene(scene_file)
+            old = before.get(seed, {})
+            rc, wall, timed_out = old.get("rc"), float(old.get("wall_s") or 0.0), old.get("status") == "timeout"
+        else:
+            save_scene(scene, scene_file)
+            scene = load_scene(scene_file)
+            rc, wall, timed_out = run_scene(scene_file, run_dir, timeout_s)
         row = bs.stress_row(scene, args, run_dir, summarize_run(scene, run_dir, rc, round(wall, 1), timed_out))
         for key in ("xy_errors_m", "z_errors_m", "detection_ms_per_frame"):   # bulky, in the runs' files
             row.pop(key, None)
@@ -599,6 +615,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="run the stress set of N random scenes instead (see --seed)")
     p.add_argument("--seed", type=int, metavar="S",
                    help="with --stress: scene i is drawn with seed S + i (default 1000)")
+    p.add_argument("--rejudge", action="store_true",
+                   help="with --stress and --out: run nothing, tabulate the runs in OUT again")
     p.add_argument("--out", help="output directory (default reports/benchmark-<date>)")
     p.add_argument("--previous", help="a previous output directory: its figures beside this run's")
     p.add_argument("--timeout", type=float, default=600.0, help="per scene, wall seconds (default 600)")
@@ -614,11 +632,13 @@ def main(argv: list[str] | None = None) -> int:
         for option in ("quick", "previous", "only"):
             if getattr(args, option):
                 p.error(f"--{option} does not go with --stress")
+        if args.rejudge and not args.out:
+            p.error("--rejudge needs --out DIR (the stress set to tabulate again)")
         out = Path(args.out or ROOT / "reports" / f"stress-{stamp}").resolve()
         return stress_main(args.stress, 1000 if args.seed is None else args.seed, out, args.timeout,
-                           command)
-    if args.seed is not None:
-        p.error("--seed goes with --stress only")
+                           command, args.rejudge)
+    if args.seed is not None or args.rejudge:
+        p.error("--seed and --rejudge go with --stress only")
 
     out = Path(args.out or ROOT / "reports" / f"benchmark-{stamp}").resolve()
     previous = None

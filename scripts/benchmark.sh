@@ -3,7 +3,7 @@
 #
 #   scripts/benchmark.sh [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME...]
 #
-#   scripts/benchmark.sh --stress N [--seed S] [--out DIR] [--timeout SECONDS]   (the stress set)
+#   scripts/benchmark.sh --stress N [--seed S] [--out DIR] [--timeout SECONDS] [--rejudge]   (stress set)
 #
 # See scripts/benchmark.py for what it measures. Exit 0 when every scene succeeds.
 set -euo pipefail

@@ -8,7 +8,8 @@ Why a scene failed is told by reason classes taken from what the run wrote, not 
 verdict.json's ending (time-out, node died, coordinator error), the ground truth (cubes lost,
 misplaced) and, for each reachable cube left unsorted, the outcome and reason kind of its record
 in run_report.json (cube_sorter_planner.cube_ledger's Reason; for "never pickable", the
-planner's reason, e.g. mixed_neighbours: no grasp fits). Writes OUT/stress.json (every figure,
+planner's reason, e.g. mixed_neighbours: no grasp fits); a cube without a record is "under a
+cube left" when an unsorted cube stood on it, else "never seen". Writes OUT/stress.json (every figure,
 the reasons cube by cube) and OUT/stress.md (the table and the summary), and prints both.
 Loaded by scripts/benchmark.py; no rclpy.
 """
@@ -80,28 +81,32 @@ def cube_class(record: dict | None) -> str:
     return REASON_CLASSES.get(kind, kind.replace("_", " "))
 
 
-def _match_records(scene, unsorted: list[str], report: dict | None) -> dict[str, dict | None]:
-    """For each unsorted cube (by name) the run_report.json record of it: same marker id, first
-    seen within SAME_CUBE_M of where the scene put it; records not sorted are taken first, each
-    record once."""
+def _match_records(scene, report: dict | None) -> dict[str, dict | None]:
+    """For each cube of the scene (by name) its run_report.json record, or None: a record of the
+    same marker id first seen within SAME_CUBE_M (xy) of where the scene put the cube. The report
+    holds no height, and a stack may hold one id twice: the camera sees a stack's top first, so
+    the cubes are taken from the highest layer down, each getting the earliest record left."""
     records = list((report or {}).get("cubes", []))
     used: set[int] = set()
-    out = {}
-    for name in unsorted:
-        cube = scene.cube(name)
-        near = []
+    out: dict[str, dict | None] = {}
+    for cube in sorted(scene.cubes, key=lambda c: -c.layer):
+        out[cube.name] = None
         for k, rec in enumerate(records):
             xy = rec.get("first_seen_xy") or [math.inf, math.inf]
-            if int(rec.get("marker_id", -1)) == cube.marker_id and k not in used \
+            if k not in used and int(rec.get("marker_id", -1)) == cube.marker_id \
                     and math.hypot(xy[0] - cube.x_m, xy[1] - cube.y_m) < SAME_CUBE_M:
-                near.append((rec.get("outcome") == "sorted", k))
-        if near:
-            k = min(near)[1]
-            used.add(k)
-            out[name] = records[k]
-        else:
-            out[name] = None
+                used.add(k)
+                out[cube.name] = rec
+                break
     return out
+
+
+def _under_unsorted(scene, name: str, unsorted: set[str]) -> bool:
+    """Whether a cube left unsorted stood on this one at the start."""
+    cube = scene.cube(name)
+    return any(other.layer > cube.layer and other.name in unsorted
+               and math.hypot(other.x_m - cube.x_m, other.y_m - cube.y_m) < SAME_CUBE_M
+               for other in scene.cubes)
 
 
 def failure_reasons(scene, run_dir: Path, row: dict) -> tuple[dict, list[dict]]:
@@ -128,11 +133,13 @@ def failure_reasons(scene, run_dir: Path, row: dict) -> tuple[dict, list[dict]]:
     if final is None:
         return dict(classes), cubes
     unsorted = list(row.get("unsorted_reachable") or [])
-    records = _match_records(scene, unsorted, report)
+    records = _match_records(scene, report)
     lost = set(row.get("lost_cubes") or [])
     for name in unsorted:
         rec = records[name]
         kind = cube_class(rec)
+        if rec is None and _under_unsorted(scene, name, set(unsorted)):
+            kind = "under a cube left"
         if name in lost:
             kind = "lost"             # counted above, from the ground truth
         elif early and (rec is None or kind == "left pending"):

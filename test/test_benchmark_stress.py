@@ -145,3 +145,28 @@ def test_table_and_summary(tmp_path, bench, stress, scene):
     assert "| no grasp fits | 1 | 2 |" in summary and "| node died | 1 | 0 |" in summary
     md = stress.markdown({"summary": s, "rows": rows, "first_seed": 7, "date": "d", "command": "c"})
     assert text in md and summary in md
+
+
+def test_a_stack_of_one_id_twice_gives_each_cube_its_own_record(tmp_path, bench, stress):
+    """The report has no heights: the top of a stack is seen first, so it gets the first record of
+    its id there. The bottom cube, never uncovered, is "under a cube left", not "reported sorted"
+    (the sorted record is the top's)."""
+    from cube_sorter_robot.scene import scene_from_dict
+    scene = scene_from_dict(bench._hand("stack", [
+        {"marker_id": 0, "x": BOX[0][0], "y": BOX[0][1], "yaw": -1.5708},
+        {"marker_id": 1, "x": BOX[1][0], "y": BOX[1][1], "yaw": 1.5708}], [
+        {"marker_id": 10, "x": 0.45, "y": 0.0, "yaw": 0.0},
+        {"marker_id": 11, "x": 0.45, "y": 0.0, "yaw": 0.0, "layer": 1},
+        {"marker_id": 10, "x": 0.45, "y": 0.0, "yaw": 0.0, "layer": 2},
+        {"marker_id": 11, "x": 0.55, "y": 0.2, "yaw": 0.0}]), "test")
+    where = {0: (0.45, 0.0, 0.02), 1: (0.45, 0.0, 0.06)}
+    records = [{"marker_id": 10, "first_seen_xy": [0.451, 0.0], "outcome": "sorted", "reason_kind": "none"},
+               {"marker_id": 11, "first_seen_xy": [0.55, 0.2], "outcome": "sorted", "reason_kind": "none"},
+               {"marker_id": 11, "first_seen_xy": [0.45, 0.001], "outcome": "skipped", "reason_kind": "no_motion",
+                "reason": "no motion: lift: joint 5 would jump"}]
+    d = _run_dir(tmp_path, "stack", scene, where, records)
+    row = stress.stress_row(scene, ARGS, d, bench.summarize_run(
+        scene, d, 1, 30.0, False, {f"cube_{k:02d}": True for k in range(4)}))
+    assert row["sorted"] == 2
+    assert {c["name"]: c["class"] for c in row["unsorted_cubes"]} == {
+        "cube_00": "under a cube left", "cube_01": "motion failed"}

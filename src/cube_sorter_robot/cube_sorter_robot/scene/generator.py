@@ -39,7 +39,8 @@ RANDOM_FIRST_CUBE_ID: Final = 10
 NEAR_WALL_GAP_M: Final = (0.005, 0.015)
 """near_walls: gap between a near-wall cube's footprint and the outer face of a box wall."""
 DENSE_PITCH_M: Final = (0.045, 0.060)
-"""dense: centre distance of neighbouring stacks in a patch (gaps of 5..20 mm for 40 mm cubes)."""
+"""dense: centre distance of neighbouring stacks in a patch (40 mm cubes, turned alike to within
+2 * CAREFUL_STACK_YAW_JITTER_RAD: gaps of about 4..20 mm, too narrow for a finger)."""
 DENSE_PATCH_COLUMNS: Final = (3, 6)
 """dense: stacks per patch (in two rows from 4 up)."""
 DENSE_MAX_LAYERS: Final = 3
