@@ -558,6 +558,8 @@ def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: s
         old = _load_json(out / "stress.json") or {}
         before = {r.get("seed"): r for r in old.get("rows", [])}
         started, commit = old.get("date", started), old.get("commit", commit)
+        if old.get("command"):
+            command = f"{old['command']} (tabulated again: {command})"
 
     def result():
         return {"set": "stress", "date": started, "command": command, "commit": commit,

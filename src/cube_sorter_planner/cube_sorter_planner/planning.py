@@ -68,7 +68,8 @@ Options in :class:`PlannerConfig` (all off by default; the seed's authors propos
   unsolvable (``box_full``) and the box is listed in ``Plan.full_boxes``.
   ``slot_layers`` (1) > 1 stacks the grid: slot s of level L (bottom face at L cube sizes
   above the box floor) is free when no detected cube reaches into it and a cube stands in
-  slot s of level L - 1 (its nearest slot; placed on that cube's xy), or will be by an earlier pick of the same plan.
+  slot s of level L - 1 (its nearest slot; placed on that cube's xy), or will be by an
+  earlier pick of the same plan.
   All of level L is offered before any of level L + 1.
 - ``collision_aware_transfer``: the carried cube's bottom clears, by ``transfer_clearance_m``,
   the highest of: its own top, every detected or virtual cube whose centre lies within
