@@ -263,6 +263,10 @@ def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, ti
         row[f"{key}_mean_mm"] = 1000 * _mean(values) if values else None
         row[f"{key}_p95_mm"] = 1000 * _percentile(values, 95) if values else None
     row["frames"] = det["frames"]
+    calib = ((_load_json(run_dir / "verdict.json") or {}).get("calibration") or {})   # --calibrate runs
+    hand_eye, info = calib.get("hand_eye") or {}, calib.get("camera_info") or {}
+    row["calib_mm"], row["calib_deg"] = hand_eye.get("translation_mm"), hand_eye.get("rotation_deg")
+    row["calib_fx_pct"] = info.get("fx_percent")
     row["detection_ms"] = _mean(det["detection_ms"]) if det["detection_ms"] else None
     row["detection_s_per_frame"] = row["detection_ms"] / 1000 if det["detection_ms"] else None
     row["detect_markers_s_per_frame"] = (_mean(det["detect_markers_ms"]) / 1000
@@ -297,7 +301,9 @@ def totals(rows: list[dict]) -> dict:
             "unmatched_detections": s("unmatched_detections"), "frames": s("frames"),
             "detection_s_per_frame": _mean(det_ms) / 1000 if det_ms else None,
             "detection_s_p95": _percentile(det_ms, 95) / 1000 if det_ms else None,
-            "not_timed_out": sum(r.get("status") != "timeout" for r in rows)}
+            "not_timed_out": sum(r.get("status") != "timeout" for r in rows),
+            "calib_mm": max((r["calib_mm"] for r in rows if r.get("calib_mm") is not None), default=None),
+            "calib_deg": max((r["calib_deg"] for r in rows if r.get("calib_deg") is not None), default=None)}
 
 
 # ------------------------------------------------------------------------------------------
@@ -334,12 +340,13 @@ COLUMNS = [  # (header, key, digits)
     ("xy err mean mm", "xy_err_mean_mm", 3), ("xy err p95 mm", "xy_err_p95_mm", 3),
     ("z err mean mm", "z_err_mean_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
     ("layer errors", "layer_errors", 0), ("unmatched", "unmatched_detections", 0),
+    ("calib mm", "calib_mm", 2), ("calib deg", "calib_deg", 3), ("calib fx %", "calib_fx_pct", 3),
 ]
 COMPARE = [("success", "success", 0), ("sorted", "sorted", 0), ("misplaced", "misplaced", 0),
            ("lost", "lost", 0), ("cubes/sim min", "cubes_per_sim_min", 1), ("wall s", "wall_s", 0),
            ("plan wall s", "plan_wall_s", 2), ("retries", "grasp_retries", 0),
            ("xy err p95 mm", "xy_err_p95_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
-           ("layer errors", "layer_errors", 0)]
+           ("layer errors", "layer_errors", 0), ("calib mm", "calib_mm", 2)]
 
 
 def _ms(seconds):
@@ -377,6 +384,8 @@ def markdown(result: dict, previous: dict | None = None) -> str:
               f"detections in {fmt(tot['frames'])} frames",
               f"- layer errors {fmt(tot['layer_errors'])}, unmatched detections "
               f"{fmt(tot['unmatched_detections'])}",
+              *([f"- --calibrate: the measured camera pose at most {fmt(tot['calib_mm'], 2)} mm, "
+                 f"{fmt(tot['calib_deg'], 3)} deg from the truth"] if tot.get("calib_mm") is not None else []),
               f"- detection time per frame: mean {fmt(_ms(tot['detection_s_per_frame']), 1)} ms, "
               f"p95 {fmt(_ms(tot['detection_s_p95']), 1)} ms",
               ""]
@@ -500,11 +509,13 @@ def build_result(rows: list[dict], set_name: str, command: str, out: Path, date:
 # running
 # ------------------------------------------------------------------------------------------
 
-def run_scene(scene_file: Path, run_dir: Path, timeout_s: float) -> tuple[int | None, float, bool]:
-    """sort_cubes.sh on one scene; its output into run_dir.log. (rc, wall s, timed out)."""
+def run_scene(scene_file: Path, run_dir: Path, timeout_s: float,
+              extra: tuple[str, ...] = ()) -> tuple[int | None, float, bool]:
+    """sort_cubes.sh on one scene (``extra``: more of its options, e.g. --calibrate); its output
+    into run_dir.log. (rc, wall s, timed out)."""
     log = run_dir.with_suffix(".log")
     cmd = [str(ROOT / "scripts" / "sort_cubes.sh"), "--scene", str(scene_file), "--report", str(run_dir),
-           "--timeout", str(int(timeout_s))]
+           "--timeout", str(int(timeout_s)), *extra]
     t0 = time.monotonic()
     timed_out = False
     with open(log, "w", encoding="utf-8") as fh:
@@ -623,6 +634,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--previous", help="a previous output directory: its figures beside this run's")
     p.add_argument("--timeout", type=float, default=600.0, help="per scene, wall seconds (default 600)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenes of the set")
+    p.add_argument("--calibrate", action="store_true",
+                   help="each scene with sort_cubes.sh --calibrate: the detector works from the camera and hand-eye "
+                   "files measured in the run, not the simulator's truth; the calib columns give their errors "
+                   "(compare with a run without it through --previous)")
     args = p.parse_args(argv)
     command = "scripts/benchmark.sh " + shlex.join(argv if argv is not None else sys.argv[1:])
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -631,7 +646,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--stress takes a number of scenes >= 1, not {args.stress}")
         if args.seed is not None and args.seed < 0:
             p.error(f"--seed takes a whole number >= 0, not {args.seed}")
-        for option in ("quick", "previous", "only"):
+        for option in ("quick", "previous", "only", "calibrate"):
             if getattr(args, option):
                 p.error(f"--{option} does not go with --stress")
         if args.rejudge and not args.out:
@@ -665,7 +680,7 @@ def main(argv: list[str] | None = None) -> int:
         save_scene(scene, scene_file)
         scene = load_scene(scene_file)
         run_dir = out / "runs" / scene.name
-        rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout)
+        rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout, ("--calibrate",) if args.calibrate else ())
         row = summarize_run(scene, run_dir, rc, round(wall, 1), timed_out)
         rows.append(row)
         print(f"[{i}/{len(scenes)}] {scene.name}: {row['status']}, "

@@ -170,9 +170,28 @@ def test_rows_totals_table_json(bench, scene, tmp_path):
     bench.write_outputs(result2, tmp_path / "out2", previous=doc)
     md2 = (tmp_path / "out2" / "benchmark.md").read_text()
     assert "Against the previous run" in md2
-    good_line = next(line for line in md2.splitlines() if line.startswith("| good |") and "/" in line)
+    good_line = next(line for line in md2.splitlines() if line.startswith("| good |") and " / " in line)
     assert "REGRESSED" in good_line and "2 / 3 (-1)" in good_line and "4.0 / 6.0 (-2.0)" in good_line
     assert "not in this one: dead" in md2
+
+
+def test_a_calibrate_run_shows_its_calibration_errors(bench, scene, tmp_path):
+    calibration = {"camera_info": {"fx_percent": -0.04, "fy_percent": -0.04, "cx_px": 0.1, "cy_px": 0.0},
+                   "hand_eye": {"translation_mm": 1.49, "rotation_deg": 0.087}}
+    run = _run_dir(tmp_path, "cal", _final(scene, {"cube_00": 0, "cube_01": 1, "cube_02": 1}, 30.0),
+                   _report(scene, 30.0, 0.5, 0, 0.0), verdict={"success": True, "calibration": calibration})
+    plain = _run_dir(tmp_path, "plain", _final(scene, {"cube_00": 0, "cube_01": 1, "cube_02": 1}, 30.0),
+                     _report(scene, 30.0, 0.5, 0, 0.0), verdict={"success": True})
+    from dataclasses import replace
+    row = bench.summarize_run(replace(scene, name="cal"), run, 0, 20.0, False, REACHABLE)
+    other = bench.summarize_run(replace(scene, name="plain"), plain, 0, 20.0, False, REACHABLE)
+    assert (row["calib_mm"], row["calib_deg"], row["calib_fx_pct"]) == (1.49, 0.087, -0.04)
+    assert other["calib_mm"] is None
+    tot = bench.totals([row, other])
+    assert tot["calib_mm"] == 1.49 and tot["calib_deg"] == 0.087
+    md = bench.markdown(bench.build_result([row, other], "full", "scripts/benchmark.sh --calibrate", tmp_path / "o"))
+    assert "camera pose at most 1.49 mm, 0.087 deg from the truth" in md
+    assert "calib mm" in md.splitlines()[next(i for i, line in enumerate(md.splitlines()) if line.startswith("| scene"))]
 
 
 def test_percentile_and_format(bench):
