@@ -16,10 +16,13 @@ pose). Two passes:
   axis or, if that fails, its y axis (what the grasp rule would choose between); a cube that
   cannot be moved yet is retried after the others, as at the next photo.
 
-Per cube it prints the planning time [ms] (the best of ``--repeats`` runs), the seconds of
+Per cube it prints the planning time [ms] (the best of ``--repeats`` runs; wall clock and, in
+brackets, this process's CPU time, which a machine loaded by other processes inflates less:
+the planner runs on one core), the seconds of
 motion (sum of the move segments' durations: what the arm needs in simulated time), the
 gripper estimates, and for an unreachable cube the planner's reason; then a summary with the
-cubes per simulated minute of motion and gripping (no perception). Benchmarks measure;
+cubes per simulated minute of motion and gripping (no perception) and the median, mean and
+maximum planning times. Benchmarks measure;
 nothing here passes or fails.
 """
 
@@ -61,14 +64,16 @@ def assignment_and_carry_height(scene) -> tuple[dict[int, int], float]:
 
 
 def timed_plan(planner, request, q_start, obstacles, repeats):
-    """(segments, best planning time [ms]); raises Unreachable like the planner."""
-    best = math.inf
+    """(segments, (best wall time, best CPU time) of the planning [ms]); raises Unreachable
+    like the planner."""
+    best_wall = best_cpu = math.inf
     segments = None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         segments = planner.plan_pick_and_place(request, q_start, obstacles=obstacles)
-        best = min(best, 1000.0 * (time.perf_counter() - t0))
-    return segments, best
+        best_cpu = min(best_cpu, 1000.0 * (time.process_time() - c0))
+        best_wall = min(best_wall, 1000.0 * (time.perf_counter() - t0))
+    return segments, (best_wall, best_cpu)
 
 
 def describe(name, layer, segments, plan_ms) -> tuple[float, float, str]:
@@ -76,7 +81,8 @@ def describe(name, layer, segments, plan_ms) -> tuple[float, float, str]:
     grip = sum(s.duration_s for s in segments if s.kind == "gripper")
     parts = " ".join(f"{s.label} {s.duration_s:.2f}" for s in segments if s.kind == "move")
     notes = "; ".join(sorted({s.note for s in segments if s.note}))
-    line = (f"  {name:8s} L{layer}  plan {plan_ms:6.1f} ms  motion {moves:5.2f} s  "
+    line = (f"  {name:8s} L{layer}  plan {plan_ms[0]:6.1f} ms (cpu {plan_ms[1]:6.1f})  "
+            f"motion {moves:5.2f} s  "
             f"gripper {grip:4.2f} s  ({parts})" + (f"  [{notes}]" if notes else ""))
     return moves, grip, line
 
@@ -86,7 +92,10 @@ def summary(label, plan_ms, motion_s, grip_s, unreachable, total) -> None:
     print(f"  {label}: {done} of {total} planned, {unreachable} unreachable")
     if done:
         per_cube = np.array(motion_s) + np.array(grip_s)
-        print(f"    planning: mean {np.mean(plan_ms):.1f} ms, max {np.max(plan_ms):.1f} ms")
+        wall, cpu = np.array(plan_ms).T
+        print(f"    planning: median {np.median(wall):.1f} ms, mean {np.mean(wall):.1f} ms, "
+              f"max {np.max(wall):.1f} ms (cpu: median {np.median(cpu):.1f} ms, mean "
+              f"{np.mean(cpu):.1f} ms, max {np.max(cpu):.1f} ms)")
         print(f"    motion per cube: mean {np.mean(motion_s):.2f} s, max {np.max(motion_s):.2f} s;"
               f" with gripper estimates mean {np.mean(per_cube):.2f} s -> "
               f"{60.0 / np.mean(per_cube):.1f} cubes per simulated minute (no perception)")
