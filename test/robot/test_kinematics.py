@@ -541,3 +541,68 @@ def test_nearest_solution_is_the_nearest_entry_of_ik():
         best = min((solutions[i] for i in np.flatnonzero(d == d.min())), key=tuple)
         assert np.max(np.abs(best - nearest)) < 1e-9
     assert checked_none >= 10
+
+
+def _angle_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest joint difference of two configurations modulo 2*pi [rad]."""
+    return float(np.max(np.abs((a - b + math.pi) % (2.0 * math.pi) - math.pi)))
+
+
+def test_batched_ik_branches_match_the_scalar_ones():
+    """ik_tcp_branches_batch gives, pose by pose, the branches of ik_tcp_branches in the same
+    order (NaN after the last), on random poses, poses out of reach, and poses at the wrist
+    and shoulder singularities (solved one by one)."""
+    kin = CrsKinematics()
+    rng = np.random.default_rng(11)
+    qs = rng.uniform(kin.q_min, kin.q_max, size=(500, 6))
+    qs[::25, 4] = 0.0                              # wrist singularity
+    poses = np.array([kin.fk_tcp(q) for q in qs])
+    poses[::40, :3, 3] *= 4.0                      # out of reach
+    # tool down, the wrist centre on the joint 1 axis 0.6 m up (shoulder singularity)
+    wrist_centre_on_axis = grasp_pose_down(0.0, 0.0, 0.6 - kin.dh_d_m[5]
+                                           - kin.tool.T_flange_tcp[2, 3], 0.2)
+    poses = np.concatenate([poses, wrist_centre_on_axis[None]])
+    batch = kin.ik_tcp_branches_batch(poses)
+    assert batch.shape == (len(poses), 8, 6)
+    counts = {"none": 0, "some": 0}
+    for pose, rows in zip(poses, batch):
+        scalar = kin.ik_tcp_branches(pose)
+        present = ~np.isnan(rows[:, 0])
+        assert present.sum() == len(scalar) and np.all(present[: len(scalar)])
+        counts["none" if len(scalar) == 0 else "some"] += 1
+        for a, b in zip(rows[: len(scalar)], scalar):
+            assert _angle_gap(a, b) < 1e-9
+    assert counts["none"] >= 10 and counts["some"] >= 400
+    with pytest.raises(ValueError):
+        kin.ik_tcp_branches_batch(np.eye(4))
+    with pytest.raises(ValueError):
+        kin.ik_tcp_branches_batch(np.full((2, 4, 4), np.nan))
+    skewed = np.eye(4)[None].copy()
+    skewed[0, 0, 1] = 0.5
+    with pytest.raises(ValueError):
+        kin.ik_tcp_branches_batch(skewed)
+
+
+def test_batched_nearest_solutions_match_nearest_solution():
+    """nearest_solutions chooses, row by row, what nearest_solution chooses (None as NaN and
+    branch -1), and says which branch the solution comes from."""
+    kin = CrsKinematics()
+    rng = np.random.default_rng(12)
+    qs = rng.uniform(kin.q_min, kin.q_max, size=(400, 6))
+    poses = np.array([kin.fk_tcp(q) for q in qs])
+    poses[::30, :3, 3] *= 4.0
+    refs = qs + rng.normal(0.0, 1.0, qs.shape)
+    batch = kin.ik_tcp_branches_batch(poses)
+    chosen, branch = kin.nearest_solutions(batch, refs)
+    nones = 0
+    for k, pose in enumerate(poses):
+        expected = kin.nearest_solution(kin.ik_tcp_branches(pose), refs[k])
+        if expected is None:
+            assert np.all(np.isnan(chosen[k])) and branch[k] == -1
+            nones += 1
+            continue
+        assert np.max(np.abs(chosen[k] - expected)) < 1e-9
+        assert branch[k] >= 0 and _angle_gap(batch[k, branch[k]], chosen[k]) < 1e-9
+        assert kin.reachable_tcp(pose)
+    assert nones >= 10
+    assert not kin.reachable_tcp(poses[0])

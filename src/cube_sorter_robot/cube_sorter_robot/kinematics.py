@@ -521,6 +521,134 @@ class CrsKinematics:
             return min((candidates[i] for i in nearest), key=tuple)
         return candidates[int(nearest[0])]
 
+    def ik_tcp_branches_batch(self, T_base_tcp: ArrayLike) -> np.ndarray:
+        """``ik_tcp_branches`` of many TCP poses at once (vectorised; the same numbers to
+        rounding), shape (N, 8, 6) [rad]: ``[n, b]`` is branch ``b`` of pose ``n`` in
+        ``_ik_branches``' order (waist front/back, elbow, wrist flip), NaN where pose ``n`` has
+        fewer branches (out of reach: all NaN). Poses at a shoulder or wrist singularity are
+        solved one by one (``ik_tcp_branches`` with the default seed; their branches first,
+        the rest NaN). Joint limits are NOT applied.
+
+        Raises:
+            ValueError: not of shape (N, 4, 4), not finite, or not rigid transforms.
+        """
+        try:
+            T = np.array(T_base_tcp, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"T_base_tcp must be 4x4 transforms, got {T_base_tcp!r}") from error
+        if T.ndim != 3 or T.shape[1:] != (4, 4):
+            raise ValueError(f"T_base_tcp must have shape (N, 4, 4), got shape {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise ValueError("T_base_tcp must be finite (no NaN or inf)")
+        count = T.shape[0]
+        out = np.full((count, 8, JOINT_COUNT), np.nan)
+        if count == 0:
+            return out
+        rotation_in = T[:, :3, :3]
+        error = np.max(np.abs(np.einsum("nki,nkj->nij", rotation_in, rotation_in) - np.eye(3)),
+                       axis=(1, 2))
+        if (np.any(error > ROTATION_TOL) or np.any(np.linalg.det(rotation_in) < 0.0)
+                or np.any(np.abs(T[:, 3] - (0.0, 0.0, 0.0, 1.0)) > ROTATION_TOL)):
+            raise ValueError("T_base_tcp must be rigid transforms (rotation orthonormal with det "
+                             "+1, last row [0, 0, 0, 1])")
+        poses = T
+        T = T @ self._tool.T_tcp_flange
+        dh = self._dh
+        d1, a2, d4, d6 = dh.d_m[0], dh.a_m[1], dh.d_m[3], dh.d_m[5]
+        offset = dh.offset_rad
+        R = T[:, :3, :3]
+        wrist = T[:, :3, 3] - d6 * R[:, :, 2]
+        horizontal = np.hypot(wrist[:, 0], wrist[:, 1])
+        v = self._sign_up * (wrist[:, 2] - d1)
+        theta1_front = np.arctan2(wrist[:, 1], wrist[:, 0])
+        cos_beta = (horizontal**2 + v**2 - a2**2 - d4**2) / (2.0 * a2 * d4)
+        reach = np.abs(cos_beta) <= 1.0 + 1e-10
+        cos_beta = np.where(np.abs(cos_beta) > 1.0 - ELBOW_STRETCH_TOL,
+                            np.copysign(1.0, cos_beta), cos_beta)
+        beta_magnitude = np.arccos(np.clip(cos_beta, -1.0, 1.0))
+        # the four arm branches, in _ik_branches' order: (front, +beta), (front, -beta), (back, ...)
+        theta1 = np.stack([theta1_front, theta1_front,
+                           theta1_front + math.pi, theta1_front + math.pi], axis=1)
+        u = np.stack([horizontal, horizontal, -horizontal, -horizontal], axis=1)
+        beta = np.stack([beta_magnitude, -beta_magnitude, beta_magnitude, -beta_magnitude], axis=1)
+        theta2 = np.arctan2(v[:, None], u) - np.arctan2(d4 * np.sin(beta), a2 + d4 * np.cos(beta))
+        theta3 = beta - self._sign_forearm * math.pi / 2.0
+        q_arm = np.stack([theta1 - offset[0], theta2 - offset[1], theta3 - offset[2]], axis=2)
+        # R_base_3 of the DH links 1-3: Rz(theta) Rx(alpha) each
+        R_base_3 = None
+        for i in range(3):
+            th = q_arm[:, :, i] + offset[i]
+            ct, st = np.cos(th), np.sin(th)
+            ca, sa = self._cos_alpha[i], self._sin_alpha[i]
+            link = np.zeros(th.shape + (3, 3))
+            link[..., 0, 0], link[..., 0, 1], link[..., 0, 2] = ct, -st * ca, st * sa
+            link[..., 1, 0], link[..., 1, 1], link[..., 1, 2] = st, ct * ca, -ct * sa
+            link[..., 2, 1], link[..., 2, 2] = sa, ca
+            R_base_3 = link if R_base_3 is None else R_base_3 @ link
+        R_3_6 = np.swapaxes(R_base_3, -1, -2) @ R[:, None]                     # (N, 4, 3, 3)
+        sin_b_magnitude = np.hypot(R_3_6[..., 0, 2], R_3_6[..., 1, 2])         # (N, 4)
+        solutions = np.empty((count, 4, 2, JOINT_COUNT))
+        for w, sign in enumerate((1.0, -1.0)):
+            b = np.arctan2(sign * sin_b_magnitude, R_3_6[..., 2, 2])
+            theta4 = np.arctan2(sign * R_3_6[..., 1, 2], sign * R_3_6[..., 0, 2])
+            c4, s4, cb, sb = np.cos(theta4), np.sin(theta4), np.cos(b), np.sin(b)
+            rest_00 = c4 * cb * R_3_6[..., 0, 0] + s4 * cb * R_3_6[..., 1, 0] - sb * R_3_6[..., 2, 0]
+            rest_10 = -s4 * R_3_6[..., 0, 0] + c4 * R_3_6[..., 1, 0]
+            theta6 = np.arctan2(rest_10, rest_00)
+            solutions[:, :, w, :3] = q_arm
+            solutions[:, :, w, 3] = theta4 - offset[3]
+            solutions[:, :, w, 4] = self._sign_wrist * b - offset[4]
+            solutions[:, :, w, 5] = theta6 - offset[5]
+        solutions = (solutions + math.pi) % _TWO_PI - math.pi
+        out[reach] = solutions.reshape(count, 8, JOINT_COUNT)[reach]
+        singular = reach & ((horizontal < SHOULDER_SINGULARITY_TOL_M)
+                            | np.any(sin_b_magnitude < WRIST_SINGULARITY_TOL, axis=1))
+        for n in np.flatnonzero(singular):
+            out[n] = np.nan
+            branches = self.ik_tcp_branches(poses[n])
+            out[n, : branches.shape[0]] = branches
+        return out
+
+    def reachable_tcp(self, T_base_tcp: ArrayLike) -> bool:
+        """Whether ``ik_tcp(T_base_tcp)`` has a solution (a branch fits the joint limits),
+        without listing the solutions."""
+        return self.nearest_solution(self.ik_tcp_branches(T_base_tcp), self._q_default_seed) \
+            is not None
+
+    def nearest_solutions(self, branches: np.ndarray, q_ref: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """``nearest_solution`` row by row, vectorised: ``branches`` (M, B, 6) [rad] with NaN
+        rows for missing branches (as ``ik_tcp_branches_batch`` gives), ``q_ref`` (M, 6).
+
+        Returns ``(q, index)``: the nearest solution of each row, shape (M, 6) (NaN where no
+        branch fits the limits), and the branch it comes from, shape (M,) (-1 there). Rows
+        where two different solutions are equally near are decided as ``nearest_solution``
+        does (lexicographically smaller), one by one."""
+        q_ref = np.asarray(q_ref, dtype=float)
+        lower = self._q_min - IK_LIMIT_TOL_RAD
+        upper = self._q_max + IK_LIMIT_TOL_RAD
+        with np.errstate(invalid="ignore"):
+            k_low = np.ceil((lower - branches) / _TWO_PI)
+            k_high = np.floor((upper - branches) / _TWO_PI)
+            fits = np.all(k_low <= k_high, axis=2)                         # NaN rows: False
+            k = np.clip(np.rint((q_ref[:, None, :] - branches) / _TWO_PI), k_low, k_high)
+            candidates = np.clip(branches + _TWO_PI * k, self._q_min, self._q_max)
+            distances = np.where(fits, np.sum((candidates - q_ref[:, None, :]) ** 2, axis=2),
+                                 np.inf)
+        index = np.argmin(distances, axis=1)
+        rows = np.arange(branches.shape[0])
+        best = distances[rows, index]
+        q = candidates[rows, index]
+        found = np.isfinite(best)
+        q[~found] = np.nan
+        index = np.where(found, index, -1)
+        ties = np.flatnonzero(found & (np.sum(distances == best[:, None], axis=1) > 1))
+        for m in ties:
+            equal = np.flatnonzero(distances[m] == best[m])
+            pick = min(equal, key=lambda b: tuple(candidates[m, b]))
+            q[m], index[m] = candidates[m, pick], pick
+        return q, index
+
     def ik_down(
         self,
         x_m: float,
