@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from cube_sorter_robot.kinematics import CrsKinematics, grasp_pose_down
+from cube_sorter_robot.kinematics import IK_LIMIT_TOL_RAD, CrsKinematics, grasp_pose_down
 from cube_sorter_robot.motion.collision import _box_corners, _gripper_parts
 from cube_sorter_robot.motion.types import _Failure, _xyz
 from cube_sorter_robot.transforms import make_T, rotation_about, rotation_log
@@ -45,6 +45,7 @@ class _PosePath:
         self.poses = poses
         self.phase = phase
         self._branches: dict[int, np.ndarray] = {}
+        self._all_branches: np.ndarray | None = None
 
     def nearest(self, index: int, q_ref: np.ndarray) -> np.ndarray | None:
         """The IK solution (within limits) of pose ``index`` nearest ``q_ref``, or None: the
@@ -52,6 +53,13 @@ class _PosePath:
         if index not in self._branches:
             self._branches[index] = self.kinematics.ik_tcp_branches(self.poses[index])
         return self.kinematics.nearest_solution(self._branches[index], q_ref)
+
+    def all_branches(self) -> np.ndarray:
+        """The IK branches of every pose, shape (N, 8, 6), NaN where a pose has fewer
+        (``CrsKinematics.ik_tcp_branches_batch``)."""
+        if self._all_branches is None:
+            self._all_branches = self.kinematics.ik_tcp_branches_batch(np.array(self.poses))
+        return self._all_branches
 
 
 def _rot_down(yaw_rad: float) -> np.ndarray:
@@ -131,7 +139,78 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
     """Joint path along ``path`` from ``q_first`` [rad] (at its first pose): at every further
     pose the IK solution nearest the previous one (Euclidean in joint space, ties to the
     lexicographically smaller). Raises _PathFailure where there is none or a joint would
-    jump more than MAX_JOINT_STEP_RAD."""
+    jump more than MAX_JOINT_STEP_RAD.
+
+    The same path as ``follow_stepwise`` (waypoint by waypoint), found with whole-path array
+    operations: the branch chosen at one waypoint is continued over all the following ones
+    (each waypoint's solution on that branch, shifted by 2*pi to the nearest of its
+    predecessor), then every waypoint's exact choice given its predecessor is computed at
+    once; up to the first waypoint where the two differ (another branch is nearer, a joint
+    limit clips, no solution) the continued path is the stepwise one, and from there on the
+    same is repeated. A path that keeps its branch takes one round."""
+    kinematics = path.kinematics
+    branches = path.all_branches()[1:]                                   # (M, 8, 6)
+    count = branches.shape[0]
+    q0 = np.asarray(q_first, dtype=float)
+    qs = np.empty((count, q0.shape[0]))
+    known = 0
+    pending = None      # (q, branch) of waypoint ``known``, already chosen exactly
+    while known < count:
+        if pending is None:
+            q, index = kinematics.nearest_solutions(branches[known:known + 1],
+                                                    (qs[known - 1] if known else q0)[None])
+            pending = (q[0], int(index[0]))
+        q, branch = pending
+        if branch < 0:
+            break               # no IK solution at waypoint ``known``
+        qs[known] = q
+        known += 1
+        if known == count:
+            break
+        guess = _continue_branch(kinematics, branches[known:, branch], qs[known - 1])
+        refs = np.vstack((qs[known - 1][None], guess[:-1]))
+        exact, index = kinematics.nearest_solutions(branches[known:], refs)
+        differ = np.flatnonzero(~np.all(exact == guess, axis=1))
+        agree = int(differ[0]) if differ.size else guess.shape[0]
+        qs[known:known + agree] = guess[:agree]
+        known += agree
+        pending = (exact[agree], int(index[agree])) if agree < guess.shape[0] else None
+    jumps = np.abs(np.diff(np.vstack((q0[None], qs[:known])), axis=0))
+    too_far = np.flatnonzero(np.max(jumps, axis=1) > MAX_JOINT_STEP_RAD) if known else []
+    if len(too_far):
+        k = int(too_far[0])
+        j = int(np.argmax(jumps[k]))
+        raise _PathFailure(path.phase, f"{path.phase}: joint {j + 1} would jump "
+                                       f"{jumps[k, j]:.2f} rad between waypoints near the "
+                                       f"TCP at {_xyz(path.poses[k + 1][:3, 3])} (a "
+                                       "configuration flip or a joint limit)")
+    if known < count:
+        raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
+                                       f"{_xyz(path.poses[known + 1][:3, 3])} (out of reach on "
+                                       "the way)", out_of_reach=True)
+    return [q0] + list(qs)
+
+
+def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.ndarray
+                     ) -> np.ndarray:
+    """One IK branch over consecutive waypoints, ``branch`` (L, 6) [rad] (NaN where it does
+    not exist), each shifted by 2*pi to the nearest of the one before (the first to the
+    nearest of ``q_prev``) and into the joint limits as ``CrsKinematics.nearest_solutions``
+    does, shape (L, 6)."""
+    steps = np.diff(np.vstack((q_prev[None], branch)), axis=0)
+    unwrapped = q_prev + np.cumsum((steps + math.pi) % (2.0 * math.pi) - math.pi, axis=0)
+    two_pi = 2.0 * math.pi
+    lower = kinematics.q_min - IK_LIMIT_TOL_RAD
+    upper = kinematics.q_max + IK_LIMIT_TOL_RAD
+    with np.errstate(invalid="ignore"):
+        k = np.clip(np.rint((unwrapped - branch) / two_pi),
+                    np.ceil((lower - branch) / two_pi), np.floor((upper - branch) / two_pi))
+        return np.clip(branch + two_pi * k, kinematics.q_min, kinematics.q_max)
+
+
+def follow_stepwise(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
+    """``follow`` waypoint by waypoint with the scalar IK (``_PosePath.nearest``): the
+    reference the vectorised ``follow`` is tested against."""
     qs = [np.asarray(q_first, dtype=float)]
     for index in range(1, len(path.poses)):
         q = path.nearest(index, qs[-1])
