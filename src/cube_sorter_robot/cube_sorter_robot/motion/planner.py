@@ -7,6 +7,7 @@ Joint vectors shape (6,) [rad]; lengths [m] in ``base_link``; times [s].
 """
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, field, replace
 
@@ -19,7 +20,7 @@ from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, 
 from cube_sorter_robot.motion.paths import (
     _PathFailure, _rot_down, follow, grasp_options, line_poses, place_options, place_poses,
     transfer_poses)
-from cube_sorter_robot.motion.timing import time_parameterize
+from cube_sorter_robot.motion.timing import path_time_lower_bound, time_parameterize
 from cube_sorter_robot.motion.types import (
     CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz)
@@ -253,7 +254,7 @@ class MotionPlanner:
         place_levels = place_options(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
         failures: list[_Failure] = []
         grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
-        if not any(self.kinematics.ik_tcp(make_T(R, grasp_tcp))
+        if not any(self.kinematics.reachable_tcp(make_T(R, grasp_tcp))
                    for level in grasp_levels for R, _ in level):
             raise Unreachable(
                 f"grasp of the cube at {_xyz(cube)}: no IK solution with the tool pointing down "
@@ -264,8 +265,8 @@ class MotionPlanner:
         T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
             (0.0, 0.0, cfg.grasp_height_offset_m)))) @ make_T(rot_z(request.finger_yaw_rad), cube)
         place_reachable = any(
-            self.kinematics.ik_tcp(self._place_poses(R, T_tcp_cube_down, place, rest_bottom_z,
-                                                     carry_z, size)[0])
+            self.kinematics.reachable_tcp(self._place_poses(R, T_tcp_cube_down, place,
+                                                            rest_bottom_z, carry_z, size)[0])
             for level in place_levels for R, _ in level)
         if not place_reachable:
             raise Unreachable(
@@ -290,7 +291,7 @@ class MotionPlanner:
                 for R_place, place_note in level:
                     release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
                                                      carry_z, size)
-                    if not self.kinematics.ik_tcp(release):
+                    if not self.kinematics.reachable_tcp(release):
                         continue
                     transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
                                               cube, place, carry_z, cfg.cartesian_step_m)
@@ -310,14 +311,24 @@ class MotionPlanner:
                 break
         else:
             raise self._unreachable(failures, "no configuration carries the cube to the place")
-        # The fastest candidate without a collision.
+        # The fastest candidate without a collision: the candidates in the order of their
+        # durations, fastest first (ties to the earlier), each checked for collisions until
+        # one has none. A candidate is timed only when its turn may have come: until then it
+        # waits under a lower bound of its duration (``_duration_bound``), so that the order
+        # is the one sorting every timed candidate would give.
         shared_timings: dict = {}
+        queue = []
         for candidate in candidates:
-            self._time_candidate(candidate, q0, shared_timings)
-        candidates.sort(key=lambda c: (round(c.duration_s, 9), c.order))
+            bound = self._duration_bound(candidate, q0, shared_timings)
+            heapq.heappush(queue, (round(bound, 9), candidate.order, False, candidate))
         collisions = []
         pick_checks: dict = {}
-        for candidate in candidates:
+        while queue:
+            _, order, timed, candidate = heapq.heappop(queue)
+            if not timed:
+                self._time_candidate(candidate, q0, shared_timings)
+                heapq.heappush(queue, (round(candidate.duration_s, 9), order, True, candidate))
+                continue
             failure = self._check_candidate(candidate, q0, static, target_cube, placed_cube,
                                             request, obstacles.table_z_m, pick_checks)
             if failure is None:
@@ -362,17 +373,38 @@ class MotionPlanner:
         return place_poses(R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size,
                            self.config.open_width_m, self.config.place_release_height_m)
 
+    def _approach(self, plan: _Plan, q0: np.ndarray, shared: dict) -> tuple:
+        """The approach of a candidate, timed (rest to rest); kept in ``shared`` per lift path."""
+        key = ("approach", id(plan.lift_qs))
+        if key not in shared:
+            shared[key] = tuple(rest_to_rest(q0, plan.lift_qs[-1], self.limits))
+        return shared[key]
+
+    def _time_pick(self, plan: _Plan, q0: np.ndarray, shared: dict) -> tuple:
+        """The approach and the lift of a candidate, timed; ``shared`` keeps them per lift
+        path (the candidates that share it share them)."""
+        key = ("lift", id(plan.lift_qs))
+        if key not in shared:
+            shared[key] = tuple(time_parameterize(plan.lift_qs, self.limits))
+        return self._approach(plan, q0, shared), shared[key]
+
+    def _duration_bound(self, plan: _Plan, q0: np.ndarray, shared: dict) -> float:
+        """A lower bound [s] of the duration ``_time_candidate`` gives: the approach and the
+        lift timed (they are shared by the candidates of one lift path), the transfer and the
+        lower at least ``path_time_lower_bound``."""
+        approach, lift = self._time_pick(plan, q0, shared)
+        return ((approach[-1].time_s if approach else 0.0)
+                + 2.0 * (lift[-1].time_s if lift else 0.0)
+                + path_time_lower_bound(plan.transfer_qs, self.limits)
+                + 2.0 * path_time_lower_bound(plan.lower_qs, self.limits))
+
     def _time_candidate(self, plan: _Plan, q0: np.ndarray, shared: dict) -> None:
         """Time the approach, lift, transfer and lower of a candidate, and its total motion
         duration: the descent and the retreat follow the lift's and the lower's joint paths
         backwards and take as long (gripper estimates are left out: they do not depend on
         the candidate). ``shared`` keeps the approach and lift timings per lift path."""
         lim = self.limits
-        key = id(plan.lift_qs)
-        if key not in shared:
-            shared[key] = (tuple(rest_to_rest(q0, plan.lift_qs[-1], lim)),
-                           tuple(time_parameterize(plan.lift_qs, lim)))
-        approach, lift = shared[key]
+        approach, lift = self._time_pick(plan, q0, shared)
         plan.moves = {"approach": approach, "lift": lift,
                       "transfer": tuple(time_parameterize(plan.transfer_qs, lim)),
                       "lower": tuple(time_parameterize(plan.lower_qs, lim))}

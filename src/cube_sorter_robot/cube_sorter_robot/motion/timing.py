@@ -70,21 +70,40 @@ def _limit_ratios(dq, dt, lim: JointLimits):
 
 
 def _profile_durations(dq, length, path_accel, speed_cap) -> np.ndarray:
-    """Segment durations [s] of the path speed profile (see ``time_parameterize``)."""
+    """Segment durations [s] of the path speed profile (see ``time_parameterize``).
+
+    The forward pass ``u[k+1] = min(cap[k+1], sqrt(u[k]^2 + 2 a[k] L[k]))`` from rest, and
+    the backward pass the same way from the other end, in closed form on u^2 (each pass is
+    a running minimum of ``cap^2`` plus the ``2 a L`` cumulated since)."""
     n = dq.shape[0]
-    speed = np.array(speed_cap, dtype=float)
+    squared = np.square(np.asarray(speed_cap, dtype=float))
+    squared[0] = squared[-1] = 0.0
+    gain = np.concatenate(([0.0], np.cumsum(2.0 * path_accel * length)))     # (n + 1,)
+    forward = gain + np.minimum.accumulate(squared - gain)
+    backward = np.minimum.accumulate((forward + gain)[::-1])[::-1] - gain
+    speed = np.sqrt(np.maximum(backward, 0.0))
     speed[0] = speed[-1] = 0.0
-    for k in range(n):
-        speed[k + 1] = min(speed[k + 1], math.sqrt(speed[k] ** 2 + 2.0 * path_accel[k] * length[k]))
-    for k in range(n - 1, -1, -1):
-        speed[k] = min(speed[k], math.sqrt(speed[k + 1] ** 2 + 2.0 * path_accel[k] * length[k]))
+    total = speed[:-1] + speed[1:]
+    moving = total > 1e-9
     dt = np.empty(n)
-    for k in range(n):
-        if speed[k] + speed[k + 1] > 1e-9:
-            dt[k] = 2.0 * length[k] / (speed[k] + speed[k + 1])
-        else:   # one cubic from rest to rest: it peaks at 1.5 dq/dt and 6 dq/dt^2
-            dt[k] = max(1.5 * length[k], math.sqrt(6.0 * length[k] / path_accel[k]))
+    dt[moving] = 2.0 * length[moving] / total[moving]
+    # one cubic from rest to rest: it peaks at 1.5 dq/dt and 6 dq/dt^2
+    resting = ~moving
+    dt[resting] = np.maximum(1.5 * length[resting], np.sqrt(6.0 * length[resting]
+                                                            / path_accel[resting]))
     return np.maximum(dt, 1e-6)
+
+
+def path_time_lower_bound(qs: Sequence[np.ndarray], lim: JointLimits) -> float:
+    """A lower bound [s] of the duration ``time_parameterize(qs, lim)`` gives: every segment
+    takes at least as long as its slowest joint needs at its velocity limit (a segment's
+    peak velocity is at least its mean), summed over the segments (made smaller by 1e-9 of
+    itself, against rounding)."""
+    if len(qs) < 2:
+        return 0.0
+    dq = np.abs(np.diff(np.asarray(qs, dtype=float), axis=0))
+    seconds = float(np.sum(np.max(dq / np.asarray(lim.v_max_rad_s, float), axis=1)))
+    return seconds * (1.0 - 1e-9)
 
 
 def time_parameterize(qs: Sequence[np.ndarray], lim: JointLimits) -> list[TrajectoryPoint]:
@@ -160,15 +179,16 @@ def time_parameterize(qs: Sequence[np.ndarray], lim: JointLimits) -> list[Trajec
             break
         # The excess of a segment comes from its own path acceleration and from the speeds
         # its neighbours leave at its ends: lower its own by the excess, theirs by its root.
-        lowered = path_accel.copy()
-        for k in np.flatnonzero(too_fast_a):
-            excess = ratio_a[k] * 1.03
-            lo, hi = max(0, k - 1), min(n, k + 2)
-            lowered[lo:hi] = np.minimum(lowered[lo:hi], path_accel[lo:hi] / math.sqrt(excess))
-            lowered[k] = min(lowered[k], path_accel[k] / excess)
-        path_accel = lowered
-        for k in np.flatnonzero(too_fast_v):
-            speed_cap[k:k + 2] = np.minimum(speed_cap[k:k + 2], 1.0 / (ratio_v[k] * 1.01))
+        # (every segment's divisor at once: its own excess, its neighbours' square roots)
+        excess = np.where(too_fast_a, ratio_a * 1.03, 1.0)
+        root = np.sqrt(excess)
+        divisor = excess.copy()
+        divisor[1:] = np.maximum(divisor[1:], root[:-1])
+        divisor[:-1] = np.maximum(divisor[:-1], root[1:])
+        path_accel = path_accel / divisor
+        cap = np.where(too_fast_v, 1.0 / (ratio_v * 1.01), np.inf)
+        speed_cap[:-1] = np.minimum(speed_cap[:-1], cap)
+        speed_cap[1:] = np.minimum(speed_cap[1:], cap)
     ratio_v, ratio_a, velocities = _limit_ratios(dq, dt, lim)
     worst = max(float(np.max(ratio_v)), math.sqrt(float(np.max(ratio_a))))
     if worst > 1.0:
