@@ -8,7 +8,6 @@ TCP frame (TCP z points out of the fingertips, the fingers close along TCP x).
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -145,20 +144,34 @@ def _sample_positions(trajectory: Trajectory, times_s: np.ndarray) -> np.ndarray
     return h00 * q0 + h10 * dt * v0 + h01 * q1 + h11 * dt * v1
 
 
+def _spline(q_start, points, limits: JointLimits) -> Trajectory:
+    """The spline robot_node executes for a move from ``q_start`` (at rest) through
+    ``points``: ``Trajectory.build``'s, made directly when every point has its velocities and
+    a time > 0 (the planner's moves), without repeating the validation against ``limits``
+    that ``MotionPlanner._move`` applies to every move the planner returns; otherwise
+    ``Trajectory.build`` (tolerance 0)."""
+    if points and points[0].time_s > 0.0 and all(p.velocities_rad_s is not None for p in points):
+        times = np.array([0.0] + [p.time_s for p in points])
+        q = np.array([np.asarray(q_start, float)] + [p.positions_rad for p in points])
+        v = np.array([np.zeros(q.shape[1])] + [p.velocities_rad_s for p in points])
+        return Trajectory(times, q, v)
+    return Trajectory.build(points, q_start, limits, tolerance=0.0)
+
+
 def sample_move(q_start, points, limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     """Times [s] and joint positions [rad], shapes (S,) and (S, 6), along a move from
-    ``q_start`` through ``points`` (validated against ``limits``, tolerance 0), the TCP
-    travelling at most about COLLISION_STEP_M between samples."""
-    trajectory = Trajectory.build(points, q_start, limits, tolerance=0.0)
-    times = [0.0]
-    previous_t, previous_q = 0.0, np.asarray(q_start, float)
-    for point in points:
-        step = float(np.max(np.abs(point.positions_rad - previous_q)))
-        n = max(1, int(math.ceil(step * COLLISION_LEVER_ARM_M / COLLISION_STEP_M)))
-        times.extend(previous_t + (point.time_s - previous_t) * (k / n)
-                     for k in range(1, n + 1))
-        previous_t, previous_q = point.time_s, point.positions_rad
-    times_arr = np.array(times)
+    ``q_start`` through ``points`` (the spline of ``_spline``), the TCP travelling at most
+    about COLLISION_STEP_M between samples."""
+    trajectory = _spline(q_start, points, limits)
+    # per point, n samples up to it: n = ceil(largest joint step * lever arm / step)
+    knots_t, knots_q = trajectory.times_s, trajectory.q_rad
+    step = np.max(np.abs(np.diff(knots_q, axis=0)), axis=1)
+    counts = np.maximum(1, np.ceil(step * COLLISION_LEVER_ARM_M / COLLISION_STEP_M)).astype(int)
+    segment = np.repeat(np.arange(counts.size), counts)
+    k = np.arange(segment.size) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+    previous_t = knots_t[segment]
+    times_arr = np.concatenate(([0.0], previous_t + (knots_t[segment + 1] - previous_t)
+                                * (k / counts[segment])))
     return times_arr, _sample_positions(trajectory, times_arr)
 
 
@@ -218,10 +231,13 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
     rotations = np.concatenate([rotations, link_rotations], axis=1)
     part_half = np.concatenate([part_half, link_halves], axis=0)
     # broad phase: only pairs whose bounding spheres overlap go to the separating-axis test
+    # (squared distances against the squared sums of the radii, with 1e-9 m to spare: a pair
+    # the rounding might put either way goes to the exact test)
     radius_a = np.linalg.norm(part_half, axis=1)
     radius_b = np.linalg.norm(boxes.halves, axis=1)
-    distance = np.linalg.norm(centers[:, :, None, :] - boxes.centers[None, None], axis=3)
-    near = distance < radius_a[None, :, None] + radius_b[None, None, :]
+    offsets = centers[:, :, None, :] - boxes.centers[None, None]
+    squared = np.einsum("smkj,smkj->smk", offsets, offsets)
+    near = squared < np.square(radius_a[:, None] + radius_b[None, :] + 1e-9)[None]
     s_i, m_i, k_i = np.nonzero(near)
     if s_i.size == 0:
         return None
