@@ -8,7 +8,6 @@ TCP frame (TCP z points out of the fingertips, the fingers close along TCP x).
 """
 from __future__ import annotations
 
-
 import numpy as np
 
 from cube_sorter_robot.kinematics import CrsKinematics
