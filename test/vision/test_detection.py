@@ -395,3 +395,38 @@ def test_a_tilted_cube_is_refused_with_where_it_stands(default_scene):
     refused = [m for m in msg.markers if m.kind == Marker.KIND_REFUSED_CUBE]
     assert any(math.hypot(m.pose.position.x - lone.x_m, m.pose.position.y - lone.y_m) < 0.03 for m in refused)
     assert all(m.layer == -1 for m in refused)
+
+
+# ------------------------------------------------------------------------------ batched steps
+def test_batched_edge_refinement_and_square_fits_match_marker_by_marker(default_scene,
+                                                                        default_half_res):
+    """refine_many_corners_by_edges refines every marker of a frame as refine_corners_by_edges
+    does one by one (the same corners to 1e-9 px, the same failures, here also from corners
+    pushed off by noise), and fit_squares fits as fit_square does."""
+    from cube_sorter_vision.marker_corners import (refine_corners_by_edges,
+                                                   refine_many_corners_by_edges)
+    from cube_sorter_vision.detection import fit_squares
+
+    gray, intrinsics, T_base_camera = default_half_res
+    detector = detector_for(default_scene, intrinsics, T_base_camera)
+    found, _, _ = detector._aruco.detectMarkers(gray)
+    corners = np.array([np.asarray(c, float).reshape(4, 2) for c in found])
+    noisy = corners + np.random.default_rng(5).normal(0.0, 1.5, corners.shape)
+    corners = np.concatenate([corners, noisy, corners[:1]])
+    corners[-1, 1] = corners[-1, 0] + 1.0                     # a side under 4 px: fails
+    widths = detector._search_px_many(corners)
+    batch, ok = refine_many_corners_by_edges(gray, corners, widths)
+    for k, (c, w) in enumerate(zip(corners, widths)):
+        single, single_ok = refine_corners_by_edges(gray, c, search_px=w)
+        assert single_ok == ok[k]
+        assert np.max(np.abs(single - batch[k])) < 1e-9
+    assert ok.sum() >= 8 and (~ok).sum() >= 3
+    rng = np.random.default_rng(6)
+    model = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
+    points = rng.normal(0.0, 0.3, (50, 4, 2))
+    offset, scale, theta, rms = fit_squares(points, model)
+    for k in range(50):
+        one = fit_square(points[k], model)
+        assert np.allclose(offset[k], one[0], atol=1e-12) and scale[k] == pytest.approx(one[1])
+        assert math.isclose(math.cos(theta[k] - one[2]), 1.0, abs_tol=1e-12)
+        assert rms[k] == pytest.approx(one[3], abs=1e-12)

@@ -69,13 +69,17 @@ import numpy as np
 
 from cube_sorter_robot.transforms import rot_z, wrap_angle_incl_pi
 
-from .marker_corners import (UNIT_SQUARE, refine_corners_by_edges, side_lengths_px, solve_marker_pnp,
-                             unit_depth_points)
+from .marker_corners import (UNIT_SQUARE, refine_corners_by_edges, refine_many_corners_by_edges,
+                             marker_corners_m, side_lengths_px, solve_marker_pnp, unit_depth_points,
+                             unit_depth_points_many)
 
 KIND_CUBE = "cube"
 KIND_BOX = "box"
 FACE_TOP = "top"
 FACE_SIDE = "side"
+
+#: "not given" for an argument that may be None
+_UNSET = object()
 
 BOX_MARKER_HEIGHT_M = 0.002
 """Height of a box marker above the table: the top of the flat tab it is printed on."""
@@ -195,6 +199,24 @@ def fit_square(points: np.ndarray, model: np.ndarray) -> tuple[np.ndarray, float
     offset = p_mean - scale * rotation @ m_mean
     fitted = offset + scale * model @ rotation.T
     rms = float(np.sqrt(np.mean(np.sum((points - fitted) ** 2, axis=1))))
+    return offset, scale, theta, rms
+
+
+def fit_squares(points: np.ndarray, model: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``fit_square`` of many point sets at once: ``points`` shape (M, N, 2), one ``model``
+    (N, 2); returns ``(offset (M, 2), scale (M,), theta_rad (M,), rms (M,))``."""
+    p_mean, m_mean = points.mean(axis=1), model.mean(axis=0)
+    p, m = points - p_mean[:, None, :], model - m_mean
+    dot = np.sum(m * p, axis=(1, 2))
+    cross = np.sum(m[:, 0] * p[..., 1] - m[:, 1] * p[..., 0], axis=1)
+    theta = np.arctan2(cross, dot)
+    scale = np.hypot(dot, cross) / float(np.sum(m * m))
+    c, s = np.cos(theta), np.sin(theta)
+    rotation = np.stack([np.stack([c, -s], axis=1), np.stack([s, c], axis=1)], axis=1)
+    offset = p_mean - scale[:, None] * np.einsum("mij,j->mi", rotation, m_mean)
+    fitted = offset[:, None, :] + scale[:, None, None] * np.einsum("nj,mij->mni", model, rotation)
+    rms = np.sqrt(np.mean(np.sum((points - fitted) ** 2, axis=2), axis=1))
     return offset, scale, theta, rms
 
 
@@ -404,22 +426,31 @@ class MarkerDetector:
         rejected: list[Rejection] = []
         if ids is None:
             return FrameResult([], [], detect_time, time.perf_counter() - start)
-        candidates = []
-        for corners, marker_id in zip(corners_list, ids.ravel()):
-            marker_id = int(marker_id)
-            corners = np.asarray(corners, dtype=float).reshape(4, 2)
-            if self.refine_edges:
-                corners, _ = refine_corners_by_edges(gray, corners,
-                                                     search_px=self._search_px(corners))
-            candidates.append((marker_id, corners))
+        corners_all = np.asarray(corners_list, dtype=float).reshape(-1, 4, 2)
+        if self.refine_edges:   # every marker's edges at once (refine_corners_by_edges each)
+            corners_all, _ = refine_many_corners_by_edges(gray, corners_all,
+                                                          self._search_px_many(corners_all))
+        # where every corner's ray meets the plane one metre below the camera, in one go
+        unit_depth = unit_depth_points_many(corners_all, self.K, self.D, self.R_base_camera)
+        # and the square fit of the four corners there (``_flat_fit``), every marker at once
+        down = [k for k, q in enumerate(unit_depth) if q is not None]
+        fits: list = [None] * len(unit_depth)
+        if down:
+            offset, sigma, yaw, rms = fit_squares(np.array([unit_depth[k] for k in down]),
+                                                  UNIT_SQUARE)
+            for row, k in enumerate(down):
+                fits[k] = (unit_depth[k], (offset[row], float(sigma[row]), float(yaw[row]),
+                                           float(rms[row])))
+        candidates = [(int(marker_id), corners, fit)
+                      for marker_id, corners, fit in zip(ids.ravel(), corners_all, fits)]
         boxes = []
-        for marker_id, corners in candidates:
+        for marker_id, corners, q in candidates:
             if marker_id in self.box_marker_ids:
-                result = self._box(marker_id, corners)
+                result = self._box(marker_id, corners, q)
                 (boxes if isinstance(result, Detection) else rejected).append(result)
         floors = self._box_floors(boxes)
         cubes, sides = [], []
-        for marker_id, corners in candidates:
+        for marker_id, corners, q in candidates:
             if marker_id in self.box_marker_ids:
                 continue
             if self.cube_marker_ids is not None and marker_id not in self.cube_marker_ids:
@@ -427,7 +458,7 @@ class MarkerDetector:
                                           f"box id {sorted(self.box_marker_ids)} nor a cube id "
                                           f"{sorted(self.cube_marker_ids)}"))
                 continue
-            result = self._cube(marker_id, corners, floors)
+            result = self._cube(marker_id, corners, floors, q)
             if isinstance(result, Rejection):
                 rejected.append(result)
             else:
@@ -460,6 +491,12 @@ class MarkerDetector:
         side = float(np.mean(side_lengths_px(corners)))
         return float(np.clip(0.8 * side / cells, 1.0, 3.0))
 
+    def _search_px_many(self, corners: np.ndarray) -> np.ndarray:
+        """``_search_px`` of many markers, corners shape (N, 4, 2): shape (N,)."""
+        cells = self.dictionary.markerSize + 2
+        sides = np.linalg.norm(np.roll(corners, -1, axis=1) - corners, axis=2)
+        return np.clip(0.8 * np.mean(sides, axis=1) / cells, 1.0, 3.0)
+
     def _pnp(self, marker_id: int, corners: np.ndarray, size_m: float):
         """Both IPPE solutions; returns (rvec, face, deviation_deg, marker centre in base_link)
         of the chosen one, or a Rejection when there is none."""
@@ -476,8 +513,10 @@ class MarkerDetector:
                                   self.K, self.D)
         return uv.reshape(-1, 2)
 
-    def _flat_fit(self, corners: np.ndarray):
-        """Square fit of a horizontal marker on the unit-depth plane.
+    def _flat_fit(self, corners: np.ndarray, q=_UNSET):
+        """Square fit of a horizontal marker on the unit-depth plane. ``q``: what
+        ``detect_frame`` computed for every marker at once, ``(q_i, fit_square(q_i,
+        UNIT_SQUARE))`` or None (a ray above the horizon); computed here when not given.
 
         Returns:
             ``(fit, used, rms_px)``: ``fit`` = (offset (2,), sigma [1/m], yaw [rad]) or None
@@ -486,10 +525,12 @@ class MarkerDetector:
             the focal length: exact for a camera looking straight down, within ~20 % for rays
             up to 25 deg off the vertical, which is all a threshold needs).
         """
-        q = unit_depth_points(corners, self.K, self.D, self.R_base_camera)   # q_i
+        if q is _UNSET:   # detect_frame gives (q_i, the four-corner fit), or None
+            q = unit_depth_points(corners, self.K, self.D, self.R_base_camera)
+            q = None if q is None else (q, fit_square(q, UNIT_SQUARE))
         if q is None:
             return None, (), math.inf
-        offset, sigma, yaw, rms = fit_square(q, UNIT_SQUARE)
+        q, (offset, sigma, yaw, rms) = q
         rms_px = rms * self.focal_px
         if rms_px <= self.max_square_error_px and sigma > 0:
             return (offset, sigma, yaw), (0, 1, 2, 3), rms_px
@@ -504,7 +545,7 @@ class MarkerDetector:
             return best
         return None, (), rms_px
 
-    def _box(self, marker_id: int, corners: np.ndarray) -> Detection | Rejection:
+    def _box(self, marker_id: int, corners: np.ndarray, q=_UNSET) -> Detection | Rejection:
         size = self.box_marker_size_m
         pnp = self._pnp(marker_id, corners, size)
         if isinstance(pnp, Rejection):
@@ -514,7 +555,7 @@ class MarkerDetector:
             return Rejection(marker_id, corners, f"box id {marker_id} is not lying flat (its "
                              f"normal is {deviation:.0f} deg from a {face} face): a cube carrying "
                              "a box id?")
-        fit, used, fit_px = self._flat_fit(corners)
+        fit, used, fit_px = self._flat_fit(corners, q)
         if fit is None:
             return Rejection(marker_id, corners, f"box id {marker_id}: its corners do not form a "
                              f"square (fit error {fit_px:.2f} px): partly hidden, or a ray "
@@ -560,7 +601,7 @@ class MarkerDetector:
                 return self.box_geometry.wall_thickness_m
         return 0.0
 
-    def _cube(self, marker_id: int, corners: np.ndarray, floors) -> Detection | Rejection:
+    def _cube(self, marker_id: int, corners: np.ndarray, floors, q=_UNSET) -> Detection | Rejection:
         size = self.cube_marker_size_m
         pnp = self._pnp(marker_id, corners, size)
         if isinstance(pnp, Rejection):
@@ -571,7 +612,7 @@ class MarkerDetector:
                              f"{deviation:.0f} deg from a resting cube's {face} face", pnp_position)
         if face == FACE_SIDE:
             return self._side(marker_id, corners, rvec, pnp_position)
-        fit, used, fit_px = self._flat_fit(corners)
+        fit, used, fit_px = self._flat_fit(corners, q)
         if fit is None:
             return Rejection(marker_id, corners, f"cube id {marker_id}: its corners do not form "
                              f"a square (fit error {fit_px:.2f} px): partly hidden by a "
@@ -660,8 +701,8 @@ class MarkerDetector:
 
     def _reprojection_error(self, T_base_marker: np.ndarray, size_m: float,
                             corners: np.ndarray) -> float:
-        model = np.column_stack([UNIT_SQUARE * size_m, np.zeros(4), np.ones(4)])
-        points = (T_base_marker @ model.T).T[:, :3]
+        model = marker_corners_m(size_m)          # (4, 3), cached per size
+        points = model @ T_base_marker[:3, :3].T + T_base_marker[:3, 3]
         projected = self._project(points)
         return float(np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=1))))
 

@@ -6,6 +6,8 @@ marker; side ``k`` runs from corner ``k`` to corner ``k + 1``.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 import cv2
@@ -15,12 +17,22 @@ UNIT_SQUARE = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
 
 #: Profiles are sampled across an edge at this spacing [px].
 _PROFILE_STEP_PX = 0.25
+#: Corner indices of the next and the previous corner around a marker.
+_NEXT = [1, 2, 3, 0]
+_PREVIOUS = [3, 0, 1, 2]
 
 
 def marker_corners_m(marker_size_m: float) -> np.ndarray:
     """The corners of a square marker in its own frame (x right, y up, z out of the face),
-    in ArUco order, shape (4, 3) [m]."""
-    return np.column_stack([UNIT_SQUARE * float(marker_size_m), np.zeros(4)])
+    in ArUco order, shape (4, 3) [m] (a read-only array, made once per size)."""
+    return _marker_corners_m(float(marker_size_m))
+
+
+@functools.lru_cache(maxsize=32)
+def _marker_corners_m(marker_size_m: float) -> np.ndarray:
+    corners = np.column_stack([UNIT_SQUARE * marker_size_m, np.zeros(4)])
+    corners.setflags(write=False)
+    return corners
 
 
 def side_lengths_px(corners_px: np.ndarray) -> np.ndarray:
@@ -120,6 +132,101 @@ def refine_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, search_px=
     return refined, True
 
 
+def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, search_px,
+                                 samples_per_side: int = 24, min_contrast: float = 30.0, *,
+                                 span: tuple[float, float] = (0.18, 0.82),
+                                 border: int = cv2.BORDER_REPLICATE) -> tuple[np.ndarray, np.ndarray]:
+    """``refine_corners_by_edges`` (level ``"extremes"``, the default edge-point count and
+    shift limit) of many markers at once: one ``cv2.remap`` for every profile of every
+    marker, the line fits and intersections as array operations. The same corners as marker
+    by marker, to rounding.
+
+    Args:
+        gray: 2-D image, as for ``refine_corners_by_edges``.
+        corners_px: shape (N, 4, 2), each marker's corners in order around it.
+        search_px: shape (N,) (or one number), each marker's search half-width [px].
+
+    Returns:
+        ``(corners, ok)``: shape (N, 4, 2) and (N,); a marker that fails keeps its input
+        corners and gets False.
+    """
+    corners = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    count = corners.shape[0]
+    result = corners.copy()
+    ok = np.zeros(count, dtype=bool)
+    if count == 0:
+        return result, ok
+    widths = np.broadcast_to(np.asarray(search_px, dtype=float), (count,))
+    start, end = corners, corners[:, _NEXT]
+    along = end - start
+    lengths = np.sqrt(np.sum(along * along, axis=2))                             # (N, 4)
+    long_enough = np.all(lengths >= 4.0, axis=1)
+    along = along / np.maximum(lengths, 1e-12)[..., None]
+    normals = np.stack([-along[..., 1], along[..., 0]], axis=2)
+    outward = np.einsum("nij,nij->ni", (start + end) / 2.0 - corners.mean(axis=1)[:, None],
+                        normals) < 0.0
+    normals[outward] *= -1.0
+    t = np.linspace(span[0], span[1], samples_per_side)
+    bases = start[:, :, None, :] + t[None, None, :, None] * (end - start)[:, :, None, :]  # (N,4,n,2)
+    step = _PROFILE_STEP_PX
+    # each marker's profile offsets -w, -w + step, ... <= w (as np.arange), padded to the longest
+    ranges = [np.arange(-w, w + 1e-9, step) for w in widths]
+    n_offsets = np.array([r.size for r in ranges])
+    longest = int(n_offsets.max())
+    offsets = np.zeros((count, longest))
+    for m, values in enumerate(ranges):
+        offsets[m, : values.size] = values
+    inside = np.arange(longest)[None, :] < n_offsets[:, None]                    # (N, L)
+    per_marker = 4 * samples_per_side
+    rows = count * per_marker
+    offsets_rows = np.repeat(offsets, per_marker, axis=0)                        # (rows, L)
+    base_rows, normal_rows = bases.reshape(rows, 2), np.repeat(normals, samples_per_side,
+                                                               axis=1).reshape(rows, 2)
+    map_x = (base_rows[:, 0:1] + offsets_rows * normal_rows[:, 0:1]).astype(np.float32)
+    map_y = (base_rows[:, 1:2] + offsets_rows * normal_rows[:, 1:2]).astype(np.float32)
+    profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
+                         borderMode=border).astype(np.float32)
+    mask = np.repeat(inside, per_marker, axis=0)                                 # (rows, L)
+    low = np.where(mask, profiles, np.inf).min(axis=1)
+    high = np.where(mask, profiles, -np.inf).max(axis=1)
+    mid = (low + high) / 2.0
+    rising = ((profiles[:, :-1] < mid[:, None]) & (profiles[:, 1:] >= mid[:, None])
+              & mask[:, 1:])
+    distance = np.where(rising, np.abs(offsets_rows[:, :-1] + step / 2.0), np.inf)
+    index = np.argmin(distance, axis=1)
+    row = np.arange(rows)
+    valid = np.isfinite(distance[row, index]) & ((high - low) >= min_contrast)
+    before, after = profiles[row, index], profiles[row, index + 1]
+    fraction = (mid - before) / np.maximum(after - before, 1e-6)
+    edge = (offsets_rows[row, index] + fraction * step).reshape(count, 4, samples_per_side)
+    valid = valid.reshape(count, 4, samples_per_side)
+    edge_points = bases + edge[..., None] * normals[:, :, None, :]               # (N,4,n,2)
+    # a total-least-squares line per side: through the mean, along the principal axis
+    weight = valid.astype(float)
+    used = weight.sum(axis=2)                                                    # (N, 4)
+    enough = np.all(used >= max(4, samples_per_side // 3), axis=1)
+    centre = np.einsum("nsk,nskd->nsd", weight, edge_points) / np.maximum(used, 1.0)[..., None]
+    spread = (edge_points - centre[:, :, None, :]) * weight[..., None]
+    cxx = np.einsum("nsk,nsk->ns", spread[..., 0], spread[..., 0])
+    cxy = np.einsum("nsk,nsk->ns", spread[..., 0], spread[..., 1])
+    cyy = np.einsum("nsk,nsk->ns", spread[..., 1], spread[..., 1])
+    angle = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    direction = np.stack([np.cos(angle), np.sin(angle)], axis=2)                 # (N, 4, 2)
+    # corner i where the sides i - 1 and i meet: p1 + s d1 = p2 + r d2
+    p1, d1 = centre[:, _PREVIOUS], direction[:, _PREVIOUS]
+    p2, d2 = centre, direction
+    det = -d1[..., 0] * d2[..., 1] + d2[..., 0] * d1[..., 1]
+    crossing = np.all(np.abs(det) >= 1e-3, axis=1)
+    gap = p2 - p1
+    s = (-gap[..., 0] * d2[..., 1] + d2[..., 0] * gap[..., 1]) / np.where(det == 0.0, 1.0, det)
+    refined = p1 + s[..., None] * d1
+    moved = refined - corners
+    shift = np.max(np.sqrt(np.sum(moved * moved, axis=2)), axis=1)
+    ok = long_enough & enough & crossing & (shift <= widths)
+    result[ok] = refined[ok]
+    return result, ok
+
+
 def _edge_offsets(gray: np.ndarray, bases: np.ndarray, normals: np.ndarray, width_px: float,
                   min_contrast: float, level: str, border: int) -> tuple[np.ndarray, np.ndarray]:
     """Across k sides: the edge's offset along each side's normal (``normals`` (k, 2)) from
@@ -183,3 +290,18 @@ def unit_depth_points(corners_px: np.ndarray, K: np.ndarray, D: np.ndarray, R_ba
     if np.any(rays[:, 2] > -1e-6):
         return None
     return rays[:, :2] / -rays[:, 2:3]
+
+
+def unit_depth_points_many(corners_px: np.ndarray, K: np.ndarray, D: np.ndarray,
+                           R_base_camera: np.ndarray) -> list[np.ndarray | None]:
+    """``unit_depth_points`` of many markers, corners shape (N, 4, 2), in one
+    ``cv2.undistortPoints`` call: a list of N arrays of shape (4, 2) (or None)."""
+    corners = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    if corners.shape[0] == 0:
+        return []
+    normalized = cv2.undistortPoints(corners.reshape(-1, 1, 2), K, D).reshape(-1, 2)
+    rays = (np.column_stack([normalized, np.ones(len(normalized))])
+            @ np.asarray(R_base_camera, dtype=float).T).reshape(-1, 4, 3)
+    down = np.all(rays[:, :, 2] <= -1e-6, axis=1)
+    points = rays[:, :, :2] / -rays[:, :, 2:3]
+    return [points[m] if down[m] else None for m in range(corners.shape[0])]
