@@ -9,7 +9,10 @@ random, cubes 0.5..12 mm from aligned neighbours) with the simulated cage camera
 1920x1200 (arm turned out of view by joint 1), runs ``MarkerDetector`` with the ground-truth
 calibration, and compares with the scene:
 
-- detection time per frame (the whole detector, and bare ``detectMarkers``), median and p95;
+- detection time per frame (the whole detector, and bare ``detectMarkers``), median and p95,
+  and their ratio per frame (wall clock inside ``detect_frame``; and CPU time, the bare call
+  timed apart on the same frame, which a machine loaded by other processes distorts less),
+  each frame timed ``--repeats`` times (its median);
 - cube centre error in x/y (mean, p95, max), z error, yaw error (p95, max), of every top face
   matched to its cube (same id, nearest within 20 mm);
 - layer errors, and for comparison the layers PnP's depth alone would give (the seed's way);
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 import os
 import sys
 import time
@@ -219,6 +223,8 @@ def main(argv=None) -> int:
                         help="add Gaussian noise of this many grey levels (a real sensor: 2-5)")
     parser.add_argument("--blur", type=float, default=0.0,
                         help="Gaussian blur of this sigma in pixels before the noise (optics)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="time the detector this many times per frame, the median (5)")
     parser.add_argument("--verbose", action="store_true", help="list every error and rejection")
     args = parser.parse_args(argv)
 
@@ -231,7 +237,7 @@ def main(argv=None) -> int:
              "layer_errors": [], "pnp_layer_errors": 0, "pnp_z": [], "misread": [], "missed": [],
              "visible": 0, "partly_visible": 0, "partly_detected": 0, "side": 0, "rejected": 0,
              "rejection_reasons": [], "box_xy": [], "box_yaw": [], "max_layer": 0,
-             "corners_used_3": 0, "side_pose_bad": 0}
+             "corners_used_3": 0, "side_pose_bad": 0, "ratio": [], "cpu_ratio": []}
     render_times = []
     rng = np.random.default_rng(args.seed)
     for k in range(args.scenes):
@@ -248,7 +254,19 @@ def main(argv=None) -> int:
         detector = MarkerDetector.from_scene(scene, camera.T_base_camera(), camera.intrinsics(),
                                              refine_edges=not args.no_edge_refinement)
         detector.detect_frame(gray)  # warm-up (first call allocates)
-        evaluate(scene, detector.detect_frame(gray), stats)
+        runs, bare_cpu, full_cpu = [], [], []
+        for _ in range(max(1, args.repeats)):
+            c0 = time.process_time()
+            detector._aruco.detectMarkers(gray)
+            c1 = time.process_time()
+            runs.append(detector.detect_frame(gray))
+            bare_cpu.append(c1 - c0)
+            full_cpu.append(time.process_time() - c1)
+        total = float(np.median([r.total_time_s for r in runs]))
+        bare = float(np.median([r.detect_time_s for r in runs]))
+        stats["ratio"].append(total / bare)
+        stats["cpu_ratio"].append(float(np.median(full_cpu)) / max(float(np.median(bare_cpu)), 1e-9))
+        evaluate(scene, replace(runs[0], total_time_s=total, detect_time_s=bare), stats)
         camera.close()
 
     report(args, stats, render_times)
@@ -273,6 +291,9 @@ def report(args, stats: dict, render_times) -> None:
           f"{percentile(stats['time'], 95) * ms:.1f} ms (bare detectMarkers median "
           f"{np.median(stats['detect_time']) * ms:.1f} ms, p95 "
           f"{percentile(stats['detect_time'], 95) * ms:.1f} ms)")
+    print(f"  detector / bare      median {np.median(stats['ratio']):.2f}, p95 "
+          f"{percentile(stats['ratio'], 95):.2f} (wall, per frame); CPU time median "
+          f"{np.median(stats['cpu_ratio']):.2f}, p95 {percentile(stats['cpu_ratio'], 95):.2f}")
     if not n_top:
         print("  no top face matched")
         return
