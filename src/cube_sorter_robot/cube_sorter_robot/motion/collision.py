@@ -68,13 +68,19 @@ def _link_boxes(frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         u = axis / np.maximum(length, 1e-12)[:, None]
         # any two axes square to u: from the base z unless the link is vertical
         helper = np.where(np.abs(u[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
-        v = np.cross(u, helper)
+        v = _cross(u, helper)
         v /= np.linalg.norm(v, axis=1)[:, None]
-        w = np.cross(u, v)
+        w = _cross(u, v)
         centers.append(0.5 * (a + b))
         rotations.append(np.stack([u, v, w], axis=2))
         halves.append((0.5 * float(np.max(length)) + half_width, half_width, half_width))
     return (np.stack(centers, axis=1), np.stack(rotations, axis=1), np.array(halves, dtype=float))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (S, 3) arrays (np.cross's formula, without its overhead)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _obb_separated(ca, Ra, ha, cb, Rb, hb) -> np.ndarray:
@@ -234,10 +240,21 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
     # the rounding might put either way goes to the exact test)
     radius_a = np.linalg.norm(part_half, axis=1)
     radius_b = np.linalg.norm(boxes.halves, axis=1)
-    offsets = centers[:, :, None, :] - boxes.centers[None, None]
+    reach = radius_a[:, None] + radius_b[None, :] + 1e-9                     # (M, K)
+    # first the boxes that come near some part's sweep at all: within reach of the box
+    # around that part's centres over the whole move (a box near a centre is near its box)
+    low, high = centers.min(axis=0), centers.max(axis=0)                       # (M, 3)
+    outside = (np.maximum(low[:, None, :] - boxes.centers[None], 0.0)
+               + np.maximum(boxes.centers[None] - high[:, None, :], 0.0))      # (M, K, 3)
+    candidates = np.flatnonzero(np.any(np.sum(outside * outside, axis=2) < reach ** 2,
+                                       axis=0))
+    if candidates.size == 0:
+        return None
+    offsets = centers[:, :, None, :] - boxes.centers[candidates][None, None]
     squared = np.einsum("smkj,smkj->smk", offsets, offsets)
-    near = squared < np.square(radius_a[:, None] + radius_b[None, :] + 1e-9)[None]
-    s_i, m_i, k_i = np.nonzero(near)
+    near = squared < np.square(reach[:, candidates])[None]
+    s_i, m_i, k_near = np.nonzero(near)
+    k_i = candidates[k_near]
     if s_i.size == 0:
         return None
     hit = ~_obb_separated(centers[s_i, m_i], rotations[s_i, m_i], part_half[m_i],

@@ -20,7 +20,8 @@ from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, 
 from cube_sorter_robot.motion.paths import (
     _PathFailure, _rot_down, follow, grasp_options, line_poses, place_options, place_poses,
     transfer_poses)
-from cube_sorter_robot.motion.timing import path_time_lower_bound, time_parameterize
+from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
+                                             time_parameterize)
 from cube_sorter_robot.motion.types import (
     CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz)
@@ -416,10 +417,12 @@ class MotionPlanner:
                            + 2.0 * end(plan.moves["lower"]))
 
     def _complete_moves(self, plan: _Plan) -> None:
-        """Add the descent and the retreat to ``plan.moves``."""
+        """Add the descent and the retreat to ``plan.moves``: the lift and the lower run
+        backwards (``reversed_timing``)."""
         if "descend" not in plan.moves:
-            plan.moves["descend"] = tuple(time_parameterize(plan.lift_qs[::-1], self.limits))
-            plan.moves["retreat"] = tuple(time_parameterize(plan.lower_qs[::-1], self.limits))
+            plan.moves["descend"] = tuple(reversed_timing(plan.lift_qs[0], plan.moves["lift"]))
+            plan.moves["retreat"] = tuple(reversed_timing(plan.lower_qs[0],
+                                                          plan.moves["lower"]))
 
     def _check_candidate(self, plan: _Plan, q0, static: _Boxes, target_cube: _Boxes,
                          placed_cube: _Boxes, request: PickRequest, table_z: float,

@@ -94,6 +94,22 @@ def _profile_durations(dq, length, path_accel, speed_cap) -> np.ndarray:
     return np.maximum(dt, 1e-6)
 
 
+def reversed_timing(q_first: np.ndarray, points: Sequence[TrajectoryPoint]) -> list[TrajectoryPoint]:
+    """The timed path ``points`` (from ``q_first`` at rest, as ``time_parameterize`` gives
+    it) run backwards: from its last point to ``q_first``, every segment as long as on the
+    way there, the velocities negated. A Hermite segment run backwards has the same peak
+    velocity and acceleration, so this is within the limits the forward timing was made
+    for; it is ``time_parameterize`` of the reversed waypoints up to rounding (the speed
+    profile and its fix-up rounds are symmetric under reversal)."""
+    if not points:
+        return []
+    total = points[-1].time_s
+    knots = [(0.0, np.asarray(q_first, dtype=float), np.zeros(len(q_first)))]
+    knots += [(p.time_s, p.positions_rad, p.velocities_rad_s) for p in points]
+    return [TrajectoryPoint(float(total - t), q.copy(), -v)
+            for t, q, v in reversed(knots[:-1])]
+
+
 def path_time_lower_bound(qs: Sequence[np.ndarray], lim: JointLimits) -> float:
     """A lower bound [s] of the duration ``time_parameterize(qs, lim)`` gives: every segment
     takes at least as long as its slowest joint needs at its velocity limit (a segment's
