@@ -158,3 +158,29 @@ def test_collision_samples_are_as_dense_as_the_step_asks():
     assert np.allclose(qs[0], HOME_Q) and np.allclose(qs[-1], segment.q_end)
     tcp = np.array([planner.kinematics.fk_tcp(q)[:3, 3] for q in qs])
     assert np.max(np.linalg.norm(np.diff(tcp, axis=0), axis=1)) < 2.0 * COLLISION_STEP_M
+
+
+def test_a_timed_path_run_backwards_is_the_reversed_path_timed():
+    """reversed_timing: from the last waypoint back to the first, within the limits robot_node
+    validates against (tolerance 0), through the same waypoints, and as long as
+    time_parameterize of the reversed waypoints (to its own rounding sensitivity)."""
+    from cube_sorter_robot.motion.timing import reversed_timing
+    from cube_sorter_robot.trajectory import Trajectory
+
+    rng = np.random.default_rng(8)
+    wide = JointLimits(np.full(6, -50.0), np.full(6, 50.0), LIMITS.v_max_rad_s, LIMITS.a_max_rad_s2)
+    for _ in range(100):
+        n = int(rng.integers(2, 40))
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        c = rng.normal(size=(3, 6)) * rng.uniform(0.02, 2.0)
+        qs = list(c[0] * s + c[1] * s ** 2 + 0.2 * c[2] * np.sin(3.0 * s))
+        forward = time_parameterize(qs, LIMITS)
+        backward = reversed_timing(qs[0], forward)
+        Trajectory.build(backward, qs[-1], wide, tolerance=0.0)
+        assert np.array_equal(backward[-1].positions_rad, qs[0])
+        assert np.allclose([p.positions_rad for p in backward], qs[-2::-1], atol=0.0)
+        assert np.all(backward[-1].velocities_rad_s == 0.0)
+        again = time_parameterize(qs[::-1], LIMITS)
+        assert backward[-1].time_s == pytest.approx(again[-1].time_s, rel=0.01)
+        assert backward[-1].time_s == pytest.approx(forward[-1].time_s, rel=1e-12)
+    assert reversed_timing(np.zeros(6), []) == []
