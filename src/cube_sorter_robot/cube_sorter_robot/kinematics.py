@@ -615,26 +615,35 @@ class CrsKinematics:
         return self.nearest_solution(self.ik_tcp_branches(T_base_tcp), self._q_default_seed) \
             is not None
 
-    def nearest_solutions(self, branches: np.ndarray, q_ref: np.ndarray
+    def shift_bounds(self, branches: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For branches (M, B, 6) [rad] (NaN rows: missing): the least and the largest number
+        of 2*pi shifts per joint that stay within the limits (+- IK_LIMIT_TOL_RAD), both
+        (M, B, 6), and whether every joint has one, (M, B) (False for missing branches):
+        what ``nearest_solutions`` needs of the branches alone, to compute once per path."""
+        with np.errstate(invalid="ignore"):
+            k_low = np.ceil((self._q_min - IK_LIMIT_TOL_RAD - branches) / _TWO_PI)
+            k_high = np.floor((self._q_max + IK_LIMIT_TOL_RAD - branches) / _TWO_PI)
+            fits = np.all(k_low <= k_high, axis=2)
+        return k_low, k_high, fits
+
+    def nearest_solutions(self, branches: np.ndarray, q_ref: np.ndarray, bounds=None
                           ) -> tuple[np.ndarray, np.ndarray]:
         """``nearest_solution`` row by row, vectorised: ``branches`` (M, B, 6) [rad] with NaN
-        rows for missing branches (as ``ik_tcp_branches_batch`` gives), ``q_ref`` (M, 6).
+        rows for missing branches (as ``ik_tcp_branches_batch`` gives), ``q_ref`` (M, 6);
+        ``bounds``: ``shift_bounds(branches)`` when already known.
 
         Returns ``(q, index)``: the nearest solution of each row, shape (M, 6) (NaN where no
         branch fits the limits), and the branch it comes from, shape (M,) (-1 there). Rows
         where two different solutions are equally near are decided as ``nearest_solution``
         does (lexicographically smaller), one by one."""
         q_ref = np.asarray(q_ref, dtype=float)
-        lower = self._q_min - IK_LIMIT_TOL_RAD
-        upper = self._q_max + IK_LIMIT_TOL_RAD
+        k_low, k_high, fits = self.shift_bounds(branches) if bounds is None else bounds
         with np.errstate(invalid="ignore"):
-            k_low = np.ceil((lower - branches) / _TWO_PI)
-            k_high = np.floor((upper - branches) / _TWO_PI)
-            fits = np.all(k_low <= k_high, axis=2)                         # NaN rows: False
-            k = np.clip(np.rint((q_ref[:, None, :] - branches) / _TWO_PI), k_low, k_high)
-            candidates = np.clip(branches + _TWO_PI * k, self._q_min, self._q_max)
-            distances = np.where(fits, np.sum((candidates - q_ref[:, None, :]) ** 2, axis=2),
-                                 np.inf)
+            k = np.minimum(np.maximum(np.rint((q_ref[:, None, :] - branches) / _TWO_PI), k_low),
+                           k_high)
+            candidates = np.minimum(np.maximum(branches + _TWO_PI * k, self._q_min), self._q_max)
+            offsets = candidates - q_ref[:, None, :]
+            distances = np.where(fits, np.sum(offsets * offsets, axis=2), np.inf)
         index = np.argmin(distances, axis=1)
         rows = np.arange(branches.shape[0])
         best = distances[rows, index]
@@ -642,7 +651,7 @@ class CrsKinematics:
         found = np.isfinite(best)
         q[~found] = np.nan
         index = np.where(found, index, -1)
-        ties = np.flatnonzero(found & (np.sum(distances == best[:, None], axis=1) > 1))
+        ties = np.flatnonzero(found & (np.count_nonzero(distances == best[:, None], axis=1) > 1))
         for m in ties:
             equal = np.flatnonzero(distances[m] == best[m])
             pick = min(equal, key=lambda b: tuple(candidates[m, b]))

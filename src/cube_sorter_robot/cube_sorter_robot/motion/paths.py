@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from cube_sorter_robot.kinematics import IK_LIMIT_TOL_RAD, CrsKinematics, grasp_pose_down
+from cube_sorter_robot.kinematics import CrsKinematics, grasp_pose_down
 from cube_sorter_robot.motion.collision import _box_corners, _gripper_parts
 from cube_sorter_robot.motion.types import _Failure, _xyz
 from cube_sorter_robot.transforms import make_T, rotation_about, rotation_log
@@ -46,6 +46,7 @@ class _PosePath:
         self.phase = phase
         self._branches: dict[int, np.ndarray] = {}
         self._all_branches: np.ndarray | None = None
+        self._bounds: tuple = ()
 
     def nearest(self, index: int, q_ref: np.ndarray) -> np.ndarray | None:
         """The IK solution (within limits) of pose ``index`` nearest ``q_ref``, or None: the
@@ -59,7 +60,13 @@ class _PosePath:
         (``CrsKinematics.ik_tcp_branches_batch``)."""
         if self._all_branches is None:
             self._all_branches = self.kinematics.ik_tcp_branches_batch(np.array(self.poses))
+            self._bounds = self.kinematics.shift_bounds(self._all_branches)
         return self._all_branches
+
+    def bounds(self, start: int, stop: int | None = None) -> tuple:
+        """``CrsKinematics.shift_bounds`` of the branches of poses ``start:stop``."""
+        self.all_branches()
+        return tuple(b[start:stop] for b in self._bounds)
 
 
 def _rot_down(yaw_rad: float) -> np.ndarray:
@@ -158,7 +165,8 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
     while known < count:
         if pending is None:
             q, index = kinematics.nearest_solutions(branches[known:known + 1],
-                                                    (qs[known - 1] if known else q0)[None])
+                                                    (qs[known - 1] if known else q0)[None],
+                                                    path.bounds(known + 1, known + 2))
             pending = (q[0], int(index[0]))
         q, branch = pending
         if branch < 0:
@@ -167,9 +175,11 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
         known += 1
         if known == count:
             break
-        guess = _continue_branch(kinematics, branches[known:, branch], qs[known - 1])
+        bounds = path.bounds(known + 1)
+        guess = _continue_branch(kinematics, branches[known:, branch], qs[known - 1],
+                                 bounds[0][:, branch], bounds[1][:, branch])
         refs = np.vstack((qs[known - 1][None], guess[:-1]))
-        exact, index = kinematics.nearest_solutions(branches[known:], refs)
+        exact, index = kinematics.nearest_solutions(branches[known:], refs, bounds)
         differ = np.flatnonzero(~np.all(exact == guess, axis=1))
         agree = int(differ[0]) if differ.size else guess.shape[0]
         qs[known:known + agree] = guess[:agree]
@@ -191,21 +201,19 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
     return [q0] + list(qs)
 
 
-def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.ndarray
-                     ) -> np.ndarray:
+def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.ndarray,
+                     k_low: np.ndarray, k_high: np.ndarray) -> np.ndarray:
     """One IK branch over consecutive waypoints, ``branch`` (L, 6) [rad] (NaN where it does
     not exist), each shifted by 2*pi to the nearest of the one before (the first to the
     nearest of ``q_prev``) and into the joint limits as ``CrsKinematics.nearest_solutions``
-    does, shape (L, 6)."""
-    steps = np.diff(np.vstack((q_prev[None], branch)), axis=0)
-    unwrapped = q_prev + np.cumsum((steps + math.pi) % (2.0 * math.pi) - math.pi, axis=0)
+    does (``k_low``, ``k_high``: its shift bounds, ``CrsKinematics.shift_bounds``), shape
+    (L, 6)."""
     two_pi = 2.0 * math.pi
-    lower = kinematics.q_min - IK_LIMIT_TOL_RAD
-    upper = kinematics.q_max + IK_LIMIT_TOL_RAD
+    steps = np.diff(np.vstack((q_prev[None], branch)), axis=0)
+    unwrapped = q_prev + np.cumsum((steps + math.pi) % two_pi - math.pi, axis=0)
     with np.errstate(invalid="ignore"):
-        k = np.clip(np.rint((unwrapped - branch) / two_pi),
-                    np.ceil((lower - branch) / two_pi), np.floor((upper - branch) / two_pi))
-        return np.clip(branch + two_pi * k, kinematics.q_min, kinematics.q_max)
+        k = np.minimum(np.maximum(np.rint((unwrapped - branch) / two_pi), k_low), k_high)
+        return np.minimum(np.maximum(branch + two_pi * k, kinematics.q_min), kinematics.q_max)
 
 
 def follow_stepwise(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:

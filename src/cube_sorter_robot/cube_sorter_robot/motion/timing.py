@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from cube_sorter_robot.trajectory import JointLimits, TrajectoryPoint
+from cube_sorter_robot.trajectory import JointLimits, TrajectoryPoint, minimum_time_s
 
 #: Share of the acceleration limits the speed cap at a bend leaves to the bend (the rest is
 #: for speeding up and slowing down along the path).
@@ -111,14 +111,22 @@ def reversed_timing(q_first: np.ndarray, points: Sequence[TrajectoryPoint]) -> l
 
 
 def path_time_lower_bound(qs: Sequence[np.ndarray], lim: JointLimits) -> float:
-    """A lower bound [s] of the duration ``time_parameterize(qs, lim)`` gives: every segment
-    takes at least as long as its slowest joint needs at its velocity limit (a segment's
-    peak velocity is at least its mean), summed over the segments (made smaller by 1e-9 of
-    itself, against rounding)."""
+    """A lower bound [s] of the duration ``time_parameterize(qs, lim)`` gives (made smaller
+    by 1e-9 of itself, against rounding), the larger of two:
+
+    - every segment takes at least as long as its slowest joint needs at its velocity
+      limit (a segment's peak velocity is at least its mean), summed over the segments;
+    - every joint travels at least the sum of its steps, from rest to rest within its
+      velocity and acceleration limits: at least the time-optimal rest-to-rest move over
+      that distance (``trajectory.minimum_time_s``; the Hermite segments' accelerations
+      peak at their ends, where ``time_parameterize`` keeps them within the limits).
+    """
     if len(qs) < 2:
         return 0.0
     dq = np.abs(np.diff(np.asarray(qs, dtype=float), axis=0))
     seconds = float(np.sum(np.max(dq / np.asarray(lim.v_max_rad_s, float), axis=1)))
+    travel = np.sum(dq, axis=0)
+    seconds = max(seconds, minimum_time_s(np.zeros_like(travel), travel, lim))
     return seconds * (1.0 - 1e-9)
 
 
