@@ -23,24 +23,6 @@ _TIMING_ROUNDS = 40
 _EPS = 1e-12
 
 
-def _hermite_peaks(dq: np.ndarray, dt: np.ndarray, v0: np.ndarray, v1: np.ndarray):
-    """Per segment and joint: peak |velocity| and peak |acceleration| of the cubic Hermite
-    segments (positions dq apart, end velocities v0, v1, durations dt), as robot_node
-    computes them (trajectory.Trajectory). Shapes (n, 6)."""
-    dt_col = dt[:, None]
-    a0 = (6.0 * dq - dt_col * (4.0 * v0 + 2.0 * v1)) / dt_col ** 2
-    a1 = (-6.0 * dq + dt_col * (2.0 * v0 + 4.0 * v1)) / dt_col ** 2
-    c2 = -6.0 * dq / dt_col + 3.0 * (v0 + v1)
-    c1 = 6.0 * dq / dt_col - 2.0 * (2.0 * v0 + v1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s_star = np.where(np.abs(c2) > 1e-12, -c1 / (2.0 * c2), 0.0)
-    inside = (s_star > 0.0) & (s_star < 1.0)
-    v_vertex = np.where(inside, v0 + c1 * s_star + c2 * s_star ** 2, 0.0)
-    v_peak = np.maximum(np.maximum(np.abs(v0), np.abs(v1)), np.abs(v_vertex))
-    a_peak = np.maximum(np.abs(a0), np.abs(a1))
-    return v_peak, a_peak
-
-
 def _vertex_velocities(dq: np.ndarray, dt: np.ndarray) -> np.ndarray:
     """Joint velocities at the waypoints, shape (n + 1, 6): zero at both ends; inside, the
     three-point finite difference on the non-uniform time grid (exact for a quadratic).
@@ -61,9 +43,26 @@ def _vertex_velocities(dq: np.ndarray, dt: np.ndarray) -> np.ndarray:
 
 def _limit_ratios(dq, dt, lim: JointLimits):
     """Per segment, max over joints of peak velocity / limit and of peak acceleration /
-    limit of the Hermite segments, and the vertex velocities used."""
+    limit of the cubic Hermite segments (positions dq apart, durations dt, the vertex
+    velocities of ``_vertex_velocities`` at their ends) as robot_node computes the peaks
+    (trajectory.Trajectory), and the vertex velocities used."""
     velocities = _vertex_velocities(dq, dt)
-    v_peak, a_peak = _hermite_peaks(dq, dt, velocities[:-1], velocities[1:])
+    v0, v1 = velocities[:-1], velocities[1:]
+    dt_col = dt[:, None]
+    dt_squared = dt_col ** 2
+    six_dq = 6.0 * dq
+    a0 = (six_dq - dt_col * (4.0 * v0 + 2.0 * v1)) / dt_squared
+    a1 = (-six_dq + dt_col * (2.0 * v0 + 4.0 * v1)) / dt_squared
+    six_dq_dt = six_dq / dt_col
+    c2 = -six_dq_dt + 3.0 * (v0 + v1)
+    c1 = six_dq_dt - 2.0 * (2.0 * v0 + v1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_star = np.where(np.abs(c2) > 1e-12, -c1 / (2.0 * c2), 0.0)
+    inside = (s_star > 0.0) & (s_star < 1.0)
+    v_vertex = np.where(inside, v0 + c1 * s_star + c2 * s_star ** 2, 0.0)
+    speed = np.abs(velocities)
+    v_peak = np.maximum(np.maximum(speed[:-1], speed[1:]), np.abs(v_vertex))
+    a_peak = np.maximum(np.abs(a0), np.abs(a1))
     ratio_v = np.max(v_peak / lim.v_max_rad_s, axis=1)
     ratio_a = np.max(a_peak / lim.a_max_rad_s2, axis=1)
     return ratio_v, ratio_a, velocities
