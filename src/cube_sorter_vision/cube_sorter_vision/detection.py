@@ -362,6 +362,8 @@ class MarkerDetector:
         self.image_size = (int(intrinsics.width), int(intrinsics.height))
         self.focal_px = float(math.sqrt(K[0, 0] * K[1, 1]))
         self._aruco = cv2.aruco.ArucoDetector(self.dictionary, self._aruco_parameters())
+        #: marker side in cells: the bits and the black border
+        self._cells = self.dictionary.markerSize + 2
 
     @classmethod
     def from_scene(cls, scene, T_base_camera: np.ndarray, intrinsics,
@@ -493,9 +495,9 @@ class MarkerDetector:
 
     def _search_px_many(self, corners: np.ndarray) -> np.ndarray:
         """``_search_px`` of many markers, corners shape (N, 4, 2): shape (N,)."""
-        cells = self.dictionary.markerSize + 2
-        sides = np.linalg.norm(np.roll(corners, -1, axis=1) - corners, axis=2)
-        return np.clip(0.8 * np.mean(sides, axis=1) / cells, 1.0, 3.0)
+        edges = corners[:, [1, 2, 3, 0]] - corners
+        sides = np.sqrt(np.sum(edges * edges, axis=2))
+        return np.clip(0.8 * np.mean(sides, axis=1) / self._cells, 1.0, 3.0)
 
     def _pnp(self, marker_id: int, corners: np.ndarray, size_m: float):
         """Both IPPE solutions; returns (rvec, face, deviation_deg, marker centre in base_link)

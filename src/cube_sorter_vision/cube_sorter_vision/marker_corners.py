@@ -173,10 +173,13 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     ranges = [np.arange(-w, w + 1e-9, step) for w in widths]
     n_offsets = np.array([r.size for r in ranges])
     longest = int(n_offsets.max())
-    offsets = np.zeros((count, longest))
+    # (a shorter marker's row is padded with its last offset: the padded samples repeat its
+    # last sample, which changes neither its darkest nor its brightest value and adds no
+    # crossing, so no mask is needed)
+    offsets = np.empty((count, longest))
     for m, values in enumerate(ranges):
         offsets[m, : values.size] = values
-    inside = np.arange(longest)[None, :] < n_offsets[:, None]                    # (N, L)
+        offsets[m, values.size:] = values[-1]
     per_marker = 4 * samples_per_side
     rows = count * per_marker
     offsets_rows = np.repeat(offsets, per_marker, axis=0)                        # (rows, L)
@@ -186,12 +189,9 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     map_y = (base_rows[:, 1:2] + offsets_rows * normal_rows[:, 1:2]).astype(np.float32)
     profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
                          borderMode=border).astype(np.float32)
-    mask = np.repeat(inside, per_marker, axis=0)                                 # (rows, L)
-    low = np.where(mask, profiles, np.inf).min(axis=1)
-    high = np.where(mask, profiles, -np.inf).max(axis=1)
+    low, high = profiles.min(axis=1), profiles.max(axis=1)
     mid = (low + high) / 2.0
-    rising = ((profiles[:, :-1] < mid[:, None]) & (profiles[:, 1:] >= mid[:, None])
-              & mask[:, 1:])
+    rising = (profiles[:, :-1] < mid[:, None]) & (profiles[:, 1:] >= mid[:, None])
     distance = np.where(rising, np.abs(offsets_rows[:, :-1] + step / 2.0), np.inf)
     index = np.argmin(distance, axis=1)
     row = np.arange(rows)
