@@ -48,7 +48,11 @@ def msg_to_image(msg: Image) -> np.ndarray:
     if msg.step < row or len(msg.data) < msg.step * msg.height:
         raise ImageEncodingError(f"image data of {len(msg.data)} bytes does not fit "
                                  f"{msg.width}x{msg.height} {msg.encoding} with step {msg.step}")
-    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)[: msg.step * msg.height]
+    try:    # the message's own buffer (rclpy gives an array.array): no copy before the one below
+        buf = np.frombuffer(msg.data, dtype=np.uint8)
+    except TypeError:   # a list of numbers
+        buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    buf = buf[: msg.step * msg.height]
     arr = buf.reshape(msg.height, msg.step)[:, :row]
     if channels == 1:
         return arr.copy()
