@@ -9,9 +9,9 @@ Pipeline for every marker
     1. ``cv2.aruco.ArucoDetector`` with ``CORNER_REFINE_SUBPIX`` (parameters tuned for markers
        of ~15-60 px), then the corners are refined once more by fitting straight lines to
        sub-pixel edge points of the four sides of the black square and intersecting them
-       (:func:`refine_corners_by_edges`); on rendered 1920x1200 frames this halves the corner
-       error (mean 0.17 -> 0.09 px) and removes the size bias of ``cornerSubPix`` at small
-       marker sizes.
+       (:func:`refine_corners_by_edges`, every marker of a frame at once); on rendered
+       1920x1200 frames this halves the corner error (mean 0.17 -> 0.09 px) and removes the
+       size bias of ``cornerSubPix`` at small marker sizes.
     2. Marker size by id: ids in ``box_marker_ids`` are box markers (``box_marker_size_m``),
        every other id (or those in ``cube_marker_ids`` when given) a cube marker.
     3. ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`` gives both solutions of the planar

@@ -43,9 +43,11 @@ Configuration choice (IK)
     branch (waist, elbow, wrist) through the whole pick-and-place; a joint that would jump
     more than ``MAX_JOINT_STEP_RAD`` between waypoints (a branch flip, a joint limit) ends
     the candidate. The candidates that reach the release are timed, and checked for
-    collisions fastest first: the first without one wins. The fastest is also the one
-    nearest (in time) to the current configuration for the approach; ties go to the earlier
-    candidate in a fixed order, so the output is deterministic.
+    collisions fastest first: the first without one wins (a candidate is timed only once a
+    lower bound of its duration says its turn may have come; the order is the same). The
+    fastest is also the one nearest (in time) to the current configuration for the
+    approach; ties go to the earlier candidate in a fixed order, so the output is
+    deterministic.
 
     Tilts (seed V.B) are searched only where pointing down gives no continuous joint path
     (out of reach), in steps of ``TILT_STEP_RAD`` up to ``max_tilt_rad``, the least tilt
