@@ -8,8 +8,6 @@ TCP frame (TCP z points out of the fingertips, the fingers close along TCP x).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from cube_sorter_robot.kinematics import CrsKinematics
@@ -70,13 +68,19 @@ def _link_boxes(frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         u = axis / np.maximum(length, 1e-12)[:, None]
         # any two axes square to u: from the base z unless the link is vertical
         helper = np.where(np.abs(u[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
-        v = np.cross(u, helper)
+        v = _cross(u, helper)
         v /= np.linalg.norm(v, axis=1)[:, None]
-        w = np.cross(u, v)
+        w = _cross(u, v)
         centers.append(0.5 * (a + b))
         rotations.append(np.stack([u, v, w], axis=2))
         halves.append((0.5 * float(np.max(length)) + half_width, half_width, half_width))
     return (np.stack(centers, axis=1), np.stack(rotations, axis=1), np.array(halves, dtype=float))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (S, 3) arrays (np.cross's formula, without its overhead)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _obb_separated(ca, Ra, ha, cb, Rb, hb) -> np.ndarray:
@@ -145,20 +149,34 @@ def _sample_positions(trajectory: Trajectory, times_s: np.ndarray) -> np.ndarray
     return h00 * q0 + h10 * dt * v0 + h01 * q1 + h11 * dt * v1
 
 
+def _spline(q_start, points, limits: JointLimits) -> Trajectory:
+    """The spline robot_node executes for a move from ``q_start`` (at rest) through
+    ``points``: ``Trajectory.build``'s, made directly when every point has its velocities and
+    a time > 0 (the planner's moves), without repeating the validation against ``limits``
+    that ``MotionPlanner._move`` applies to every move the planner returns; otherwise
+    ``Trajectory.build`` (tolerance 0)."""
+    if points and points[0].time_s > 0.0 and all(p.velocities_rad_s is not None for p in points):
+        times = np.array([0.0] + [p.time_s for p in points])
+        q = np.array([np.asarray(q_start, float)] + [p.positions_rad for p in points])
+        v = np.array([np.zeros(q.shape[1])] + [p.velocities_rad_s for p in points])
+        return Trajectory(times, q, v)
+    return Trajectory.build(points, q_start, limits, tolerance=0.0)
+
+
 def sample_move(q_start, points, limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     """Times [s] and joint positions [rad], shapes (S,) and (S, 6), along a move from
-    ``q_start`` through ``points`` (validated against ``limits``, tolerance 0), the TCP
-    travelling at most about COLLISION_STEP_M between samples."""
-    trajectory = Trajectory.build(points, q_start, limits, tolerance=0.0)
-    times = [0.0]
-    previous_t, previous_q = 0.0, np.asarray(q_start, float)
-    for point in points:
-        step = float(np.max(np.abs(point.positions_rad - previous_q)))
-        n = max(1, int(math.ceil(step * COLLISION_LEVER_ARM_M / COLLISION_STEP_M)))
-        times.extend(previous_t + (point.time_s - previous_t) * (k / n)
-                     for k in range(1, n + 1))
-        previous_t, previous_q = point.time_s, point.positions_rad
-    times_arr = np.array(times)
+    ``q_start`` through ``points`` (the spline of ``_spline``), the TCP travelling at most
+    about COLLISION_STEP_M between samples."""
+    trajectory = _spline(q_start, points, limits)
+    # per point, n samples up to it: n = ceil(largest joint step * lever arm / step)
+    knots_t, knots_q = trajectory.times_s, trajectory.q_rad
+    step = np.max(np.abs(np.diff(knots_q, axis=0)), axis=1)
+    counts = np.maximum(1, np.ceil(step * COLLISION_LEVER_ARM_M / COLLISION_STEP_M)).astype(int)
+    segment = np.repeat(np.arange(counts.size), counts)
+    k = np.arange(segment.size) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+    previous_t = knots_t[segment]
+    times_arr = np.concatenate(([0.0], previous_t + (knots_t[segment + 1] - previous_t)
+                                * (k / counts[segment])))
     return times_arr, _sample_positions(trajectory, times_arr)
 
 
@@ -218,11 +236,25 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
     rotations = np.concatenate([rotations, link_rotations], axis=1)
     part_half = np.concatenate([part_half, link_halves], axis=0)
     # broad phase: only pairs whose bounding spheres overlap go to the separating-axis test
+    # (squared distances against the squared sums of the radii, with 1e-9 m to spare: a pair
+    # the rounding might put either way goes to the exact test)
     radius_a = np.linalg.norm(part_half, axis=1)
     radius_b = np.linalg.norm(boxes.halves, axis=1)
-    distance = np.linalg.norm(centers[:, :, None, :] - boxes.centers[None, None], axis=3)
-    near = distance < radius_a[None, :, None] + radius_b[None, None, :]
-    s_i, m_i, k_i = np.nonzero(near)
+    reach = radius_a[:, None] + radius_b[None, :] + 1e-9                     # (M, K)
+    # first the boxes that come near some part's sweep at all: within reach of the box
+    # around that part's centres over the whole move (a box near a centre is near its box)
+    low, high = centers.min(axis=0), centers.max(axis=0)                       # (M, 3)
+    outside = (np.maximum(low[:, None, :] - boxes.centers[None], 0.0)
+               + np.maximum(boxes.centers[None] - high[:, None, :], 0.0))      # (M, K, 3)
+    candidates = np.flatnonzero(np.any(np.sum(outside * outside, axis=2) < reach ** 2,
+                                       axis=0))
+    if candidates.size == 0:
+        return None
+    offsets = centers[:, :, None, :] - boxes.centers[candidates][None, None]
+    squared = np.einsum("smkj,smkj->smk", offsets, offsets)
+    near = squared < np.square(reach[:, candidates])[None]
+    s_i, m_i, k_near = np.nonzero(near)
+    k_i = candidates[k_near]
     if s_i.size == 0:
         return None
     hit = ~_obb_separated(centers[s_i, m_i], rotations[s_i, m_i], part_half[m_i],

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from cube_sorter_robot.trajectory import JointLimits, TrajectoryPoint
+from cube_sorter_robot.trajectory import JointLimits, TrajectoryPoint, minimum_time_s
 
 #: Share of the acceleration limits the speed cap at a bend leaves to the bend (the rest is
 #: for speeding up and slowing down along the path).
@@ -21,24 +21,6 @@ _BEND_ACCEL_SHARE = 0.5
 _TIMING_ROUNDS = 40
 #: Joint changes [rad] below this count as none (repeated waypoints, joints that do not move).
 _EPS = 1e-12
-
-
-def _hermite_peaks(dq: np.ndarray, dt: np.ndarray, v0: np.ndarray, v1: np.ndarray):
-    """Per segment and joint: peak |velocity| and peak |acceleration| of the cubic Hermite
-    segments (positions dq apart, end velocities v0, v1, durations dt), as robot_node
-    computes them (trajectory.Trajectory). Shapes (n, 6)."""
-    dt_col = dt[:, None]
-    a0 = (6.0 * dq - dt_col * (4.0 * v0 + 2.0 * v1)) / dt_col ** 2
-    a1 = (-6.0 * dq + dt_col * (2.0 * v0 + 4.0 * v1)) / dt_col ** 2
-    c2 = -6.0 * dq / dt_col + 3.0 * (v0 + v1)
-    c1 = 6.0 * dq / dt_col - 2.0 * (2.0 * v0 + v1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s_star = np.where(np.abs(c2) > 1e-12, -c1 / (2.0 * c2), 0.0)
-    inside = (s_star > 0.0) & (s_star < 1.0)
-    v_vertex = np.where(inside, v0 + c1 * s_star + c2 * s_star ** 2, 0.0)
-    v_peak = np.maximum(np.maximum(np.abs(v0), np.abs(v1)), np.abs(v_vertex))
-    a_peak = np.maximum(np.abs(a0), np.abs(a1))
-    return v_peak, a_peak
 
 
 def _vertex_velocities(dq: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -61,30 +43,90 @@ def _vertex_velocities(dq: np.ndarray, dt: np.ndarray) -> np.ndarray:
 
 def _limit_ratios(dq, dt, lim: JointLimits):
     """Per segment, max over joints of peak velocity / limit and of peak acceleration /
-    limit of the Hermite segments, and the vertex velocities used."""
+    limit of the cubic Hermite segments (positions dq apart, durations dt, the vertex
+    velocities of ``_vertex_velocities`` at their ends) as robot_node computes the peaks
+    (trajectory.Trajectory), and the vertex velocities used."""
     velocities = _vertex_velocities(dq, dt)
-    v_peak, a_peak = _hermite_peaks(dq, dt, velocities[:-1], velocities[1:])
+    v0, v1 = velocities[:-1], velocities[1:]
+    dt_col = dt[:, None]
+    dt_squared = dt_col ** 2
+    six_dq = 6.0 * dq
+    a0 = (six_dq - dt_col * (4.0 * v0 + 2.0 * v1)) / dt_squared
+    a1 = (-six_dq + dt_col * (2.0 * v0 + 4.0 * v1)) / dt_squared
+    six_dq_dt = six_dq / dt_col
+    c2 = -six_dq_dt + 3.0 * (v0 + v1)
+    c1 = six_dq_dt - 2.0 * (2.0 * v0 + v1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_star = np.where(np.abs(c2) > 1e-12, -c1 / (2.0 * c2), 0.0)
+    inside = (s_star > 0.0) & (s_star < 1.0)
+    v_vertex = np.where(inside, v0 + c1 * s_star + c2 * s_star ** 2, 0.0)
+    speed = np.abs(velocities)
+    v_peak = np.maximum(np.maximum(speed[:-1], speed[1:]), np.abs(v_vertex))
+    a_peak = np.maximum(np.abs(a0), np.abs(a1))
     ratio_v = np.max(v_peak / lim.v_max_rad_s, axis=1)
     ratio_a = np.max(a_peak / lim.a_max_rad_s2, axis=1)
     return ratio_v, ratio_a, velocities
 
 
 def _profile_durations(dq, length, path_accel, speed_cap) -> np.ndarray:
-    """Segment durations [s] of the path speed profile (see ``time_parameterize``)."""
+    """Segment durations [s] of the path speed profile (see ``time_parameterize``).
+
+    The forward pass ``u[k+1] = min(cap[k+1], sqrt(u[k]^2 + 2 a[k] L[k]))`` from rest, and
+    the backward pass the same way from the other end, in closed form on u^2 (each pass is
+    a running minimum of ``cap^2`` plus the ``2 a L`` cumulated since)."""
     n = dq.shape[0]
-    speed = np.array(speed_cap, dtype=float)
+    squared = np.square(np.asarray(speed_cap, dtype=float))
+    squared[0] = squared[-1] = 0.0
+    gain = np.concatenate(([0.0], np.cumsum(2.0 * path_accel * length)))     # (n + 1,)
+    forward = gain + np.minimum.accumulate(squared - gain)
+    backward = np.minimum.accumulate((forward + gain)[::-1])[::-1] - gain
+    speed = np.sqrt(np.maximum(backward, 0.0))
     speed[0] = speed[-1] = 0.0
-    for k in range(n):
-        speed[k + 1] = min(speed[k + 1], math.sqrt(speed[k] ** 2 + 2.0 * path_accel[k] * length[k]))
-    for k in range(n - 1, -1, -1):
-        speed[k] = min(speed[k], math.sqrt(speed[k + 1] ** 2 + 2.0 * path_accel[k] * length[k]))
+    total = speed[:-1] + speed[1:]
+    moving = total > 1e-9
     dt = np.empty(n)
-    for k in range(n):
-        if speed[k] + speed[k + 1] > 1e-9:
-            dt[k] = 2.0 * length[k] / (speed[k] + speed[k + 1])
-        else:   # one cubic from rest to rest: it peaks at 1.5 dq/dt and 6 dq/dt^2
-            dt[k] = max(1.5 * length[k], math.sqrt(6.0 * length[k] / path_accel[k]))
+    dt[moving] = 2.0 * length[moving] / total[moving]
+    # one cubic from rest to rest: it peaks at 1.5 dq/dt and 6 dq/dt^2
+    resting = ~moving
+    dt[resting] = np.maximum(1.5 * length[resting], np.sqrt(6.0 * length[resting]
+                                                            / path_accel[resting]))
     return np.maximum(dt, 1e-6)
+
+
+def reversed_timing(q_first: np.ndarray, points: Sequence[TrajectoryPoint]) -> list[TrajectoryPoint]:
+    """The timed path ``points`` (from ``q_first`` at rest, as ``time_parameterize`` gives
+    it) run backwards: from its last point to ``q_first``, every segment as long as on the
+    way there, the velocities negated. A Hermite segment run backwards has the same peak
+    velocity and acceleration, so this is within the limits the forward timing was made
+    for; it is ``time_parameterize`` of the reversed waypoints up to rounding (the speed
+    profile and its fix-up rounds are symmetric under reversal)."""
+    if not points:
+        return []
+    total = points[-1].time_s
+    knots = [(0.0, np.asarray(q_first, dtype=float), np.zeros(len(q_first)))]
+    knots += [(p.time_s, p.positions_rad, p.velocities_rad_s) for p in points]
+    return [TrajectoryPoint(float(total - t), q.copy(), -v)
+            for t, q, v in reversed(knots[:-1])]
+
+
+def path_time_lower_bound(qs: Sequence[np.ndarray], lim: JointLimits) -> float:
+    """A lower bound [s] of the duration ``time_parameterize(qs, lim)`` gives (made smaller
+    by 1e-9 of itself, against rounding), the larger of two:
+
+    - every segment takes at least as long as its slowest joint needs at its velocity
+      limit (a segment's peak velocity is at least its mean), summed over the segments;
+    - every joint travels at least the sum of its steps, from rest to rest within its
+      velocity and acceleration limits: at least the time-optimal rest-to-rest move over
+      that distance (``trajectory.minimum_time_s``; the Hermite segments' accelerations
+      peak at their ends, where ``time_parameterize`` keeps them within the limits).
+    """
+    if len(qs) < 2:
+        return 0.0
+    dq = np.abs(np.diff(np.asarray(qs, dtype=float), axis=0))
+    seconds = float(np.sum(np.max(dq / np.asarray(lim.v_max_rad_s, float), axis=1)))
+    travel = np.sum(dq, axis=0)
+    seconds = max(seconds, minimum_time_s(np.zeros_like(travel), travel, lim))
+    return seconds * (1.0 - 1e-9)
 
 
 def time_parameterize(qs: Sequence[np.ndarray], lim: JointLimits) -> list[TrajectoryPoint]:
@@ -160,15 +202,16 @@ def time_parameterize(qs: Sequence[np.ndarray], lim: JointLimits) -> list[Trajec
             break
         # The excess of a segment comes from its own path acceleration and from the speeds
         # its neighbours leave at its ends: lower its own by the excess, theirs by its root.
-        lowered = path_accel.copy()
-        for k in np.flatnonzero(too_fast_a):
-            excess = ratio_a[k] * 1.03
-            lo, hi = max(0, k - 1), min(n, k + 2)
-            lowered[lo:hi] = np.minimum(lowered[lo:hi], path_accel[lo:hi] / math.sqrt(excess))
-            lowered[k] = min(lowered[k], path_accel[k] / excess)
-        path_accel = lowered
-        for k in np.flatnonzero(too_fast_v):
-            speed_cap[k:k + 2] = np.minimum(speed_cap[k:k + 2], 1.0 / (ratio_v[k] * 1.01))
+        # (every segment's divisor at once: its own excess, its neighbours' square roots)
+        excess = np.where(too_fast_a, ratio_a * 1.03, 1.0)
+        root = np.sqrt(excess)
+        divisor = excess.copy()
+        divisor[1:] = np.maximum(divisor[1:], root[:-1])
+        divisor[:-1] = np.maximum(divisor[:-1], root[1:])
+        path_accel = path_accel / divisor
+        cap = np.where(too_fast_v, 1.0 / (ratio_v * 1.01), np.inf)
+        speed_cap[:-1] = np.minimum(speed_cap[:-1], cap)
+        speed_cap[1:] = np.minimum(speed_cap[1:], cap)
     ratio_v, ratio_a, velocities = _limit_ratios(dq, dt, lim)
     worst = max(float(np.max(ratio_v)), math.sqrt(float(np.max(ratio_a))))
     if worst > 1.0:
