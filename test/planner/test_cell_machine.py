@@ -562,3 +562,15 @@ def test_the_boxes_avoided_are_the_ones_seen_and_a_missed_box_keeps_its_last_pos
     assert box.wall_thickness_m == pytest.approx(0.005 + 2 * BOX_POSE_MARGIN_M)
     assert box.floor_thickness_m == pytest.approx(0.005)
     assert any("box id(s) [0] not in this photo" in line for line in cell.log)
+
+
+def test_a_carry_height_below_the_release_over_a_second_level_slot_is_raised_not_an_error(kinematics):
+    """A one-layer scene's carry height (the seed's rule: above layer 0) is below the release
+    over a level-1 slot (above the walls, on a cube): the cube is carried at the release height
+    and sorted, not a ValueError and ERROR (seen in stress seed 1007)."""
+    level_1 = (0.33, -0.33, 0.005 + 1.5 * SIZE)
+    low = ev.PickView(marker_id=10, layer=0, center_m=CUBE, yaw_rad=0.3, finger_yaw_rad=0.3, box_id=0,
+                      place_center_m=level_1, place_finger_yaw_rad=0.3, transfer_z_m=0.09)
+    cell = Cell(kinematics, [(low,), ()])
+    assert cell.run() == 0
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

@@ -514,10 +514,13 @@ class CellMachine:
         g = self.geometry
         release_z = release_height_m(pick.place_center_m[2], g.cube_size_m, g.box_wall_height_m,
                                      g.box_wall_thickness_m)
+        # the planner's carry height clears what stands on the table; the cube is released above
+        # the box walls (a second-level slot: higher still), so it is carried at least that high
+        transfer_z = max(pick.transfer_z_m, release_z, pick.center_m[2])
         return PickRequest(cube_center_m=pick.center_m, finger_yaw_rad=pick.finger_yaw_rad,
                            place_center_m=(pick.place_center_m[0], pick.place_center_m[1], release_z),
                            place_finger_yaw_rad=pick.place_finger_yaw_rad,
-                           transfer_center_z_m=pick.transfer_z_m, cube_size_m=g.cube_size_m)
+                           transfer_center_z_m=transfer_z, cube_size_m=g.cube_size_m)
 
     def _sort_cube(self, pick: PickView, rec: CubeRecord) -> None:
         wall0 = self.clock()[1]
