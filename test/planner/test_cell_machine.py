@@ -414,6 +414,96 @@ def test_after_an_estop_and_a_reset_the_run_resumes_from_home_and_a_fresh_photo(
     assert after[0].points[-1].positions_rad is not None
 
 
+def test_a_robot_taken_for_gone_mid_motion_is_homed_from_where_its_motion_ended(kinematics):
+    """robot/status silent while the arm still moves (a starved robot_node): ERROR; then it is idle
+    again, but a joint_states message measured before the arm stopped comes after that status. The
+    way home starts from where the motion ended, not from that stale position."""
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], recover_timeout_s=30.0, robot_silence_s=1.0)
+    moving = {}
+
+    def stalls_on_transfer(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("transfer") and not moving:
+            moving.update(id=c.trajectory_id, q_end=c.points[-1].positions_rad.copy())
+            cell.state = STATE_MOVING
+            return
+        Cell.answer(cell, c)
+
+    def tick(events):
+        cell.t[0] += TICK_S
+        cell.t[1] += TICK_S
+        for e in events + [ev.Tick(camera_ready=True)]:
+            cell.feed(e)
+
+    cell.answer = stalls_on_transfer
+    cell.start()
+    for _ in range(2000):
+        if moving:
+            break
+        events, cell.pending = cell.pending, []
+        tick(events + [cell.status(), cell.joints()])
+    stale_q = cell.q.copy()
+    for _ in range(int(1.5 / TICK_S)):                     # no robot/status: taken for gone
+        tick([cell.joints()])
+    assert cell.machine.state is State.ERROR
+    n_sent = sum(isinstance(c, ev.SendTrajectory) for c in cell.commands)
+    cell.state, cell.finished, cell.q = STATE_IDLE, moving["id"], moving["q_end"].copy()
+    stale = ev.JointsEvent(cell.t[0] - 0.1, stale_q, cell.opening)  # measured before the motion ended
+    for _ in range(5):
+        tick([cell.status(), stale])
+    assert cell.machine.state is State.ERROR, "resumed from joints measured before the arm stopped"
+    cell.pending = []
+    assert cell.run(start=False) == 0
+    after = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)][n_sent:]
+    assert after[0].trajectory_id.rsplit("-", 1)[1] in ("rise", "home")   # (no rise when already high)
+    first = after[0].points[0].positions_rad[0]           # the way home starts where the arm is
+    assert abs(first - moving["q_end"][0]) < 0.1 < abs(first - stale_q[0])
+
+
+def test_a_motion_delivered_late_after_a_fault_is_waited_out_not_the_end_of_the_run(kinematics):
+    """After a fault the robot runs a trajectory sent before it (queued while robot_node was frozen):
+    the way home is refused ("another trajectory is running"). The machine waits for that motion's
+    end and goes home from there; the run still finishes."""
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], recover_timeout_s=30.0)
+    late = {}
+
+    def late_motion(c):
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("lift") and not late:
+            late["stale"], late["t"] = c.trajectory_id, cell.t[1]
+            cell.state = STATE_ERROR                       # a fault: the lift is not run now
+            return
+        if isinstance(c, ev.SendTrajectory) and late and "refused" not in late:
+            late["refused"] = c.trajectory_id              # the way home, while the lift runs late
+            cell.refused += 1
+            cell.state = STATE_MOVING
+            cell.pending.append(ev.RobotStatusEvent(StatusView(
+                stamp_s=cell.t[0], state=STATE_MOVING, state_name="moving", active_trajectory=late["stale"],
+                last_error=f"trajectory {c.trajectory_id} refused: another trajectory is running",
+                last_finished_trajectory=cell.finished, trajectories_refused=cell.refused)))
+            return
+        Cell.answer(cell, c)
+
+    cell.answer = late_motion
+    cell.start()
+    for _ in range(400):
+        cell.t[0] += TICK_S
+        cell.t[1] += TICK_S
+        if late and cell.state == STATE_ERROR and cell.t[1] > late["t"] + 2:
+            cell.state = STATE_IDLE                        # robot/reset
+        if "refused" in late and cell.state == STATE_MOVING and cell.t[1] > late["t"] + 4:
+            cell.state, cell.finished = STATE_IDLE, late["stale"]   # the late motion ends
+        events, cell.pending = cell.pending, []
+        for e in events + ([] if "refused" in late and cell.state == STATE_MOVING and events else
+                           [cell.status()]) + [cell.joints(), ev.Tick(camera_ready=True)]:
+            cell.feed(e)
+        if late and cell.t[1] > late["t"] + 5:
+            break
+    assert "refused" in late, cell.states()
+    assert cell.run(start=False) == 0, cell.log[-5:]
+    errors = [c.message for c in cell.commands if isinstance(c, ev.PublishState) and c.state == "ERROR"]
+    assert len(errors) == 2 and f"it runs {late['stale']}" in errors[1], errors
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
 def test_without_a_reset_the_run_ends_after_recover_timeout(kinematics):
     cell = Cell(kinematics, [(_pick(),)], recover_timeout_s=3.0)
 

@@ -120,6 +120,7 @@ class _Inputs:
     tick_gap_s: float = 0.0                            # wall seconds between the last two ticks
     busy_until_s: float = -math.inf                    # wall time the last long step ended
     joints_wall_s: float | None = None                 # wall time the last joint_states came
+    joints_stamp_s: float = -math.inf                  # robot time of the last joint_states
     last_tick_wall_s: float | None = None
 
 
@@ -266,10 +267,13 @@ class CellMachine:
         answers again, idle and without a fault; the end of the run after recover_timeout_s."""
         if self.recovering_since_s is None:
             return False
-        st = self.inputs.status
+        st, inp = self.inputs.status, self.inputs
+        # the status and the joints from after the fault, the joints measured once the arm was idle
+        # (a robot taken for gone while it moved ends its motion first: joints measured before the
+        # end would start the way home where the arm no longer is)
         if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
-                self.inputs.status_wall_s > self.recovering_since_s and \
-                (self.inputs.joints_wall_s or -math.inf) > self.recovering_since_s:   # both from after the fault
+                inp.status_wall_s > self.recovering_since_s and \
+                (inp.joints_wall_s or -math.inf) > self.recovering_since_s and inp.joints_stamp_s >= st.stamp_s:
             self.recovering_since_s = None
             self.resuming = True
             self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
@@ -298,6 +302,7 @@ class CellMachine:
             if event.q_rad is not None:
                 inp.q_rad = np.asarray(event.q_rad, dtype=float)
                 inp.joints_wall_s = self.clock()[1]
+                inp.joints_stamp_s = event.stamp_s
             if event.gripper_m is not None:
                 inp.gripper.append((event.stamp_s, float(event.gripper_m)))
                 del inp.gripper[:-200]
@@ -606,6 +611,12 @@ class CellMachine:
             if outcome is None:
                 return False
             if outcome.result is MoveResult.REFUSED:
+                other = self.inputs.status.active_trajectory
+                if other and other != job.watch.trajectory_id:
+                    # it runs another motion: one sent before it stopped answering (frozen, starved),
+                    # delivered late; waited out as a robot fault, then home from where it ends
+                    self._fail(f"robot refused {job.watch.trajectory_id}: it runs {other}", robot_fault=True)
+                    return True
                 self._fail(f"robot refused {job.watch.trajectory_id}: {outcome.detail}")
                 return True
             if outcome.result is MoveResult.TIMEOUT:
