@@ -11,7 +11,7 @@ coordinator_node:
     move_timeout_s: 60.0         # seconds (node clock) a move may take beyond its planned duration [s]
     exit_when_done: true         # end the process after DONE (exit 0) or ERROR (exit 2), report written
     max_photos: 200              # stop (DONE with a warning) after this many photos (1..100000)
-    robot_silence_s: 2.0         # wall seconds without robot/status before robot_node counts as gone [s] (0: never)
+    robot_silence_s: 1.5         # wall seconds without robot/status before robot_node counts as gone [s] (0: never)
     recover_timeout_s: 60.0      # wall seconds to wait in ERROR for the robot to come back (robot/reset after
                                  # an e-stop, a restarted robot_node), then soft home and a fresh photo [s]
     max_photo_retakes: 3         # a photo the planner refused, or one that shows nothing, is taken again
