@@ -114,7 +114,7 @@ def test_frame_id_must_be_a_frame_name_at_start_and_at_run_time(ros_context, sho
     from rclpy.parameter import Parameter
 
     folder, info = shots
-    with pytest.raises(ValueError, match="frame_id must be a non-empty frame name"):
+    with pytest.raises(ValueError, match="frame_id='': it takes a non-empty frame name"):
         _node(ros_context, folder, info, frame_id="")
     node = _node(ros_context, folder, info)
     try:

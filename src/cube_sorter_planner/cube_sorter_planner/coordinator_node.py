@@ -32,7 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, MarkerArray, PickList, RobotStatus
 from cube_sorter_interfaces.srv import WriteFinalState
 from cube_sorter_robot.files import check_writable_dir, default_scene_file
-from cube_sorter_robot.node_main import declare_read_only, run_node
+from cube_sorter_robot.node_main import CheckedParameters, declare_read_only, run_node
 from cube_sorter_robot.robot_client import stamp_s
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 
@@ -45,7 +45,7 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, relia
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class CoordinatorNode(Node):
+class CoordinatorNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("coordinator_node", **kwargs)
         p = functools.partial(declare_read_only, self)

@@ -39,9 +39,9 @@ from std_srvs.srv import Trigger
 
 from cube_sorter_interfaces.msg import BoxAssignment, Marker, MarkerArray, Pick, PickList, UnsolvableCube
 
-from .planning import BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
+from .planning import ORDER_METRICS, BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
 from cube_sorter_robot.files import default_scene_file
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 from cube_sorter_robot.transforms import matrix_from_quat_wxyz, quat_wxyz_of_yaw
 
 ALGORITHM_PARAMS = {
@@ -73,7 +73,9 @@ def _point(p) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-class PlannerNode(Node):
+class PlannerNode(CheckedParameters, Node):
+    PARAMETER_CHECKS = {"order_metric": lambda v: None if v in ORDER_METRICS else f"it takes one of {', '.join(ORDER_METRICS)}"}
+
     def __init__(self, **kwargs):
         super().__init__("planner_node", **kwargs)
         self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(

@@ -12,9 +12,14 @@ and waits again; with no timer in its node (planner_node, marker_detector_node, 
 without a rate) nothing ever woke it, and the process sat in ``rcl_wait`` until it was killed.
 ``_ShutdownWaker`` looks at the context every ``WAKE_PERIOD_S`` and wakes the executor once the
 context is shut down, so the wait ends whatever the executor and whenever the signal came.
+
+``CheckedParameters`` (a mixin before ``Node``): every node refuses a bad ``ros2 param set`` the same
+way, with one line naming the parameter and what it takes (its type and range, or the node's own
+check of it).
 """
 from __future__ import annotations
 
+import math
 import sys
 import threading
 from typing import Callable
@@ -111,6 +116,74 @@ def declare_read_only(node, name: str, default, description: str, bounds: tuple 
         desc.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
     node.declare_parameter(name, default, desc)
     return node.get_parameter(name).value
+
+
+_TYPE_TEXT = {1: "true or false", 2: "an integer", 3: "a number", 4: "a string", 5: "a byte array",
+              6: "a list of true/false", 7: "a list of integers", 8: "a list of numbers", 9: "a list of strings"}
+
+
+def accepted_text(descriptor) -> str:
+    """What a parameter of ``descriptor`` takes: "a number in [0.01, 1.0]", "an integer in [1, 3]", ..."""
+    text = _TYPE_TEXT.get(descriptor.type, "a value of its declared type")
+    for rng in (descriptor.floating_point_range or descriptor.integer_range)[:1]:
+        text += f" in [{rng.from_value:g}, {rng.to_value:g}]"
+    return text
+
+
+def parameter_problem(node, param, checks: dict) -> str | None:
+    """Why ``param`` (rclpy Parameter) cannot be set on ``node`` at run time, naming the parameter
+    and what it takes; None when it can. ``checks``: name -> f(value) -> None or what is wrong."""
+    from rclpy.parameter import Parameter
+
+    name, value = param.name, param.value
+    if not node.has_parameter(name):
+        return f"{name} is not a parameter of {node.get_name()} (ros2 param list /{node.get_name()})"
+    desc = node.describe_parameter(name)
+    takes = accepted_text(desc)
+    if desc.read_only:
+        return f"{name} is read-only: it is given when {node.get_name()} starts (--ros-args -p {name}:=...)"
+    if param.type_ is not Parameter.Type(desc.type):
+        return f"{name}: {value!r} refused: it takes {takes}"
+    if param.type_ is Parameter.Type.DOUBLE and not math.isfinite(value):
+        return f"{name}: {value} refused: it takes {takes}"
+    for rng in (desc.floating_point_range or desc.integer_range)[:1]:
+        low, high = sorted((rng.from_value, rng.to_value))
+        if not (low <= value <= high or math.isclose(value, low) or math.isclose(value, high)):
+            return f"{name}: {value} is out of range: it takes {takes}"
+    problem = checks[name](value) if name in checks else None
+    return f"{name}: {value!r} refused: {problem}" if problem else None
+
+
+class CheckedParameters:
+    """Mixin before rclpy's Node: a run-time change of parameters (``ros2 param set``, the
+    set_parameters services) is checked whole before rclpy or the node's own callbacks see it, and
+    a refusal is one line that names the parameter and what it takes (rclpy's own refusal of a
+    wrong type names neither; it runs before any on-set callback, hence this override of the
+    method both parameter services call, and of ``set_parameters``, one by one through it). An integer for a number parameter is taken as that
+    number (``ros2 param set /robot_node speed_scale 1``). ``PARAMETER_CHECKS``: name -> f(value)
+    -> None or what is wrong, for what a range cannot say (a choice of strings, a frame name)."""
+
+    PARAMETER_CHECKS: dict = {}
+
+    def set_parameters_atomically(self, parameter_list):
+        from rcl_interfaces.msg import SetParametersResult
+        from rclpy.parameter import Parameter
+
+        params = []
+        for p in parameter_list:
+            if p.type_ is Parameter.Type.INTEGER and self.has_parameter(p.name) and \
+                    self.describe_parameter(p.name).type == Parameter.Type.DOUBLE.value:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            params.append(p)
+        for p in params:
+            problem = parameter_problem(self, p, self.PARAMETER_CHECKS)
+            if problem:
+                self.get_logger().warning(f"parameter refused: {problem}")
+                return SetParametersResult(successful=False, reason=problem)
+        return super().set_parameters_atomically(params)
+
+    def set_parameters(self, parameter_list):
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
 
 def run_node(factory: Callable[[], object], name: str, config_errors: tuple = (ValueError,),

@@ -44,7 +44,7 @@ from .backend import BackendError, RobotBackend
 from .files import default_scene_file
 from .trajectory import JOINT_NAMES, JointLimits, Trajectory, TrajectoryError
 from .trajectory_ros import trajectory_from_msg, trajectory_id
-from .node_main import run_node
+from .node_main import CheckedParameters, run_node
 
 BACKENDS = ("mujoco", "crs97")
 HOLD_TOLERANCE_RAD = 0.01
@@ -52,7 +52,7 @@ STATE_NAMES = {RobotStatus.STATE_IDLE: "idle", RobotStatus.STATE_MOVING: "moving
                RobotStatus.STATE_ERROR: "error", RobotStatus.STATE_ESTOP: "estop"}
 
 
-class RobotNode(Node):
+class RobotNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("robot_node", **kwargs)
         ro = dict(read_only=True)

@@ -40,10 +40,16 @@ from .camera_info import CameraInfoError, load_camera_info
 from .image_sources import BaslerSource, DeviceSource, FileSource, SourceError
 from .ros_image import image_to_msg, intrinsics_to_msg, to_gray
 from cube_sorter_robot.files import config_path, default_scene_file
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 
 BACKENDS = ("files", "device", "basler", "sim")
 ENCODINGS = ("bgr8", "mono8")
+
+
+def frame_id_problem(frame_id: str) -> str | None:
+    if not frame_id or not all(ch.isalnum() or ch in "_/" for ch in frame_id):
+        return "it takes a non-empty frame name (letters, digits, _ and /)"
+    return None
 
 
 class SimSource:
@@ -100,7 +106,10 @@ class SimSource:
         self.camera.close()
 
 
-class CameraNode(Node):
+class CameraNode(CheckedParameters, Node):
+    PARAMETER_CHECKS = {"encoding": lambda v: None if v in ENCODINGS else f"it takes one of {', '.join(ENCODINGS)}",
+                        "frame_id": frame_id_problem}
+
     def __init__(self, **kwargs):
         super().__init__("camera_node", **kwargs)
         self.declare_parameter("backend", "files", ParameterDescriptor(
@@ -165,8 +174,9 @@ class CameraNode(Node):
         self.frames_published = 0
         self._timer = None
         self._set_rate(self.get_parameter("rate_hz").value)
-        if self._frame_id_problem(self.get_parameter("frame_id").value):
-            raise ValueError(f"parameter {self._frame_id_problem(self.get_parameter('frame_id').value)}")
+        frame_id = self.get_parameter("frame_id").value
+        if frame_id_problem(frame_id):
+            raise ValueError(f"parameter frame_id={frame_id!r}: {frame_id_problem(frame_id)}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"camera_node: backend {backend}, {self.intrinsics.width}x{self.intrinsics.height} "
@@ -198,20 +208,8 @@ class CameraNode(Node):
         if rate_hz > 0:
             self._timer = self.create_timer(1.0 / rate_hz, self._publish_frame)
 
-    @staticmethod
-    def _frame_id_problem(frame_id: str) -> str | None:
-        if not frame_id or not all(ch.isalnum() or ch in "_/" for ch in frame_id):
-            return f"frame_id must be a non-empty frame name (letters, digits, _ and /), got {frame_id!r}"
-        return None
-
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:      # every value checked before any is applied
-            if param.name == "encoding" and param.value not in ENCODINGS:
-                return SetParametersResult(successful=False,
-                                           reason=f"encoding must be one of {', '.join(ENCODINGS)}")
-            if param.name == "frame_id" and self._frame_id_problem(param.value):
-                return SetParametersResult(successful=False, reason=self._frame_id_problem(param.value))
-        for param in params:
+        for param in params:      # checked before, whole (CheckedParameters, PARAMETER_CHECKS)
             if param.name == "rate_hz":
                 self._set_rate(float(param.value))
         return SetParametersResult(successful=True)

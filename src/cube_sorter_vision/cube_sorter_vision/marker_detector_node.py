@@ -61,7 +61,7 @@ from .detection import (FACE_TOP, KIND_BOX, FrameResult, MarkerDetector, MultiFr
 from .hand_eye import load_hand_eye
 from .ros_image import ImageEncodingError, image_to_msg, msg_to_image, msg_to_intrinsics, to_gray
 from cube_sorter_robot.files import config_path, default_scene_file
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 from cube_sorter_robot.transforms import quat_wxyz_of_yaw
 
 THROTTLE_S = 5.0
@@ -97,7 +97,7 @@ def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
     return out
 
 
-class MarkerDetectorNode(Node):
+class MarkerDetectorNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("marker_detector_node", **kwargs)
         self.declare_parameter("scene_file", default_scene_file(),
