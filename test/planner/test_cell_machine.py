@@ -504,6 +504,40 @@ def test_a_motion_delivered_late_after_a_fault_is_waited_out_not_the_end_of_the_
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
 
 
+def test_a_pick_list_of_a_frame_not_asked_for_is_not_the_photo(kinematics):
+    """The camera's trigger answer names the frame's stamp: a refused pick list of other markers (a
+    malformed message on vision/markers) that comes first is not taken for the photo's."""
+    cell = Cell(kinematics, [(_pick(),), ()])
+
+    def named_frames(c):
+        if isinstance(c, ev.TriggerPhoto):
+            Cell.answer(cell, c)
+            pending, cell.pending = cell.pending, []
+            real = pending[-1]
+            sec, ns = divmod(real.stamp_ns, 1_000_000_000)
+            cell.pending = [ev.TriggerAnswer(True, f"published frame 1 stamped {sec}.{ns:09d}"),
+                            ev.MarkersEvent(real.stamp_ns + 1, ()),
+                            ev.PickListEvent(real.stamp_ns + 1, -1, (), (), (), 0, "refused: NaN", True)]
+            cell.later = pending[1:]                       # the real photo's markers and pick list, a tick later
+            return
+            return
+        Cell.answer(cell, c)
+
+    cell.later = []
+    cell.answer = named_frames
+    status = cell.status
+
+    def status_and_later(*a, **k):                         # delivered with the next tick's events
+        later, cell.later = cell.later, []
+        cell.pending.extend(later)
+        return status(*a, **k)
+
+    cell.status = status_and_later
+    assert cell.run() == 0
+    assert not any("refused the photo" in c.message for c in cell.commands if isinstance(c, ev.PublishState))
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
 def test_without_a_reset_the_run_ends_after_recover_timeout(kinematics):
     cell = Cell(kinematics, [(_pick(),)], recover_timeout_s=3.0)
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import enum
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -62,6 +63,8 @@ RISE_CLEARANCE_M = 0.08
 BUSY_STEP_S = 0.5
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
+#: The stamp in camera_node's answer to camera/trigger ("published frame 3 stamped 12.500000000").
+FRAME_STAMP = re.compile(r"stamped (\d+)\.(\d{9})\b")
 
 
 class JobEnd(enum.Enum):
@@ -93,6 +96,7 @@ class _PhotoWait:
     pick_lists_before: int
     frame: FrameRequest
     pick_list_at_s: float | None = None
+    frames_ns: set = field(default_factory=set)    # stamps of the frames the camera said it published
 
 
 @dataclass(frozen=True)
@@ -157,6 +161,7 @@ class CellMachine:
         self.exit_code: int | None = None
         self.recovering_since_s: float | None = None  # wall time of a robot fault we wait out
         self.photo_retakes = 0
+        self.camera_stamps = False                   # camera/trigger answers name the frame's stamp
         self.resuming = False                        # INIT after a robot fault: open, rise, home
         self._traj_count = 0
         self._photo_t0 = (0.0, 0.0)
@@ -316,6 +321,10 @@ class CellMachine:
         elif isinstance(event, TriggerAnswer):
             if self.photo is not None:
                 self.photo.frame.answered(event.ok, event.message)
+                m = FRAME_STAMP.search(event.message) if event.ok else None
+                if m:
+                    self.camera_stamps = True
+                    self.photo.frames_ns.add(int(m.group(1)) * 1_000_000_000 + int(m.group(2)))
                 if not event.ok:
                     self._log("warning", f"camera trigger failed ({event.message or 'no response'}): trying again",
                               throttle_key="trigger failed")
@@ -411,8 +420,11 @@ class CellMachine:
                                                            ": is marker_detector_node running?"))
             return True
         pl = inp.pick_list
+        # the pick list of a frame asked for: once the camera names its frames' stamps, of one of those
+        # (a pick list of any other markers on vision/markers, say a malformed one refused, is not this photo's)
         if wait.frame.ok and inp.pick_lists > wait.pick_lists_before and \
-                pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9:
+                pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9 and \
+                (not self.camera_stamps or pl.stamp_ns in wait.frames_ns):
             # the markers it was planned from (the motions' obstacles) come with it
             if wait.pick_list_at_s is None:
                 wait.pick_list_at_s = now

@@ -1,7 +1,9 @@
 """Messages <-> the state machine's events and commands, for coordinator_node (no rclpy).
 
 Each ``*_event`` reads one message into a cell_machine event (the message types' fields are
-documented in cube_sorter_interfaces/msg); each ``*_msg`` builds the message of a command.
+documented in cube_sorter_interfaces/msg); each ``*_msg`` builds the message of a command. A message
+that cannot be true (a pose not in base_link, a number that is not finite, an unknown robot state)
+raises ValueError; ``checked`` makes a subscription callback that drops it with a warning.
 """
 from __future__ import annotations
 
@@ -18,6 +20,28 @@ from .cell_events import (JointsEvent, Log, MarkersEvent, PickListEvent, PickVie
                           RobotStatusEvent, UnsolvableView)
 from .workspace import SeenCube
 
+def checked(feed, logger, to_event, topic: str):
+    """A subscription callback: ``feed(to_event(msg))``, or a warning (throttled) when the message is malformed."""
+    def callback(msg) -> None:
+        try:
+            event = to_event(msg)
+        except ValueError as exc:
+            logger.warning(f"{topic}: message dropped: {exc}", throttle_duration_sec=5.0)
+            return
+        feed(event)
+    return callback
+
+
+def _finite(what: str, *values) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{what} is not finite")
+
+
+def _in_base_link(header, what: str) -> None:
+    if header.frame_id != "base_link":
+        raise ValueError(f"{what} in frame '{header.frame_id[:40]}', not base_link")
+
+
 def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -32,6 +56,8 @@ def _yaw(q) -> float:
 
 
 def status_event(msg) -> RobotStatusEvent:
+    if msg.state > 3:
+        raise ValueError(f"unknown robot state {msg.state}")
     return RobotStatusEvent(StatusView.of(msg))
 
 
@@ -39,11 +65,18 @@ def joints_event(msg: JointState) -> JointsEvent:
     """None positions when the message lacks one of the six arm joints."""
     pos = dict(zip(msg.name, msg.position))
     q = [pos.get(j) for j in JOINT_NAMES]
-    return JointsEvent(stamp_s(msg.header.stamp), None if None in q else q,
-                       float(pos["gripper"]) if "gripper" in pos else None)
+    gripper = pos.get("gripper")
+    return JointsEvent(stamp_s(msg.header.stamp), None if None in q or not all(map(math.isfinite, q)) else q,
+                       float(gripper) if gripper is not None and math.isfinite(gripper) else None)
 
 
 def pick_list_event(msg: PickList) -> PickListEvent:
+    _in_base_link(msg.header, "pick list")
+    for k, p in enumerate(msg.picks):
+        _finite(f"picks[{k}]", *_xyz(p.cube_pose.position), p.cube_pose.orientation.w, p.cube_pose.orientation.z,
+                p.finger_yaw_rad, *_xyz(p.place_position), p.place_finger_yaw_rad, p.transfer_height_m)
+    for k, u in enumerate(msg.unsolvable):
+        _finite(f"unsolvable[{k}]", *_xyz(u.position), u.yaw_rad)
     picks = tuple(PickView(marker_id=int(p.cube_marker_id), layer=int(p.layer), center_m=_xyz(p.cube_pose.position),
                            yaw_rad=_yaw(p.cube_pose.orientation), finger_yaw_rad=float(p.finger_yaw_rad),
                            box_id=int(p.box_marker_id), place_center_m=_xyz(p.place_position),
@@ -60,10 +93,12 @@ def pick_list_event(msg: PickList) -> PickListEvent:
 
 def markers_event(msg: MarkerArray) -> MarkersEvent:
     """The cubes of one photo (flat ones with their layer, tilted ones refused by the detector)."""
+    _in_base_link(msg.header, "markers")
     cubes = []
-    for m in msg.markers:
+    for k, m in enumerate(msg.markers):
         if m.kind not in (Marker.KIND_CUBE, Marker.KIND_REFUSED_CUBE):
             continue
+        _finite(f"markers[{k}]", *_xyz(m.pose.position), m.pose.orientation.w, m.pose.orientation.z)
         tilted = m.kind == Marker.KIND_REFUSED_CUBE
         cubes.append(SeenCube(_xyz(m.pose.position), 0.0 if tilted else _yaw(m.pose.orientation), int(m.layer),
                               tilted))

@@ -89,9 +89,10 @@ class CoordinatorNode(CheckedParameters, Node):
         self.blocked_pub = self.create_publisher(PoseArray, "coordinator/blocked_cubes", LATCHED)
         self.trigger = self.create_client(Trigger, "camera/trigger")
         self.final_state_client = self.create_client(WriteFinalState, "sim/write_final_state")
-        self.create_subscription(PickList, "planner/pick_list", lambda m: self._feed(io.pick_list_event(m)), LATCHED)
-        self.create_subscription(MarkerArray, "vision/markers", lambda m: self._feed(io.markers_event(m)), RELIABLE)
-        self.create_subscription(RobotStatus, "robot/status", lambda m: self._feed(io.status_event(m)), LATCHED)
+        feed = functools.partial(io.checked, self._feed, self.get_logger())   # malformed: dropped, warned
+        self.create_subscription(PickList, "planner/pick_list", feed(io.pick_list_event, "planner/pick_list"), LATCHED)
+        self.create_subscription(MarkerArray, "vision/markers", feed(io.markers_event, "vision/markers"), RELIABLE)
+        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))

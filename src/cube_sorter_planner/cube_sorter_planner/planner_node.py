@@ -160,6 +160,8 @@ class PlannerNode(CheckedParameters, Node):
                 refused.append(pos)
                 continue
             q = m.pose.orientation
+            if not all(math.isfinite(v) for v in (q.w, q.x, q.y, q.z)) or abs(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2 - 1) > 0.01:
+                raise ValueError(f"markers[{k}] (id {m.marker_id}): orientation is not a unit quaternion")
             R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)
             if m.kind == Marker.KIND_BOX:
                 x, y, yaw = box_from_marker_pose(self.scene, pos, R)
