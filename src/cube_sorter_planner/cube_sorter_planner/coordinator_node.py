@@ -4,15 +4,13 @@
 
 It only translates: messages to the machine's events, its commands to messages, service calls
 and files (coordinator_io). The states and what they do: cell_machine's docstring.
-
 Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), vision/markers (MarkerArray: every
     cube of a photo, the obstacles of its motions), robot/status (RobotStatus, TRANSIENT_LOCAL),
     joint_states (JointState), vision/debug_image (Image, for before.png / after.png)
 Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (CoordinatorState,
     TRANSIENT_LOCAL), coordinator/blocked_cubes (geometry_msgs/PoseArray, TRANSIENT_LOCAL)
-Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
-Parameters: config/params/coordinator_node.yaml has each, with its unit; the declarations below
-    give defaults and ranges.
+Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists; 10 s wall for its answer)
+Parameters: config/params/coordinator_node.yaml has each, with its unit (ranges: the declarations).
 """
 from __future__ import annotations
 
@@ -112,6 +110,9 @@ class CoordinatorNode(CheckedParameters, Node):
         self._feed(event)
 
     def _on_timer(self) -> None:
+        if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
+            self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
+            self.finished = True   # (a dead robot_node's service can look ready for a while)
         fut = self._trigger_future
         if isinstance(fut, str):
             self._trigger_future = None
@@ -176,6 +177,7 @@ class CoordinatorNode(CheckedParameters, Node):
             return
         path = os.path.join(os.path.abspath(self.report_dir), "final_state.json")
         fut = self.final_state_client.call_async(WriteFinalState.Request(path=path, scene_name=self.scene.name))
+        self._final_state_by = time.monotonic() + 10.0
 
         def written(f) -> None:
             res = f.result()
