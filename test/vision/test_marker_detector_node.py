@@ -65,7 +65,8 @@ class Rig:
 
     def send_info(self, info_msg) -> None:
         self.info_pub.publish(info_msg)
-        assert self.spin_until(self.executor, lambda: self.node._intrinsics_key is not None)
+        assert self.spin_until(self.executor, lambda: self.node._intrinsics_key is not None
+                               or "refused" in self.node.camera_info_problem)
 
     def send_image(self, image_msg, expect: str = "markers", count: int = 1) -> None:
         before = (len(self.markers), self.node.frames_dropped)
@@ -140,6 +141,13 @@ def test_frames_before_camera_info_are_dropped(ros_context, executor, spin_until
     rig.send_info(intrinsics_to_msg(intrinsics))
     rig.send_image(_image_msg(image))
     assert len(rig.markers) == 1 and rig.markers[0].markers
+    # a malformed camera_info after a good one (a fuzzing publisher) does not stop the detector
+    good = rig.node.detector
+    rig.send_info(CameraInfo(width=SIZE[0], height=SIZE[1]))
+    rig.spin_until(rig.executor, lambda: False, timeout_s=0.5)   # (nothing to see: it is dropped)
+    assert rig.node.detector is good and rig.node.camera_info_problem == ""
+    rig.send_image(_image_msg(image))
+    assert len(rig.markers) == 2 and rig.markers[1].markers
 
 
 def test_malformed_and_mismatched_images_are_dropped(ros_context, executor, spin_until, repo_root,

@@ -30,6 +30,7 @@ frame is wanted (timer or trigger), never at every physics step.
 """
 from __future__ import annotations
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -70,9 +71,16 @@ class SimSource:
         self.world = None
         self.stamp = None
         self.rendered = None   # the WorldState of the last frame grabbed
+        self._logger = node.get_logger()
         node.create_subscription(WorldState, "sim/world_state", self._on_world, 10)
 
     def _on_world(self, msg) -> None:
+        poses = [v for c in msg.cubes for v in (c.pose.position.x, c.pose.position.y, c.pose.position.z,
+                                                c.pose.orientation.w, c.pose.orientation.z)]
+        if len(msg.joint_positions) != 6 or not np.all(np.isfinite([*msg.joint_positions, msg.gripper_opening_m, *poses])):
+            self._logger.warning("sim/world_state without six finite joints or with a pose that is not finite: "
+                                 "dropped", throttle_duration_sec=5.0)
+            return
         self.world = msg
 
     def grab(self):

@@ -177,16 +177,17 @@ class MarkerDetectorNode(CheckedParameters, Node):
         key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d))
         if key == self._intrinsics_key:
             return
-        self._intrinsics_key = key
         try:
             intrinsics = msg_to_intrinsics(msg)
             self.detector = MarkerDetector.from_scene(self.scene, self.T_base_camera, intrinsics,
                                                       max_layers=self.max_layers)
-        except ValueError as exc:
-            self.detector = None
-            self.camera_info_problem = f"camera_info refused: {exc}"
-            self.get_logger().warning(self.camera_info_problem, throttle_duration_sec=THROTTLE_S)
+        except ValueError as exc:   # a malformed one never replaces a good one: the detector stays
+            problem = f"camera_info refused: {exc}"
+            self.camera_info_problem = self.camera_info_problem if self.detector else problem
+            self.get_logger().warning(problem + (" (the last good one kept)" if self.detector else ""),
+                                      throttle_duration_sec=THROTTLE_S)
             return
+        self._intrinsics_key = key
         self.camera_info_problem = ""
         self.averager.reset()
         self.get_logger().info(f"camera: {intrinsics.width}x{intrinsics.height}, fx "
