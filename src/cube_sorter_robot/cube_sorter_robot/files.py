@@ -82,10 +82,12 @@ class JsonLinesLog:
     """An append-only log of JSON documents, one per line, each flushed as it is written, so
     a run that is killed keeps every line it finished (a reader skips a torn last line).
 
-    Raises OSError at construction when ``path`` cannot be opened for appending.
+    Raises OSError at construction when ``path`` cannot be opened for appending. A write that
+    fails later (a full disk) is no reason to stop the process that logs: the log ends there,
+    ``warn`` (a logger's method) gets one line saying so, and ``error`` keeps it.
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, warn=None):
         import json
 
         self._dumps = json.dumps
@@ -93,15 +95,30 @@ class JsonLinesLog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "a", encoding="utf-8")
         self.lines = 0
+        self.error = ""
+        self._warn = warn
 
-    def write(self, document: dict) -> None:
-        self._fh.write(self._dumps(document, separators=(",", ":")) + "\n")
-        self._fh.flush()
+    def write(self, document: dict) -> bool:
+        """Append ``document``; False (and nothing written from then on) once a write has failed."""
+        if self.error:
+            return False
+        try:
+            self._fh.write(self._dumps(document, separators=(",", ":")) + "\n")
+            self._fh.flush()
+        except OSError as exc:
+            self.error = f"{self.path}: not written from line {self.lines + 1} on: {exc.strerror or exc}"
+            if self._warn is not None:
+                self._warn(self.error)
+            return False
         self.lines += 1
+        return True
 
     def close(self) -> None:
         if not self._fh.closed:
-            self._fh.close()
+            try:
+                self._fh.close()
+            except OSError:   # the write that failed already said why
+                pass
 
 
 def read_json_lines(path: str | os.PathLike) -> list[dict]:

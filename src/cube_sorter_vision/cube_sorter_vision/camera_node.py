@@ -169,7 +169,7 @@ class CameraNode(CheckedParameters, Node):
                 raise ValueError(f"parameter truth_log is for the sim backend only (backend is '{backend}')")
             from cube_sorter_robot.files import JsonLinesLog
             try:
-                self.truth_log = JsonLinesLog(truth_path)
+                self.truth_log = JsonLinesLog(truth_path, warn=self.get_logger().error)
             except OSError as exc:
                 raise ValueError(f"parameter truth_log='{truth_path}' cannot be written: {exc}") from None
 

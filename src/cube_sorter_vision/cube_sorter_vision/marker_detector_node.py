@@ -145,7 +145,7 @@ class MarkerDetectorNode(CheckedParameters, Node):
         self._rejected_seen: set[tuple[int, str]] = set()
         log_path = self.get_parameter("frame_log").value
         try:
-            self.frame_log = JsonLinesLog(log_path) if log_path else None
+            self.frame_log = JsonLinesLog(log_path, warn=self.get_logger().error) if log_path else None
         except OSError as exc:
             raise ValueError(f"parameter frame_log='{log_path}' cannot be written: {exc}") from None
 
