@@ -303,6 +303,12 @@ while [ -z "$ending" ]; do
                 0-DONE) ending=done why="the coordinator ended in DONE"; break ;;
                 2-ERROR) ending=error why="the coordinator ended in ERROR"; break ;;
             esac
+            if [ ! -f "$REPORT/run_report.json" ]; then   # its end, but no report (a full disk): not restarted
+                [ $status = 0 ] && ending=done || ending=error
+                why="the coordinator ended (exit status $status) but wrote no run_report.json (see ${LOG[coordinator]})"
+                echo "sort_cubes.sh: $why" >&2
+                break
+            fi
         fi
         used=${RESTARTS[$n]}
         if [ "$used" -lt "$RESPAWN" ]; then
@@ -400,7 +406,11 @@ else:
     belief = (f"; the coordinator counted {counts.get('sorted', 0)} sorted of {counts.get('cubes_seen', 0)} seen"
               if counts else "")
     print(f"summary: no ground truth{belief} (wall {wall:.0f} s)")
-write_text_atomic(report / "verdict.json", json.dumps(doc, indent=2) + "\n")
+try:
+    write_text_atomic(report / "verdict.json", json.dumps(doc, indent=2) + "\n")
+except OSError as exc:
+    success = False   # a verdict that cannot be kept is no success
+    print(f"sort_cubes.sh: verdict.json not written: {exc.strerror or exc} ({report})")
 if success:
     print(f"verdict: SUCCESS: {message}")
 elif ending == "done":
