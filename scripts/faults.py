@@ -258,6 +258,8 @@ def inject(case: str, run: Run, judge: Judge, proc, args) -> None:
             run.notes.append(f"{exe}: {len(pids)} processes found, nothing killed")
             return
         run.injected_s = time.time()
+        if exe == "robot_node":   # its restart brings the simulated world back to the scene's start
+            run.extra["world_at_kill"] = judge.world_doc("")
         os.kill(pids[0], signal.SIGKILL)
         run.notes.append(f"kill -9 {exe}")
     elif case == "estop":
@@ -402,6 +404,10 @@ def judge_run(run: Run, args, judge: Judge) -> None:
                          truth=source)
         if source != "final_state.json":
             run.notes.append(f"judged from {source} (no final_state.json)")
+    if run.extra.get("world_at_kill"):
+        at_kill = judge_doc(scene, run.extra.pop("world_at_kill"))
+        run.notes.append(f"at the kill {at_kill.sorted_count}/{len(at_kill.cubes)} sorted, {at_kill.lost} lost "
+                         "(the restarted simulator starts from the scene again)")
     died = [line for _, line in run.lines if " died (" in line]
     run.extra["deaths"] = died
     tracebacks = [p.name for p in run.report.glob("log_*.txt") if "Traceback" in p.read_text(errors="replace")]
