@@ -80,11 +80,17 @@ def intrinsics_to_msg(cam: CameraIntrinsics, header=None) -> CameraInfo:
 
 
 def msg_to_intrinsics(msg: CameraInfo) -> CameraIntrinsics:
-    """CameraInfo -> CameraIntrinsics; ValueError when it cannot describe a camera (all zeros)."""
+    """CameraInfo -> CameraIntrinsics; ValueError when it cannot describe a camera (all zeros, a
+    principal point outside the image, distortion coefficients OpenCV cannot take or not finite)."""
     K = np.array(msg.k, dtype=float).reshape(3, 3)
     if msg.width <= 0 or msg.height <= 0 or K[0, 0] <= 0 or K[1, 1] <= 0 or not np.all(np.isfinite(K)):
         raise ValueError(f"camera_info is not calibrated (size {msg.width}x{msg.height}, "
                          f"fx {K[0, 0]}, fy {K[1, 1]})")
+    if not (0 <= K[0, 2] <= msg.width and 0 <= K[1, 2] <= msg.height):
+        raise ValueError(f"camera_info: principal point ({K[0, 2]:.6g}, {K[1, 2]:.6g}) px is outside the "
+                         f"{msg.width}x{msg.height} image")
+    if len(msg.d) not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(msg.d)):
+        raise ValueError(f"camera_info: {len(msg.d)} distortion coefficients, not 0, 4, 5, 8, 12 or 14 finite ones")
     return CameraIntrinsics(width=int(msg.width), height=int(msg.height), K=K,
                             D=np.array(msg.d, dtype=float), distortion_model=msg.distortion_model or "plumb_bob",
                             R=np.array(msg.r, dtype=float).reshape(3, 3), P=np.array(msg.p, dtype=float).reshape(3, 4))
