@@ -41,6 +41,7 @@ from .run_report import RunRecorder
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_10 = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class CoordinatorNode(CheckedParameters, Node):
@@ -90,7 +91,7 @@ class CoordinatorNode(CheckedParameters, Node):
         feed = functools.partial(io.checked, self._feed, self.get_logger())   # malformed: dropped, warned
         self.create_subscription(PickList, "planner/pick_list", feed(io.pick_list_event, "planner/pick_list"), LATCHED)
         self.create_subscription(MarkerArray, "vision/markers", feed(io.markers_event, "vision/markers"), RELIABLE)
-        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED)
+        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
@@ -180,8 +181,7 @@ class CoordinatorNode(CheckedParameters, Node):
         self._final_state_by = time.monotonic() + 10.0
 
         def written(f) -> None:
-            res = f.result()
-            if res is not None and res.success:
+            if (res := f.result()) is not None and res.success:
                 self.get_logger().info(f"ground truth written to {res.message}")
             else:
                 self.get_logger().error(f"final_state.json not written: {res.message if res else 'no answer'}")
