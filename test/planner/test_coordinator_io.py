@@ -38,6 +38,7 @@ def _markers(frame="base_link", w=1.0):
     (io.pick_list_event, _pick_list(x=math.nan), "picks[0] is not finite"),
     (io.pick_list_event, _pick_list(frame="camera_optical_frame"), "not base_link"),
     (io.markers_event, _markers(w=math.inf), "markers[0] is not finite"),
+    (io.pick_list_event, _pick_list(x=-1e308), "picks[0] is not finite"),
     (io.markers_event, _markers(frame=""), "not base_link"),
     (io.status_event, RobotStatus(state=7), "unknown robot state 7"),
 ])
@@ -54,7 +55,9 @@ def test_a_good_message_is_fed():
     assert len(fed) == 2 and not log.lines
 
 
-def test_joints_that_are_not_finite_are_no_position():
-    msg = JointState(name=[f"joint_{k}" for k in range(1, 7)] + ["gripper"], position=[0.0] * 5 + [math.nan, math.inf])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, 1e308])
+def test_joints_that_are_no_joint_position_are_none(bad):
+    """(1e308 rad had been planned from after a recovery: a motion of infinite duration, an OverflowError)"""
+    msg = JointState(name=[f"joint_{k}" for k in range(1, 7)] + ["gripper"], position=[0.0] * 5 + [bad, bad])
     event = io.joints_event(msg)
     assert event.q_rad is None and event.gripper_m is None

@@ -32,9 +32,17 @@ def checked(feed, logger, to_event, topic: str):
     return callback
 
 
+#: No coordinate [m], angle [rad] or joint position [rad] of the cell is larger than this.
+PLAUSIBLE_MAX = 100.0
+
+
+def _plausible(v: float) -> bool:
+    return math.isfinite(v) and abs(v) <= PLAUSIBLE_MAX
+
+
 def _finite(what: str, *values) -> None:
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"{what} is not finite")
+    if not all(map(_plausible, values)):
+        raise ValueError(f"{what} is not finite (or beyond {PLAUSIBLE_MAX:g})")
 
 
 def _in_base_link(header, what: str) -> None:
@@ -66,8 +74,8 @@ def joints_event(msg: JointState) -> JointsEvent:
     pos = dict(zip(msg.name, msg.position))
     q = [pos.get(j) for j in JOINT_NAMES]
     gripper = pos.get("gripper")
-    return JointsEvent(stamp_s(msg.header.stamp), None if None in q or not all(map(math.isfinite, q)) else q,
-                       float(gripper) if gripper is not None and math.isfinite(gripper) else None)
+    return JointsEvent(stamp_s(msg.header.stamp), None if None in q or not all(map(_plausible, q)) else q,
+                       float(gripper) if gripper is not None and _plausible(gripper) else None)
 
 
 def pick_list_event(msg: PickList) -> PickListEvent:
