@@ -144,6 +144,10 @@ def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, e
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = 0.45, 0.0, 0.02
     msg.poses.append(pose)
+    msg.header.frame_id = "camera_optical_frame"           # not in base_link: dropped
+    blocked.publish(msg)
+    assert not spin_until(executor, lambda: len(node.motion_blocked) == 1, timeout_s=1.0)
+    msg.header.frame_id = "base_link"
     blocked.publish(msg)
     assert spin_until(executor, lambda: len(node.motion_blocked) == 1)
     markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
@@ -151,7 +155,9 @@ def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, e
     plan = got[-1]
     assert [p.cube_marker_id for p in plan.picks] == [11]
     assert [(u.cube_marker_id, u.reason.split(":")[0]) for u in plan.unsolvable] == [(10, "motion_blocked")]
-    blocked.publish(PoseArray())                       # the coordinator lifts the block
+    lift = PoseArray()
+    lift.header.frame_id = "base_link"
+    blocked.publish(lift)                              # the coordinator lifts the block
     assert spin_until(executor, lambda: node.motion_blocked == [])
     markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
     assert spin_until(executor, lambda: node.plans_published == 2)

@@ -176,6 +176,10 @@ class PlannerNode(CheckedParameters, Node):
 
     def _on_blocked(self, msg: PoseArray) -> None:
         points = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+        if msg.header.frame_id != "base_link":
+            self.get_logger().warning(f"coordinator/blocked_cubes in frame '{msg.header.frame_id[:40]}', "
+                                      "not base_link: dropped")
+            return
         if not all(math.isfinite(v) for xyz in points for v in xyz):
             self.get_logger().warning("coordinator/blocked_cubes with a position that is not finite: dropped")
             return
