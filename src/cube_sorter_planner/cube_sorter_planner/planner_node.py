@@ -74,7 +74,8 @@ def _point(p) -> Point:
 
 
 class PlannerNode(CheckedParameters, Node):
-    PARAMETER_CHECKS = {"order_metric": lambda v: None if v in ORDER_METRICS else f"it takes one of {', '.join(ORDER_METRICS)}"}
+    PARAMETER_CHECKS = {"order_metric": lambda v: None if v in ORDER_METRICS else
+                        f"it takes one of {', '.join(ORDER_METRICS)}"}
 
     def __init__(self, **kwargs):
         super().__init__("planner_node", **kwargs)
@@ -160,7 +161,8 @@ class PlannerNode(CheckedParameters, Node):
                 refused.append(pos)
                 continue
             q = m.pose.orientation
-            if not all(math.isfinite(v) for v in (q.w, q.x, q.y, q.z)) or abs(q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2 - 1) > 0.01:
+            norm2 = q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2
+            if not math.isfinite(norm2) or abs(norm2 - 1) > 0.01:
                 raise ValueError(f"markers[{k}] (id {m.marker_id}): orientation is not a unit quaternion")
             R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)
             if m.kind == Marker.KIND_BOX:

@@ -159,9 +159,10 @@ class CheckedParameters:
     set_parameters services) is checked whole before rclpy or the node's own callbacks see it, and
     a refusal is one line that names the parameter and what it takes (rclpy's own refusal of a
     wrong type names neither; it runs before any on-set callback, hence this override of the
-    method both parameter services call, and of ``set_parameters``, one by one through it). An integer for a number parameter is taken as that
-    number (``ros2 param set /robot_node speed_scale 1``). ``PARAMETER_CHECKS``: name -> f(value)
-    -> None or what is wrong, for what a range cannot say (a choice of strings, a frame name)."""
+    method both parameter services call, and of ``set_parameters``, one by one through it). An
+    integer for a number parameter is taken as that number (``ros2 param set /robot_node
+    speed_scale 1``). ``PARAMETER_CHECKS``: name -> f(value) -> None or what is wrong, for what a
+    range cannot say (a choice of strings, a frame name)."""
 
     PARAMETER_CHECKS: dict = {}
 

@@ -77,7 +77,8 @@ class SimSource:
     def _on_world(self, msg) -> None:
         poses = [v for c in msg.cubes for v in (c.pose.position.x, c.pose.position.y, c.pose.position.z,
                                                 c.pose.orientation.w, c.pose.orientation.z)]
-        if len(msg.joint_positions) != 6 or not np.all(np.abs([*msg.joint_positions, msg.gripper_opening_m, *poses]) <= 100):
+        values = [*msg.joint_positions, msg.gripper_opening_m, *poses]
+        if len(msg.joint_positions) != 6 or not np.all(np.abs(values) <= 100):
             self._logger.warning("sim/world_state without six joints or with a value not finite or beyond 100: "
                                  "dropped", throttle_duration_sec=5.0)
             return
