@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import enum
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -62,6 +63,8 @@ RISE_CLEARANCE_M = 0.08
 BUSY_STEP_S = 0.5
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
+#: The stamp in camera_node's answer to camera/trigger ("published frame 3 stamped 12.500000000").
+FRAME_STAMP = re.compile(r"stamped (\d+)\.(\d{9})\b")
 
 
 class JobEnd(enum.Enum):
@@ -93,6 +96,7 @@ class _PhotoWait:
     pick_lists_before: int
     frame: FrameRequest
     pick_list_at_s: float | None = None
+    frames_ns: set = field(default_factory=set)    # stamps of the frames the camera said it published
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,7 @@ class _Inputs:
     tick_gap_s: float = 0.0                            # wall seconds between the last two ticks
     busy_until_s: float = -math.inf                    # wall time the last long step ended
     joints_wall_s: float | None = None                 # wall time the last joint_states came
+    joints_stamp_s: float = -math.inf                  # robot time of the last joint_states
     last_tick_wall_s: float | None = None
 
 
@@ -158,6 +163,7 @@ class CellMachine:
         self.exit_code: int | None = None
         self.recovering_since_s: float | None = None  # wall time of a robot fault we wait out
         self.photo_retakes = 0
+        self.camera_stamps = False                   # camera/trigger answers name the frame's stamp
         self.resuming = False                        # INIT after a robot fault: open, rise, home
         self._traj_count = 0
         self._photo_t0 = (0.0, 0.0)
@@ -268,10 +274,13 @@ class CellMachine:
         answers again, idle and without a fault; the end of the run after recover_timeout_s."""
         if self.recovering_since_s is None:
             return False
-        st = self.inputs.status
+        st, inp = self.inputs.status, self.inputs
+        # the status and the joints from after the fault, the joints measured once the arm was idle
+        # (a robot taken for gone while it moved ends its motion first: joints measured before the
+        # end would start the way home where the arm no longer is)
         if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
-                self.inputs.status_wall_s > self.recovering_since_s and \
-                (self.inputs.joints_wall_s or -math.inf) > self.recovering_since_s:   # both from after the fault
+                inp.status_wall_s > self.recovering_since_s and \
+                (inp.joints_wall_s or -math.inf) > self.recovering_since_s and inp.joints_stamp_s >= st.stamp_s:
             self.recovering_since_s = None
             self.resuming = True
             self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
@@ -300,6 +309,7 @@ class CellMachine:
             if event.q_rad is not None:
                 inp.q_rad = np.asarray(event.q_rad, dtype=float)
                 inp.joints_wall_s = self.clock()[1]
+                inp.joints_stamp_s = event.stamp_s
             if event.gripper_m is not None:
                 inp.gripper.append((event.stamp_s, float(event.gripper_m)))
                 del inp.gripper[:-200]
@@ -313,6 +323,10 @@ class CellMachine:
         elif isinstance(event, TriggerAnswer):
             if self.photo is not None:
                 self.photo.frame.answered(event.ok, event.message)
+                m = FRAME_STAMP.search(event.message) if event.ok else None
+                if m:
+                    self.camera_stamps = True
+                    self.photo.frames_ns.add(int(m.group(1)) * 1_000_000_000 + int(m.group(2)))
                 if not event.ok:
                     self._log("warning", f"camera trigger failed ({event.message or 'no response'}): trying again",
                               throttle_key="trigger failed")
@@ -408,8 +422,11 @@ class CellMachine:
                                                            ": is marker_detector_node running?"))
             return True
         pl = inp.pick_list
+        # the pick list of a frame asked for: once the camera names its frames' stamps, of one of those
+        # (a pick list of any other markers on vision/markers, say a malformed one refused, is not this photo's)
         if wait.frame.ok and inp.pick_lists > wait.pick_lists_before and \
-                pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9:
+                pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9 and \
+                (not self.camera_stamps or pl.stamp_ns in wait.frames_ns):
             # the markers it was planned from (the motions' obstacles) come with it
             if wait.pick_list_at_s is None:
                 wait.pick_list_at_s = now
@@ -645,6 +662,12 @@ class CellMachine:
             if outcome is None:
                 return False
             if outcome.result is MoveResult.REFUSED:
+                other = self.inputs.status.active_trajectory
+                if other and other != job.watch.trajectory_id:
+                    # it runs another motion: one sent before it stopped answering (frozen, starved),
+                    # delivered late; waited out as a robot fault, then home from where it ends
+                    self._fail(f"robot refused {job.watch.trajectory_id}: it runs {other}", robot_fault=True)
+                    return True
                 self._fail(f"robot refused {job.watch.trajectory_id}: {outcome.detail}")
                 return True
             if outcome.result is MoveResult.TIMEOUT:

@@ -2,18 +2,13 @@
 
     ros2 run cube_sorter_planner coordinator_node --ros-args --params-file config/params/coordinator_node.yaml
 
-It only translates: messages to the machine's events, its commands to messages, service calls
-and files (coordinator_io). The states and what they do: cell_machine's docstring.
-
-Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), vision/markers (MarkerArray: every
-    cube of a photo, the obstacles of its motions), robot/status (RobotStatus, TRANSIENT_LOCAL),
-    joint_states (JointState), vision/debug_image (Image, for before.png / after.png)
+It only translates messages, service calls and files to the machine's events and back (coordinator_io).
+Subscribes: planner/pick_list (PickList, TRANSIENT_LOCAL), vision/markers (MarkerArray: the cubes and boxes
+    of a photo), robot/status (RobotStatus, TRANSIENT_LOCAL), joint_states, vision/debug_image (before/after.png)
 Publishes: robot/joint_trajectory, robot/gripper_command, coordinator/state (CoordinatorState,
     TRANSIENT_LOCAL), coordinator/blocked_cubes (geometry_msgs/PoseArray, TRANSIENT_LOCAL)
-Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists)
-Parameters: config/params/coordinator_node.yaml has each, with its unit; the declarations below
-    give defaults and ranges. It reads only the cell file (sizes, no positions): the boxes it
-    avoids and parks away from are the ones the photos show (cell_machine, workspace.SeenBoxes).
+Calls: camera/trigger (std_srvs/Trigger), sim/write_final_state (when it exists; 10 s wall for its answer)
+Parameters: config/params/coordinator_node.yaml (units; ranges: the declarations); the cell file gives sizes only.
 """
 from __future__ import annotations
 
@@ -34,7 +29,7 @@ from cube_sorter_interfaces.msg import CoordinatorState, GripperCommand, MarkerA
 from cube_sorter_interfaces.srv import WriteFinalState
 from cube_sorter_robot.cell import default_cell_file, load_cell
 from cube_sorter_robot.files import check_writable_dir
-from cube_sorter_robot.node_main import declare_read_only, run_node
+from cube_sorter_robot.node_main import CheckedParameters, declare_read_only, run_node
 from cube_sorter_robot.robot_client import stamp_s
 from cube_sorter_robot.trajectory_ros import trajectory_to_msg
 
@@ -45,9 +40,10 @@ from .run_report import RunRecorder
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_10 = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class CoordinatorNode(Node):
+class CoordinatorNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("coordinator_node", **kwargs)
         p = functools.partial(declare_read_only, self)
@@ -91,10 +87,11 @@ class CoordinatorNode(Node):
         self.blocked_pub = self.create_publisher(PoseArray, "coordinator/blocked_cubes", LATCHED)
         self.trigger = self.create_client(Trigger, "camera/trigger")
         self.final_state_client = self.create_client(WriteFinalState, "sim/write_final_state")
-        self.create_subscription(PickList, "planner/pick_list", lambda m: self._feed(io.pick_list_event(m)), LATCHED)
+        feed = functools.partial(io.checked, self._feed, self.get_logger())   # malformed: dropped, warned
+        self.create_subscription(PickList, "planner/pick_list", feed(io.pick_list_event, "planner/pick_list"), LATCHED)
         self.create_subscription(MarkerArray, "vision/markers",
-                                 lambda m: self._feed(io.markers_event(m, self.machine.geometry)), RELIABLE)
-        self.create_subscription(RobotStatus, "robot/status", lambda m: self._feed(io.status_event(m)), LATCHED)
+                                 feed(lambda m: io.markers_event(m, self.machine.geometry), "vision/markers"), RELIABLE)
+        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
@@ -114,6 +111,9 @@ class CoordinatorNode(Node):
         self._feed(event)
 
     def _on_timer(self) -> None:
+        if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
+            self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
+            self.finished = True   # (a dead robot_node's service can look ready for a while)
         fut = self._trigger_future
         if isinstance(fut, str):
             self._trigger_future = None
@@ -178,10 +178,10 @@ class CoordinatorNode(Node):
             return
         path = os.path.join(os.path.abspath(self.report_dir), "final_state.json")
         fut = self.final_state_client.call_async(WriteFinalState.Request(path=path, scene_name=self.run_name))
+        self._final_state_by = time.monotonic() + 10.0
 
         def written(f) -> None:
-            res = f.result()
-            if res is not None and res.success:
+            if (res := f.result()) is not None and res.success:
                 self.get_logger().info(f"ground truth written to {res.message}")
             else:
                 self.get_logger().error(f"final_state.json not written: {res.message if res else 'no answer'}")

@@ -42,9 +42,9 @@ from std_srvs.srv import Trigger
 
 from cube_sorter_interfaces.msg import BoxAssignment, Marker, MarkerArray, Pick, PickList, UnsolvableCube
 
-from .planning import BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
+from .planning import ORDER_METRICS, BoxDetection, CubeDetection, PlannerConfig, PlannerState, plan
 from cube_sorter_robot.cell import default_cell_file, load_cell
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 from cube_sorter_robot.transforms import matrix_from_quat_wxyz, quat_wxyz_of_yaw
 
 ALGORITHM_PARAMS = {
@@ -77,7 +77,10 @@ def _point(p) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-class PlannerNode(Node):
+class PlannerNode(CheckedParameters, Node):
+    PARAMETER_CHECKS = {"order_metric": lambda v: None if v in ORDER_METRICS else
+                        f"it takes one of {', '.join(ORDER_METRICS)}"}
+
     def __init__(self, **kwargs):
         super().__init__("planner_node", **kwargs)
         self.declare_parameter("cell_file", default_cell_file(), ParameterDescriptor(
@@ -162,6 +165,9 @@ class PlannerNode(Node):
                 refused.append(pos)
                 continue
             q = m.pose.orientation
+            norm2 = q.w ** 2 + q.x ** 2 + q.y ** 2 + q.z ** 2
+            if not math.isfinite(norm2) or abs(norm2 - 1) > 0.01:
+                raise ValueError(f"markers[{k}] (id {m.marker_id}): orientation is not a unit quaternion")
             R = matrix_from_quat_wxyz(q.w, q.x, q.y, q.z)
             if m.kind == Marker.KIND_BOX:
                 x, y, yaw = box_from_marker_pose(self.cell, pos, R)
@@ -176,6 +182,10 @@ class PlannerNode(Node):
 
     def _on_blocked(self, msg: PoseArray) -> None:
         points = [(p.position.x, p.position.y, p.position.z) for p in msg.poses]
+        if msg.header.frame_id != "base_link":
+            self.get_logger().warning(f"coordinator/blocked_cubes in frame '{msg.header.frame_id[:40]}', "
+                                      "not base_link: dropped")
+            return
         if not all(math.isfinite(v) for xyz in points for v in xyz):
             self.get_logger().warning("coordinator/blocked_cubes with a position that is not finite: dropped")
             return

@@ -30,6 +30,7 @@ frame is wanted (timer or trigger), never at every physics step.
 """
 from __future__ import annotations
 
+import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -40,10 +41,16 @@ from .camera_info import CameraInfoError, load_camera_info
 from .image_sources import BaslerSource, DeviceSource, FileSource, SourceError
 from .ros_image import image_to_msg, intrinsics_to_msg, to_gray
 from cube_sorter_robot.files import config_path, default_scene_file
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 
 BACKENDS = ("files", "device", "basler", "sim")
 ENCODINGS = ("bgr8", "mono8")
+
+
+def frame_id_problem(frame_id: str) -> str | None:
+    if not frame_id or not all(ch.isalnum() or ch in "_/" for ch in frame_id):
+        return "it takes a non-empty frame name (letters, digits, _ and /)"
+    return None
 
 
 class SimSource:
@@ -64,9 +71,17 @@ class SimSource:
         self.world = None
         self.stamp = None
         self.rendered = None   # the WorldState of the last frame grabbed
+        self._logger = node.get_logger()
         node.create_subscription(WorldState, "sim/world_state", self._on_world, 10)
 
     def _on_world(self, msg) -> None:
+        poses = [v for c in msg.cubes for v in (c.pose.position.x, c.pose.position.y, c.pose.position.z,
+                                                c.pose.orientation.w, c.pose.orientation.z)]
+        values = [*msg.joint_positions, msg.gripper_opening_m, *poses]
+        if len(msg.joint_positions) != 6 or not np.all(np.abs(values) <= 100):
+            self._logger.warning("sim/world_state without six joints or with a value not finite or beyond 100: "
+                                 "dropped", throttle_duration_sec=5.0)
+            return
         self.world = msg
 
     def grab(self):
@@ -100,7 +115,10 @@ class SimSource:
         self.camera.close()
 
 
-class CameraNode(Node):
+class CameraNode(CheckedParameters, Node):
+    PARAMETER_CHECKS = {"encoding": lambda v: None if v in ENCODINGS else f"it takes one of {', '.join(ENCODINGS)}",
+                        "frame_id": frame_id_problem}
+
     def __init__(self, **kwargs):
         super().__init__("camera_node", **kwargs)
         self.declare_parameter("backend", "files", ParameterDescriptor(
@@ -152,7 +170,7 @@ class CameraNode(Node):
                 raise ValueError(f"parameter truth_log is for the sim backend only (backend is '{backend}')")
             from cube_sorter_robot.files import JsonLinesLog
             try:
-                self.truth_log = JsonLinesLog(truth_path)
+                self.truth_log = JsonLinesLog(truth_path, warn=self.get_logger().error)
             except OSError as exc:
                 raise ValueError(f"parameter truth_log='{truth_path}' cannot be written: {exc}") from None
 
@@ -165,8 +183,9 @@ class CameraNode(Node):
         self.frames_published = 0
         self._timer = None
         self._set_rate(self.get_parameter("rate_hz").value)
-        if self._frame_id_problem(self.get_parameter("frame_id").value):
-            raise ValueError(f"parameter {self._frame_id_problem(self.get_parameter('frame_id').value)}")
+        frame_id = self.get_parameter("frame_id").value
+        if frame_id_problem(frame_id):
+            raise ValueError(f"parameter frame_id={frame_id!r}: {frame_id_problem(frame_id)}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"camera_node: backend {backend}, {self.intrinsics.width}x{self.intrinsics.height} "
@@ -198,20 +217,8 @@ class CameraNode(Node):
         if rate_hz > 0:
             self._timer = self.create_timer(1.0 / rate_hz, self._publish_frame)
 
-    @staticmethod
-    def _frame_id_problem(frame_id: str) -> str | None:
-        if not frame_id or not all(ch.isalnum() or ch in "_/" for ch in frame_id):
-            return f"frame_id must be a non-empty frame name (letters, digits, _ and /), got {frame_id!r}"
-        return None
-
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:      # every value checked before any is applied
-            if param.name == "encoding" and param.value not in ENCODINGS:
-                return SetParametersResult(successful=False,
-                                           reason=f"encoding must be one of {', '.join(ENCODINGS)}")
-            if param.name == "frame_id" and self._frame_id_problem(param.value):
-                return SetParametersResult(successful=False, reason=self._frame_id_problem(param.value))
-        for param in params:
+        for param in params:      # checked before, whole (CheckedParameters, PARAMETER_CHECKS)
             if param.name == "rate_hz":
                 self._set_rate(float(param.value))
         return SetParametersResult(successful=True)

@@ -61,7 +61,7 @@ from .detection import (FACE_TOP, KIND_BOX, FrameResult, MarkerDetector, MultiFr
 from .hand_eye import load_hand_eye
 from .ros_image import ImageEncodingError, image_to_msg, msg_to_image, msg_to_intrinsics, to_gray
 from cube_sorter_robot.cell import default_cell_file, load_cell
-from cube_sorter_robot.node_main import run_node
+from cube_sorter_robot.node_main import CheckedParameters, run_node
 from cube_sorter_robot.transforms import quat_wxyz_of_yaw
 
 THROTTLE_S = 5.0
@@ -97,7 +97,7 @@ def detections_to_msg(detections, header, rejected=()) -> MarkerArray:
     return out
 
 
-class MarkerDetectorNode(Node):
+class MarkerDetectorNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("marker_detector_node", **kwargs)
         self.declare_parameter("cell_file", default_cell_file(),
@@ -143,7 +143,7 @@ class MarkerDetectorNode(Node):
         self._rejected_seen: set[tuple[int, str]] = set()
         log_path = self.get_parameter("frame_log").value
         try:
-            self.frame_log = JsonLinesLog(log_path) if log_path else None
+            self.frame_log = JsonLinesLog(log_path, warn=self.get_logger().error) if log_path else None
         except OSError as exc:
             raise ValueError(f"parameter frame_log='{log_path}' cannot be written: {exc}") from None
 
@@ -175,16 +175,17 @@ class MarkerDetectorNode(Node):
         key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d))
         if key == self._intrinsics_key:
             return
-        self._intrinsics_key = key
         try:
             intrinsics = msg_to_intrinsics(msg)
             self.detector = MarkerDetector.from_scene(self.cell, self.T_base_camera, intrinsics,
                                                       max_layers=self.max_layers)
-        except ValueError as exc:
-            self.detector = None
-            self.camera_info_problem = f"camera_info refused: {exc}"
-            self.get_logger().warning(self.camera_info_problem, throttle_duration_sec=THROTTLE_S)
+        except ValueError as exc:   # a malformed one never replaces a good one: the detector stays
+            problem = f"camera_info refused: {exc}"
+            self.camera_info_problem = self.camera_info_problem if self.detector else problem
+            self.get_logger().warning(problem + (" (the last good one kept)" if self.detector else ""),
+                                      throttle_duration_sec=THROTTLE_S)
             return
+        self._intrinsics_key = key
         self.camera_info_problem = ""
         self.averager.reset()
         self.get_logger().info(f"camera: {intrinsics.width}x{intrinsics.height}, fx "
