@@ -25,11 +25,13 @@ PARK_AZIMUTHS_DEG = tuple(range(-50, 51, 5))
 PARK_CLEARANCE_M = 0.09
 PARK_BOX_CLEARANCE_M = 0.16
 PARK_TRIES = 8
-#: A box's pose from its marker is off by up to this much at its walls (xy) [m]: the marker's
-#: position error (below 1 mm in the sim) plus its yaw error (0.5 deg moves a corner of a 0.15 m
-#: box 0.7 mm). Box obstacles are this much wider on each side (walls thicker inward and
-#: outward; floor and height as the cell says) and park spots keep it further from a box.
-BOX_POSE_MARGIN_M = 0.003
+#: A box's pose from its marker is off by up to this much at its walls (xy) [m]: measured in the
+#: simulated runs, at most 0.45 mm and 0.04 deg (0.04 deg moves a corner of a 0.15 m box 0.05 mm).
+#: Box obstacles are this much wider on each side (walls thicker inward and outward; floor and
+#: height as the cell says) and park spots keep it further from a box. 3 mm was too much: in the
+#: benchmark's "touching" scene the end cube of a row 7 mm from a box corner lost its only grasp.
+#: On a real cell with a worse calibration, measure the box error (verify_calibration) and raise it.
+BOX_POSE_MARGIN_M = 0.001
 
 
 @dataclass(frozen=True)
