@@ -119,8 +119,13 @@ JOINT_ACCELERATION_LIMITS_RAD_S2: Final[np.ndarray] = _limits.joint_acceleration
 
 # --------------------------------------------------------------------------- physics
 # 2 ms steps with the implicitfast integrator (actuator and joint damping implicit).
-# Elliptic friction cones with impratio 10 keep a squeezed cube from creeping out of the
-# fingers (about 0.2 mm in 10 s of holding). Newton needs its iteration budget: with 30 / 10
+# Elliptic friction cones with impratio 100 (friction constraints 100 times stiffer than the
+# normal ones) and stiff pad contacts (below) keep a squeezed cube from creeping in the fingers
+# while the arm moves: over calibrate_hand_eye --live's 15-pose tour at 10 % speed the cube moved
+# 1.39 mm with impratio 10 and the old pads (solref 0.005, solimp 0.95 0.99), 0.86 mm with
+# impratio 100 alone, 0.64 mm with the stiff pads alone, 0.57 mm with both (the hand-eye error
+# 1.62 -> 0.75 mm, 0.094 -> 0.045 deg); friction 3 instead of 1.5, torsional friction 0.05 and
+# noslip iterations changed nothing measurable. Newton needs its iteration budget: with 30 / 10
 # (line search) iterations the solve of a 50 g cube squeezed with 30 N sometimes stopped
 # unconverged when the arm braked hard, and launched the cube. It converges in 1-3
 # iterations in the usual case, so the budget costs nothing then.
@@ -128,7 +133,7 @@ JOINT_ACCELERATION_LIMITS_RAD_S2: Final[np.ndarray] = _limits.joint_acceleration
 TIMESTEP_S: Final[float] = 0.002
 _OPTION_XML: Final[str] = (
     f'<option timestep="{TIMESTEP_S}" integrator="implicitfast" cone="elliptic" '
-    'impratio="10" solver="Newton" iterations="100" ls_iterations="50"/>'
+    'impratio="100" solver="Newton" iterations="100" ls_iterations="50"/>'
 )
 
 #: Servo stiffness [N m/rad] and velocity gain [N m s/rad], joints 1..6.
@@ -441,9 +446,10 @@ def _robot_parts() -> _RobotParts:
         '<default class="gripper_finger"><joint type="slide" range="0 '
         f'{_f(0.5 * GRIPPER_OPENING_MAX_M)}" damping="2" armature="0.02" '
         'actuatorgravcomp="true"/></default>'
-        # Finger pads: rubber-like, high friction with torsional friction, stiff contacts.
+        # Finger pads: rubber-like, high friction with torsional friction, stiff contacts
+        # (timeconst 2 steps, impedance 0.99..0.999: creep in the grip, see _OPTION_XML).
         '<default class="gripper_pad"><geom contype="2" conaffinity="1" condim="4" '
-        'friction="1.5 0.01 0.0001" solref="0.005 1" solimp="0.95 0.99 0.001" '
+        'friction="1.5 0.01 0.0001" solref="0.004 1" solimp="0.99 0.999 0.0005" '
         'priority="1"/></default>'
     )
     asset = (
