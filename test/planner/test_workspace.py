@@ -69,7 +69,7 @@ def test_seen_boxes_follow_each_photo_and_keep_a_missed_box():
     assert boxes.places() == (BoxPlace(0.3, -0.3, 0.0, 0), BoxPlace(0.31, 0.29, 0.1, 1))
 
 
-def test_the_coordinator_reads_a_photos_boxes_from_their_markers_and_drops_a_broken_one(repo_root):
+def test_the_coordinator_reads_a_photos_boxes_from_their_markers_and_refuses_a_broken_photo(repo_root):
     from cube_sorter_interfaces.msg import Marker, MarkerArray
     from cube_sorter_planner.coordinator_io import markers_event
     from cube_sorter_planner.workspace import CellGeometry
@@ -85,7 +85,18 @@ def test_the_coordinator_reads_a_photos_boxes_from_their_markers_and_drops_a_bro
     good.pose.position.x, good.pose.position.y, good.pose.position.z = (float(v) for v in position)
     good.pose.orientation.w, _, _, good.pose.orientation.z = quat_wxyz_of_yaw(0.4)
     broken.pose.position.x, broken.pose.orientation.w = float("nan"), 1.0
-    event = markers_event(MarkerArray(markers=[good, broken]), geometry)
+    photo = MarkerArray(markers=[good])
+    photo.header.frame_id = "base_link"
+    event = markers_event(photo, geometry)
     assert len(event.boxes) == 1 and event.cubes == ()
     seen = event.boxes[0]
     assert (seen.marker_id, seen.x_m, seen.y_m, seen.yaw_rad) == pytest.approx((2, 0.5, 0.1, 0.4))
+    # a photo with a box pose that cannot be true, or not in base_link, is refused as a whole (the
+    # node drops it with a warning: coordinator_io.checked); the planner refuses that photo too
+    photo.markers.append(broken)
+    with pytest.raises(ValueError, match=r"markers\[1\] is not finite"):
+        markers_event(photo, geometry)
+    photo.markers.pop()
+    photo.header.frame_id = "camera_optical_frame"
+    with pytest.raises(ValueError, match="not base_link"):
+        markers_event(photo, geometry)
