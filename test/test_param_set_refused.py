@@ -32,7 +32,7 @@ def _wait_for(node, env, timeout_s=60.0):
     ("sorted_distance_m", "abc", "sorted_distance_m: 'abc' refused: it takes a number in [0, 1]"),
     ("sorted_distance_m", ".nan", "sorted_distance_m: nan refused: it takes a number in [0, 1]"),
     ("order_metric", "fastest", "order_metric: 'fastest' refused: it takes one of row_sum, nearest_to_robot"),
-    ("scene_file", "x.yaml", "scene_file is read-only"),
+    ("cell_file", "x.yaml", "cell_file is read-only"),
 ])
 def test_planner_node_refuses_a_bad_value_naming_the_parameter_and_its_range(ros_env, repo_root, name, value,
                                                                            named, request):
@@ -55,7 +55,7 @@ def test_planner_node_takes_a_good_value_and_an_integer_for_a_number(ros_env, pl
 @pytest.fixture(scope="module")
 def planner(repo_root_module, ros_env_module):
     proc = start_ros2_run(["cube_sorter_planner", "planner_node", "--ros-args", "-p",
-                           f"scene_file:={repo_root_module / 'config/scenes/small.yaml'}"], ros_env_module)
+                           f"cell_file:={repo_root_module / 'config/cell.yaml'}"], ros_env_module)
     try:
         _wait_for("/planner_node", ros_env_module)
         yield proc
