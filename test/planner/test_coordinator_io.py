@@ -5,6 +5,15 @@ import pytest
 
 from cube_sorter_interfaces.msg import Marker, MarkerArray, Pick, PickList, RobotStatus
 from cube_sorter_planner import coordinator_io as io
+from cube_sorter_planner.workspace import CellGeometry
+
+#: the cell's sizes, as coordinator_node passes them to markers_event (box poses from their markers)
+GEOMETRY = CellGeometry(cube_size_m=0.04, box_inner_size_m=(0.14, 0.14), box_wall_thickness_m=0.005,
+                        box_wall_height_m=0.05, box_marker_offset_m=0.11)
+
+
+def markers_event(msg):
+    return io.markers_event(msg, GEOMETRY)
 from sensor_msgs.msg import JointState
 
 
@@ -37,9 +46,9 @@ def _markers(frame="base_link", w=1.0):
 @pytest.mark.parametrize("to_event, msg, why", [
     (io.pick_list_event, _pick_list(x=math.nan), "picks[0] is not finite"),
     (io.pick_list_event, _pick_list(frame="camera_optical_frame"), "not base_link"),
-    (io.markers_event, _markers(w=math.inf), "markers[0] is not finite"),
+    (markers_event, _markers(w=math.inf), "markers[0] is not finite"),
     (io.pick_list_event, _pick_list(x=-1e308), "picks[0] is not finite"),
-    (io.markers_event, _markers(frame=""), "not base_link"),
+    (markers_event, _markers(frame=""), "not base_link"),
     (io.status_event, RobotStatus(state=7), "unknown robot state 7"),
 ])
 def test_a_malformed_message_is_dropped_with_a_warning(to_event, msg, why):
@@ -51,7 +60,7 @@ def test_a_malformed_message_is_dropped_with_a_warning(to_event, msg, why):
 def test_a_good_message_is_fed():
     fed, log = [], _Logger()
     io.checked(fed.append, log, io.pick_list_event, "planner/pick_list")(_pick_list())
-    io.checked(fed.append, log, io.markers_event, "vision/markers")(_markers())
+    io.checked(fed.append, log, markers_event, "vision/markers")(_markers())
     assert len(fed) == 2 and not log.lines
 
 
