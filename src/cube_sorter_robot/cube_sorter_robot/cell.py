@@ -23,7 +23,7 @@ import yaml
 
 from .files import config_path, write_text_atomic
 from .limits import GRIPPER_OPENING_MAX_M
-from .scene import (BOX_TAB_BORDER_RATIO, DEFAULT_CAMERA, SECTOR_HALF_ANGLE_DEG, SECTOR_RADIUS_M, Scene,
+from .scene import (DEFAULT_CAMERA, SECTOR_HALF_ANGLE_DEG, SECTOR_RADIUS_M, BoxSizes, Scene,
                     SceneError, default_cube_mass, validate_scene)
 from .scene.yaml_io import _check_keys, _integer, _number, _UniqueKeyLoader, _vector
 
@@ -43,7 +43,7 @@ class CellError(SceneError):
 
 
 @dataclass(frozen=True)
-class Cell:
+class Cell(BoxSizes):
     """A cell, in metres, degrees where named. Its size fields have the names of
     ``cube_sorter_robot.scene.Scene``'s, so the vision and planning code that needs sizes only
     takes either. ``camera_info_file`` and ``hand_eye_file`` are absolute paths;
@@ -64,17 +64,6 @@ class Cell:
     workspace_radius_m: float = SECTOR_RADIUS_M
     workspace_azimuth_deg: tuple[float, float] = (-SECTOR_HALF_ANGLE_DEG, SECTOR_HALF_ANGLE_DEG)
     gripper_stroke_m: float = GRIPPER_OPENING_MAX_M
-
-    @property
-    def box_outer_size_m(self) -> tuple[float, float]:
-        """Outer footprint of a box including its walls (local x, local y), metres."""
-        return (self.box_inner_size_m[0] + 2.0 * self.box_wall_thickness_m,
-                self.box_inner_size_m[1] + 2.0 * self.box_wall_thickness_m)
-
-    @property
-    def box_tab_size_m(self) -> float:
-        """Side of the square tab that carries a box's marker (as the scene model has it), metres."""
-        return self.box_marker_size_m * (1.0 + 2.0 * BOX_TAB_BORDER_RATIO)
 
 
 def default_cell_file() -> str:

@@ -86,7 +86,7 @@ from .model import (BASE_KEEPOUT_RADIUS_M, BOX_TAB_BORDER_RATIO, BOX_TAB_THICKNE
                     DEFAULT_BOX_WALL_THICKNESS_M, DEFAULT_CAMERA, GEOMETRY_TOLERANCE_M,
                     NOMINAL_REACH_M, NOMINAL_TALL_REACH_M, REFERENCE_CUBE_MASS_KG,
                     REFERENCE_CUBE_SIZE_M, SECTOR_HALF_ANGLE_DEG, SECTOR_RADIUS_M,
-                    SUPPORT_MARGIN_M, TABLE_X_RANGE_M, TABLE_Y_RANGE_M, TALL_LAYER, BoxSpec,
+                    SUPPORT_MARGIN_M, TABLE_X_RANGE_M, TABLE_Y_RANGE_M, TALL_LAYER, BoxSizes, BoxSpec,
                     CameraSpec, CubeSpec, Scene, SceneError, default_cube_mass, default_cube_name,
                     scene_template)
 from .summary import cube_nominally_reachable, describe_scene
@@ -99,7 +99,7 @@ __all__ = [
     "BASE_KEEPOUT_RADIUS_M", "GEOMETRY_TOLERANCE_M", "SUPPORT_MARGIN_M", "NOMINAL_REACH_M",
     "NOMINAL_TALL_REACH_M", "TALL_LAYER", "BOX_TAB_THICKNESS_M", "BOX_TAB_BORDER_RATIO",
     "REFERENCE_CUBE_SIZE_M", "REFERENCE_CUBE_MASS_KG", "DEFAULT_BOX_WALL_THICKNESS_M",
-    "SceneError", "CubeSpec", "BoxSpec", "CameraSpec", "DEFAULT_CAMERA", "Scene",
+    "SceneError", "CubeSpec", "BoxSpec", "BoxSizes", "CameraSpec", "DEFAULT_CAMERA", "Scene",
     "default_cube_mass", "default_cube_name", "scene_template",
     # geometry
     "box_marker_pose", "box_from_marker_pose", "cube_top_marker_pose", "Footprint",

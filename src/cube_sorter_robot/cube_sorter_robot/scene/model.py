@@ -174,8 +174,25 @@ it sees the whole workspace sector with some 180 px to spare, and the tops of 10
 anywhere within reach."""
 
 
+class BoxSizes:
+    """What follows from a box's sizes: a mixin of the dataclasses that describe a cell (Scene,
+    cube_sorter_robot.cell.Cell), which have ``box_inner_size_m``, ``box_wall_thickness_m`` and
+    ``box_marker_size_m``."""
+
+    @property
+    def box_outer_size_m(self) -> tuple[float, float]:
+        """Outer footprint of a box including its walls (local x, local y), metres."""
+        return (self.box_inner_size_m[0] + 2.0 * self.box_wall_thickness_m,
+                self.box_inner_size_m[1] + 2.0 * self.box_wall_thickness_m)
+
+    @property
+    def box_tab_size_m(self) -> float:
+        """Side of the square tab that carries a box's marker, metres."""
+        return self.box_marker_size_m * (1.0 + 2.0 * BOX_TAB_BORDER_RATIO)
+
+
 @dataclass(frozen=True)
-class Scene:
+class Scene(BoxSizes):
     """A whole scene, everything in base_link, metres, radians, kilograms.
 
     ``cube_size_m`` is the cube edge, ``cube_marker_size_m`` the marker's black square on
@@ -199,17 +216,6 @@ class Scene:
     boxes: tuple[BoxSpec, ...]
     cubes: tuple[CubeSpec, ...]
     camera: CameraSpec
-
-    @property
-    def box_outer_size_m(self) -> tuple[float, float]:
-        """Outer footprint of a box including its walls (local x, local y), metres."""
-        return (self.box_inner_size_m[0] + 2.0 * self.box_wall_thickness_m,
-                self.box_inner_size_m[1] + 2.0 * self.box_wall_thickness_m)
-
-    @property
-    def box_tab_size_m(self) -> float:
-        """Side of the square tab that carries a box's marker, metres."""
-        return self.box_marker_size_m * (1.0 + 2.0 * BOX_TAB_BORDER_RATIO)
 
     def cube_center(self, cube: CubeSpec) -> np.ndarray:
         """Centre of ``cube`` in base_link, metres, shape (3,)."""
