@@ -25,7 +25,7 @@ from .files import config_path, write_text_atomic
 from .limits import GRIPPER_OPENING_MAX_M
 from .scene import (DEFAULT_CAMERA, SECTOR_HALF_ANGLE_DEG, SECTOR_RADIUS_M, BoxSizes, Scene,
                     SceneError, default_cube_mass, validate_scene)
-from .scene.yaml_io import _check_keys, _integer, _number, _UniqueKeyLoader, _vector
+from .scene.yaml_io import _check_keys, _integer, _number, _vector, read_yaml_mapping
 
 _TOP_KEYS: Final = {"name": False, "dictionary": True, "cube": True, "box": True, "box_marker_ids": True,
                     "camera_info_file": True, "hand_eye_file": True, "workspace": False, "gripper": False}
@@ -178,21 +178,8 @@ def load_cell(path: str | os.PathLike) -> Cell:
     """Read and validate a cell file. CellError (one line, starting with the path) when it
     cannot be read, is not YAML, or is no valid cell."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise CellError(f"{path}: cannot read the cell file: {error.strerror or error} (give the cell "
-                        "file, e.g. -p cell_file:=config/cell.yaml)") from None
-    try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)
-    except SceneError as error:
-        raise CellError(f"{path}: {error}") from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
-        raise CellError(f"{path}{where}: not valid YAML: {getattr(error, 'problem', None) or error}") from None
-    if not isinstance(data, dict):
-        raise CellError(f"{path}: a cell file must hold a mapping ({', '.join(_TOP_KEYS)})")
+    data = read_yaml_mapping(path, CellError, "cell file", ", ".join(_TOP_KEYS),
+                             " (give the cell file, e.g. -p cell_file:=config/cell.yaml)")
     return cell_from_dict(data, source=str(path), folder=path.resolve().parent)
 
 

@@ -280,6 +280,29 @@ def scene_to_yaml(scene: Scene) -> str:
     return header + yaml.dump(d, Dumper=_SceneDumper, sort_keys=False, width=100)
 
 
+def read_yaml_mapping(path: Path, error: type[SceneError], what: str, keys: str, read_hint: str = "") -> dict:
+    """The mapping in the YAML file ``path`` (a repeated key refused), for a ``what`` ("scene
+    file", "cell file") whose top keys are ``keys``; otherwise ``error`` with one line that
+    starts with the path (and line:column for a YAML syntax error). ``read_hint`` follows the
+    message of a file that cannot be read."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what}: {exc.strerror or exc}{read_hint}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except SceneError as exc:
+        raise error(f"{path}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise error(f"{path}{where}: not valid YAML: {problem}") from None
+    if not isinstance(data, dict):
+        raise error(f"{path}: a {what} must hold a mapping ({keys})")
+    return data
+
+
 def load_scene(path: str | os.PathLike) -> Scene:
     """Read and validate a scene file.
 
@@ -288,22 +311,8 @@ def load_scene(path: str | os.PathLike) -> Scene:
         starts with the path.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise SceneError(f"{path}: cannot read the scene file: {error.strerror or error}") from None
-    try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)
-    except SceneError as error:
-        raise SceneError(f"{path}: {error}") from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f":{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
-        problem = getattr(error, "problem", None) or str(error)
-        raise SceneError(f"{path}{where}: not valid YAML: {problem}") from None
-    if not isinstance(data, dict):
-        raise SceneError(f"{path}: a scene file must hold a mapping (name, dictionary, cube, "
-                         "box, box_marker_ids, boxes, cubes)")
+    data = read_yaml_mapping(path, SceneError, "scene file",
+                             "name, dictionary, cube, box, box_marker_ids, boxes, cubes")
     return scene_from_dict(data, source=str(path))
 
 
