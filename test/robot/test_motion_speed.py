@@ -69,13 +69,18 @@ def test_follow_is_the_stepwise_follow():
     assert kinds["out_of_reach"] >= 10
 
 
+def _random_path(rng, max_points: int) -> list:
+    """A smooth random joint path of 2 .. max_points - 1 waypoints, from rng."""
+    n = int(rng.integers(2, max_points))
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    c = rng.normal(size=(3, 6)) * rng.uniform(0.02, 2.0)
+    return list(c[0] * s + c[1] * s ** 2 + 0.2 * c[2] * np.sin(3.0 * s))
+
+
 def test_the_duration_bound_is_below_the_timed_duration():
     rng = np.random.default_rng(4)
     for _ in range(200):
-        n = int(rng.integers(2, 50))
-        s = np.linspace(0.0, 1.0, n)[:, None]
-        c = rng.normal(size=(3, 6)) * rng.uniform(0.02, 2.0)
-        qs = list(c[0] * s + c[1] * s ** 2 + 0.2 * c[2] * np.sin(3.0 * s))
+        qs = _random_path(rng, 50)
         points = time_parameterize(qs, LIMITS)
         assert path_time_lower_bound(qs, LIMITS) <= points[-1].time_s
         assert path_time_lower_bound(qs, LIMITS) > 0.0
@@ -170,10 +175,7 @@ def test_a_timed_path_run_backwards_is_the_reversed_path_timed():
     rng = np.random.default_rng(8)
     wide = JointLimits(np.full(6, -50.0), np.full(6, 50.0), LIMITS.v_max_rad_s, LIMITS.a_max_rad_s2)
     for _ in range(100):
-        n = int(rng.integers(2, 40))
-        s = np.linspace(0.0, 1.0, n)[:, None]
-        c = rng.normal(size=(3, 6)) * rng.uniform(0.02, 2.0)
-        qs = list(c[0] * s + c[1] * s ** 2 + 0.2 * c[2] * np.sin(3.0 * s))
+        qs = _random_path(rng, 40)
         forward = time_parameterize(qs, LIMITS)
         backward = reversed_timing(qs[0], forward)
         Trajectory.build(backward, qs[-1], wide, tolerance=0.0)
