@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -34,9 +33,12 @@ def frames(path: Path) -> list[dict]:
 def per_box(frame: dict, geometry) -> dict:
     """{"boxes": {id: [cube ids inside]}, "outside": [cube ids], "counts": {...}} of one frame: the
     ids are of the cubes whose top is seen; the counts add the stack each stands on (its layer)."""
-    boxes = {int(d["id"]): geometry.box_of_marker(int(d["id"]), d["position"], float(d["yaw"]))
-             for d in frame["detections"] if d.get("kind") == "box"}
-    half_x, half_y = (0.5 * v for v in geometry.box_inner_size_m)
+    from cube_sorter_robot.motion import BoxObstacle
+
+    places = [geometry.box_of_marker(int(d["id"]), d["position"], float(d["yaw"]))
+              for d in frame["detections"] if d.get("kind") == "box"]
+    boxes = {b.marker_id: BoxObstacle(center_xy_m=(b.x_m, b.y_m), yaw_rad=b.yaw_rad,
+                                      inner_size_m=geometry.box_inner_size_m) for b in places}
     inside = {box_id: [] for box_id in sorted(boxes)}
     outside = []
     counts = {str(box_id): 0 for box_id in sorted(boxes)} | {"outside": 0}
@@ -44,10 +46,8 @@ def per_box(frame: dict, geometry) -> dict:
         if d.get("kind") == "box":
             continue
         x, y = float(d["position"][0]), float(d["position"][1])
-        for box_id, b in boxes.items():
-            c, s = math.cos(-b.yaw_rad), math.sin(-b.yaw_rad)
-            lx, ly = c * (x - b.x_m) - s * (y - b.y_m), s * (x - b.x_m) + c * (y - b.y_m)
-            if abs(lx) < half_x and abs(ly) < half_y:
+        for box_id, box in boxes.items():
+            if box.contains_xy(x, y):
                 inside[box_id].append(int(d["id"]))
                 counts[str(box_id)] += max(int(d.get("layer", 0)), 0) + 1
                 break
