@@ -82,13 +82,13 @@ def check_controller(args) -> None:
 
 
 def check_camera_and_markers(args, cell) -> None:
-    import cv2
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import Image
     from std_srvs.srv import Trigger
 
     from cube_sorter_interfaces.msg import Marker, MarkerArray
+    from cube_sorter_robot.scene import aruco_dictionary_size
 
     from .preflight_checks import marker_problems
 
@@ -127,8 +127,7 @@ def check_camera_and_markers(args, cell) -> None:
         seen = markers[-1].markers
         boxes = [m.marker_id for m in seen if m.kind == Marker.KIND_BOX]
         cubes = [m.marker_id for m in seen if m.kind != Marker.KIND_BOX]
-        size = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cell.dictionary)).bytesList.shape[0]
-        _first(marker_problems(cell.box_marker_ids, boxes, cubes, size))
+        _first(marker_problems(cell.box_marker_ids, boxes, cubes, aruco_dictionary_size(cell.dictionary)))
         _ok("markers", f"boxes {sorted(set(boxes))}, {len(cubes)} cube marker(s) seen")
     finally:
         node.destroy_node()
