@@ -84,6 +84,8 @@ class Judge:
         self.node = rclpy.create_node("fault_suite")
         self.world = None
         self.world_wall_s = 0.0
+        self.resume_after_wall_s = None  # the first sim/world_state after this wall time is kept
+        self.world_at_resume = None
         self.nan_frames = 0          # frames still to answer with a NaN photo
         self.nan_sent: list[float] = []
         self.reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -111,6 +113,9 @@ class Judge:
 
     def _on_world(self, msg) -> None:
         self.world, self.world_wall_s = msg, time.time()
+        if self.resume_after_wall_s is not None and self.world_wall_s > self.resume_after_wall_s \
+                and self.world_at_resume is None:
+            self.world_at_resume = msg
 
     def _on_info(self, msg) -> None:
         from cube_sorter_interfaces.msg import Marker, MarkerArray
@@ -168,9 +173,9 @@ class Judge:
         finally:
             self.node.destroy_client(client)
 
-    def world_doc(self, scene_name: str) -> dict | None:
-        """The last sim/world_state as a final_state.json document."""
-        ws = self.world
+    def world_doc(self, scene_name: str, ws=None) -> dict | None:
+        """The last sim/world_state (or ``ws``) as a final_state.json document."""
+        ws = self.world if ws is None else ws
         if ws is None:
             return None
         import math
@@ -258,8 +263,10 @@ def inject(case: str, run: Run, judge: Judge, proc, args) -> None:
             run.notes.append(f"{exe}: {len(pids)} processes found, nothing killed")
             return
         run.injected_s = time.time()
-        if exe == "robot_node":   # its restart brings the simulated world back to the scene's start
+        if exe == "robot_node":   # the world it had, and the one the restarted simulator resumes
             run.extra["world_at_kill"] = judge.world_doc("")
+            judge.resume_after_wall_s = time.time() + 1.0  # the dead one's last messages are in by then
+            judge.world_at_resume = None
         os.kill(pids[0], signal.SIGKILL)
         run.notes.append(f"kill -9 {exe}")
     elif case == "estop":
@@ -406,8 +413,12 @@ def judge_run(run: Run, args, judge: Judge) -> None:
             run.notes.append(f"judged from {source} (no final_state.json)")
     if run.extra.get("world_at_kill"):
         at_kill = judge_doc(scene, run.extra.pop("world_at_kill"))
-        run.notes.append(f"at the kill {at_kill.sorted_count}/{len(at_kill.cubes)} sorted, {at_kill.lost} lost "
-                         "(the restarted simulator starts from the scene again)")
+        note = f"at the kill {at_kill.sorted_count}/{len(at_kill.cubes)} sorted, {at_kill.lost} lost"
+        if judge.world_at_resume is not None:
+            resumed = judge_doc(scene, judge.world_doc("", judge.world_at_resume))
+            run.extra["sorted_at_resume"] = resumed.sorted_count
+            note += f"; the restarted simulator resumed with {resumed.sorted_count} sorted"
+        run.notes.append(note)
     died = [line for _, line in run.lines if " died (" in line]
     run.extra["deaths"] = died
     tracebacks = [p.name for p in run.report.glob("log_*.txt") if "Traceback" in p.read_text(errors="replace")]

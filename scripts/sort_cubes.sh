@@ -34,8 +34,8 @@
 # 0 after DONE or 2 after ERROR) is named on one line with its exit status, the last lines of its
 # log follow, and it is started again with the same command line, at most --respawn N times per
 # node (default 3; 0: never). robot_node is started again after the coordinator's robot_silence_s
-# plus 1 s, from the scene file again; the coordinator recovers (ERROR, home, a fresh photo) and
-# the run goes on.
+# plus 1 s, and resumes the world from $REPORT/sim_checkpoint.json (the last rest with the gripper
+# open); the coordinator recovers (ERROR, home, a fresh photo) and the run goes on.
 #
 # Endings, in verdict.json's "ending": done, error (the coordinator ended in ERROR), interrupted
 # (Ctrl-C, SIGTERM), timeout (--timeout wall seconds since the nodes started), node_died (a node
@@ -373,7 +373,7 @@ elif [ $TWIN = 1 ]; then
     TTY_DEV=$TTY YES=1   # robot_node starts after the pre-flight, as on the real cell (below)
 else
     start robot cube_sorter_robot robot_node --ros-args --params-file "$P/robot_node.yaml" \
-        -p scene_file:="$SCENE" ${robot_run[@]+"${robot_run[@]}"}
+        -p scene_file:="$SCENE" -p checkpoint_file:="$REPORT/sim_checkpoint.json" ${robot_run[@]+"${robot_run[@]}"}
 fi
 if [ $REAL = 0 ]; then
     start camera cube_sorter_vision camera_node --ros-args --params-file "$P/camera_node.yaml" \

@@ -9,6 +9,9 @@ The last test recreates the hang itself: rclpy's signal thread wakes the executo
 condition) before it calls rcl_shutdown; a timer-less node whose executor looks at the context in
 between used to wait in rcl_wait for ever. The probe below widens that gap (thousands of signal
 guard conditions registered after the executor's, each triggered before rcl_shutdown).
+
+The exit watchdog's test holds the interpreter's exit itself, as the rare robot_node hang did
+(its cleanup logged, the process still there): a non-daemon thread that never ends.
 """
 import runpy
 import signal
@@ -87,3 +90,39 @@ def test_stops_when_the_wake_up_comes_before_rcl_shutdown(bench, ros_env, tmp_pa
     result = bench.stop_cycle("race_probe", sig, ros_env, log_path, command=command, settle_s=0.3,
                               kill_after_s=5.0, sigint_ignored=sigint_ignored)
     _check(result, log_path)
+
+
+HELD_EXIT_SOURCE = r'''
+import sys
+import threading
+
+from rclpy.node import Node
+
+from cube_sorter_robot.node_main import run_node
+
+
+class HeldExit(Node):
+    """A node whose process cannot exit by itself: a non-daemon thread that waits for ever."""
+
+    def __init__(self):
+        super().__init__("held_exit")
+        threading.Thread(target=threading.Event().wait, name="never_ends", daemon=False).start()
+        self.get_logger().info("up, with a thread that never ends")
+
+
+sys.exit(run_node(HeldExit, "held_exit"))
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_held_exit_is_ended_with_the_stacks_shown(bench, ros_env, tmp_path, python_exe, sig):
+    script = tmp_path / "held_exit.py"
+    script.write_text(HELD_EXIT_SOURCE, encoding="utf-8")
+    log_path = tmp_path / "held_exit.log"
+    command = [python_exe, str(script), "--ros-args", "--log-level", "held_exit:=debug"]
+    result = bench.stop_cycle("held_exit", sig, ros_env, log_path, command=command, settle_s=0.3,
+                              kill_after_s=5.0)
+    _check(result, log_path)
+    log = log_path.read_text(errors="replace")
+    assert "still not exited" in log and "never_ends" in log, log[-3000:]

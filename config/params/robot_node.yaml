@@ -1,7 +1,9 @@
 # robot_node (cube_sorter_robot): drives the arm, simulated (MuJoCo) or real (CRS97).
 # The values scripts/sort_cubes.sh runs it with:
 #   ros2 run cube_sorter_robot robot_node --ros-args --params-file config/params/robot_node.yaml
-# Set per run, not here: scene_file (-p scene_file:=config/scenes/<scene>.yaml); sort_cubes.sh
+# Set per run, not here: scene_file (-p scene_file:=config/scenes/<scene>.yaml), checkpoint_file
+# (the world's state at each rest, resumed from by a restarted robot_node; sort_cubes.sh gives
+# <report>/sim_checkpoint.json); sort_cubes.sh
 # --realtime adds -p real_time_factor:=1.0 and --viewer -p viewer:=true. A -p after
 # --params-file wins over the file.
 robot_node:

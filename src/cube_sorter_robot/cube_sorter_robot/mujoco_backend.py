@@ -10,7 +10,16 @@ allows), and after each slice hands a ``SimSnapshot`` to a callback (robot_node 
 /clock, /joint_states and /sim/world_state from it). ``MujocoBackend`` is a ``SimRunner`` of a
 ``MujocoSim`` behind robot_node's RobotBackend interface; the digital twin (twin.py) runs its
 ``TwinSim`` (the same MujocoSim, its servos following the MARS emulator) in a plain
-``SimRunner``. Cubes are held by contact and friction only: nothing here ever sets a cube's pose.
+``SimRunner``. Cubes are held by contact and friction only: nothing here ever sets a cube's pose
+while the simulation runs.
+
+Checkpoints (``MujocoBackend(checkpoint_path=...)``): each time the arm has come to rest with the
+gripper open (nothing held), the whole physical state (every qpos and qvel, the servo references,
+sim time) is written to that file atomically; a MujocoBackend whose checkpoint file exists when it
+is made starts from it instead of from the scene. So a robot_node that died and is started again
+(sort_cubes.sh's supervision) finds the world where it was at the last rest, not the scene's start:
+at most the cube of the pick under way is back where it stood before that pick, and no cube is ever
+in two places. A checkpoint of another scene or world is refused with one line.
 """
 from __future__ import annotations
 
@@ -39,6 +48,10 @@ SETTLE_TIMEOUT_S = 0.5
 #: fast mode slows to ``idle_real_time_factor`` once no trajectory ran and no gripper command
 #: came for this long [s of sim time] (the gripper and the cubes settle well within it)
 IDLE_AFTER_S = 0.5
+#: the checkpoint file's format (``MujocoSim.checkpoint``)
+CHECKPOINT_FORMAT = "cube_sorter.sim_checkpoint/1"
+#: a checkpoint is taken only with the gripper this much wider than a cube (it holds nothing) [m]
+CHECKPOINT_OPEN_MARGIN_M = 0.004
 
 
 #: sim_ros.pose_from_matrix imports this name; it is the shared conversion (w >= 0)
@@ -151,6 +164,53 @@ class MujocoSim:
                         self._trajectory = None
             self._mujoco.mj_step(self.model, self.data)
 
+    # -- checkpoints -----------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """The whole physical state, to resume from (``restore``); JSON-ready."""
+        return {"format": CHECKPOINT_FORMAT, "scene": self.scene.name,
+                "cubes": [cube.name for cube, _ in self.cube_bodies], "nq": int(self.model.nq),
+                "nv": int(self.model.nv), "time": self.time_s,
+                "qpos": [float(v) for v in self.data.qpos], "qvel": [float(v) for v in self.data.qvel],
+                "hold_q": [float(v) for v in self._hold_q], "gripper_target": self._gripper_target}
+
+    def restore(self, doc: dict, source: str = "the checkpoint") -> None:
+        """Start from ``doc`` (a ``checkpoint()`` of this scene's world) instead of the scene's start.
+        Raises BackendError naming what does not match; nothing is changed then."""
+        def refuse(why: str):
+            raise BackendError(f"{source}: {why}; delete it to start from the scene")
+
+        if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+            refuse(f"not a simulation checkpoint (format {CHECKPOINT_FORMAT} expected)")
+        names = [cube.name for cube, _ in self.cube_bodies]
+        if doc.get("scene") != self.scene.name or doc.get("cubes") != names:
+            refuse(f"it is of scene '{doc.get('scene')}' with other cubes, not of scene '{self.scene.name}'")
+        try:
+            qpos = np.array(doc["qpos"], dtype=float)
+            qvel = np.array(doc["qvel"], dtype=float)
+            hold = np.array(doc["hold_q"], dtype=float)
+            gripper, t = float(doc["gripper_target"]), float(doc["time"])
+        except (KeyError, TypeError, ValueError) as exc:
+            refuse(f"a missing or malformed field ({exc})")
+        if qpos.shape != (self.model.nq,) or qvel.shape != (self.model.nv,) or hold.shape != (6,):
+            refuse(f"its state sizes (qpos {qpos.size}, qvel {qvel.size}) are not this world's "
+                   f"({self.model.nq}, {self.model.nv})")
+        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)) and np.all(np.isfinite(hold))
+                and math.isfinite(gripper) and math.isfinite(t) and t >= 0):
+            refuse("it holds a value that is not finite")
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        self.data.time = t
+        self._trajectory = None
+        self._hold_q = hold
+        self.index.set_arm_command(self.data, hold)
+        self.set_gripper(gripper)
+        self._mujoco.mj_forward(self.model, self.data)
+
+    def holds_nothing(self) -> bool:
+        """The gripper is open wider than a cube, and commanded so."""
+        wide = self.scene.cube_size_m + CHECKPOINT_OPEN_MARGIN_M
+        return self._gripper_target >= wide and self.index.gripper_opening(self.data) >= wide
+
     # -- ground truth ----------------------------------------------------------------------
     def cube_poses(self) -> tuple[BodyPose, ...]:
         out = []
@@ -194,6 +254,13 @@ def write_json_atomic(doc: dict, path: str | os.PathLike) -> Path:
     return write_text_atomic(path, json.dumps(doc, indent=2) + "\n", make_parents=False)
 
 
+def _read_checkpoint(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise BackendError(f"checkpoint {path}: cannot be read ({exc}); delete it to start from the scene") from None
+
+
 def load_scene_file(path: str) -> Scene:
     """The scene of ``path``; a bad file raises BackendError with the loader's one-line reason."""
     try:
@@ -235,6 +302,10 @@ class SimRunner:
         self._viewer = None
         self._error: str | None = None
         self.wall_time_s = 0.0
+        self.checkpoint_path: Path | None = None  # MujocoBackend: where checkpoints go
+        self.checkpoints_written = 0
+        self.checkpoint_problem: str | None = None
+        self._checkpoint_due = True
 
     def set_real_time_factor(self, rtf: float) -> None:
         self._rtf = max(0.0, float(rtf))
@@ -268,6 +339,14 @@ class SimRunner:
                 if snap.moving:
                     self._last_activity_s = snap.sim_time_s
                 at_rest = snap.sim_time_s - self._last_activity_s > IDLE_AFTER_S
+                checkpoint = None
+                if self.checkpoint_path is not None:
+                    if not at_rest:
+                        self._checkpoint_due = True
+                    elif self._checkpoint_due and self.sim.holds_nothing():
+                        checkpoint, self._checkpoint_due = self.sim.checkpoint(), False
+            if checkpoint is not None:
+                self._write_checkpoint(checkpoint)
             if self._viewer is not None and self._viewer.is_running():
                 self._viewer.sync()
             if on_tick is not None:
@@ -288,6 +367,15 @@ class SimRunner:
             else:
                 wall0 = time.monotonic()
                 sim0 = snap.sim_time_s
+
+    def _write_checkpoint(self, doc: dict) -> None:
+        """A checkpoint that cannot be written is no fault of the arm: physics goes on, and
+        ``checkpoint_problem`` says why (robot_node logs it once)."""
+        try:
+            write_json_atomic(doc, self.checkpoint_path)
+            self.checkpoints_written += 1
+        except OSError as exc:
+            self.checkpoint_problem = f"cannot write the checkpoint {self.checkpoint_path}: {exc}"
 
     def take_error(self) -> str | None:
         err, self._error = self._error, None
@@ -322,9 +410,16 @@ class MujocoBackend(SimRunner, RobotBackend):
     gripper_max_opening_m = mjcf.GRIPPER_OPENING_MAX_M
 
     def __init__(self, scene: Scene, real_time_factor: float = 1.0, publish_period_s: float = 0.02,
-                 idle_real_time_factor: float = 1.0):
+                 idle_real_time_factor: float = 1.0, checkpoint_path: str | os.PathLike | None = None):
         super().__init__(MujocoSim(scene), real_time_factor=real_time_factor, publish_period_s=publish_period_s,
                          idle_real_time_factor=idle_real_time_factor)
+        self.resumed_from: Path | None = None
+        if checkpoint_path:
+            self.checkpoint_path = Path(checkpoint_path)
+            if self.checkpoint_path.exists():
+                self.sim.restore(_read_checkpoint(self.checkpoint_path), f"checkpoint {self.checkpoint_path}")
+                self.resumed_from = self.checkpoint_path
+                self._last_activity_s = self.sim.time_s
 
     @classmethod
     def from_scene_file(cls, path: str, **kwargs) -> "MujocoBackend":

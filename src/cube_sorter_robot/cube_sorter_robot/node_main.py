@@ -13,13 +13,23 @@ without a rate) nothing ever woke it, and the process sat in ``rcl_wait`` until 
 ``_ShutdownWaker`` looks at the context every ``WAKE_PERIOD_S`` and wakes the executor once the
 context is shut down, so the wait ends whatever the executor and whenever the signal came.
 
+Why an exit watchdog: about one stop in 50 to 80 of robot_node (two executor threads, a physics
+thread) logged its cleanup and then did not exit, until killed 10 s later; no such hang was caught
+under gdb. Once the main thread has finished (the interpreter is exiting, the cleanup has run),
+``_ExitWatchdog`` gives the exit ``EXIT_GRACE_S``; a process still alive then prints the stacks of
+its threads on stderr (what held it) and ends with the exit code the node chose. A kernel alarm
+(``EXIT_ALARM_S``) ends a process that hangs where no Python thread runs any more.
+
 ``CheckedParameters`` (a mixin before ``Node``): every node refuses a bad ``ros2 param set`` the same
 way, with one line naming the parameter and what it takes (its type and range, or the node's own
 check of it).
 """
 from __future__ import annotations
 
+import faulthandler
 import math
+import os
+import signal
 import sys
 import threading
 from typing import Callable
@@ -33,6 +43,8 @@ PARAMETER_ERRORS = (InvalidParameterValueException, InvalidParameterTypeExceptio
 WAKE_PERIOD_S = 0.2  # the waker looks at the context this often [s] (~0.1 % of a core)
 KEEP_SPINNING_PERIOD_S = 0.1  # with keep_spinning: the executor's longest wait between two looks [s]
 STOPPED_TEXT = "stopped, node destroyed"  # logged (debug) once the node's cleanup has run
+EXIT_GRACE_S = 0.6  # the exit may take this long after the main thread finished [s]
+EXIT_ALARM_S = 3    # SIGALRM (default action: the kernel ends the process) this long after it [s]
 
 
 def _shutdown_error(exc: BaseException) -> bool:
@@ -62,6 +74,33 @@ class _ShutdownWaker:
         """Stop the thread (before the executor's guard condition is destroyed)."""
         self._done.set()
         self._thread.join()
+
+
+class _ExitWatchdog:
+    """A daemon thread that bounds the interpreter's exit (see the module's docstring). It acts
+    only once the main thread has finished: run_node called in a process that goes on (a test) is
+    never cut short."""
+
+    POLL_S = 0.05
+
+    def __init__(self, name: str, code: int):
+        self._name, self._code = name, code
+        threading.Thread(target=self._run, name="exit_watchdog", daemon=True).start()
+
+    def _run(self) -> None:
+        main = threading.main_thread()
+        while main.is_alive():
+            main.join(self.POLL_S)
+        if hasattr(signal, "alarm") and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None):
+            signal.alarm(EXIT_ALARM_S)
+        threading.Event().wait(EXIT_GRACE_S)
+        alive = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+        print(f"{self._name}: still not exited {EXIT_GRACE_S:g} s after its cleanup (threads: "
+              f"{', '.join(alive) or 'none'}): ending it (exit {self._code}); their stacks:",
+              file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(self._code)
 
 
 def _cleanup_step(step: Callable[[], object]) -> bool:
@@ -218,4 +257,5 @@ def run_node(factory: Callable[[], object], name: str, config_errors: tuple = (V
             raise
     finally:
         _stop(name, node, executor, waker, context)
+        _ExitWatchdog(name, code if sys.exc_info()[0] is None else 1)  # an error on its way up: 1
     return code

@@ -20,9 +20,9 @@ Services:
     robot/reset              std_srvs/Trigger   leave e-stop or error
     sim/write_final_state    cube_sorter_interfaces/WriteFinalState   mujoco: final_state.json
 Parameters: config/params/robot_node.yaml has each with its unit and meaning (backend mujoco |
-    crs97, scene_file, real_time_factor, idle_real_time_factor, publish_rate_hz, status_rate_hz,
-    speed_scale, viewer, tty_dev, home_on_start, crs97_time_scale); the declarations below give
-    defaults and ranges.
+    crs97, scene_file, checkpoint_file, real_time_factor, idle_real_time_factor, publish_rate_hz,
+    status_rate_hz, speed_scale, viewer, tty_dev, home_on_start, crs97_time_scale); PARAMETERS below
+    gives defaults and ranges.
 """
 from __future__ import annotations
 
@@ -47,6 +47,27 @@ from .trajectory_ros import trajectory_from_msg, trajectory_id
 from .node_main import CheckedParameters, run_node
 
 BACKENDS = ("mujoco", "crs97")
+#: name: (default, description, (low, high) or None, read_only)
+PARAMETERS = {
+    "backend": ("mujoco", "mujoco | crs97", None, True),
+    "scene_file": (default_scene_file(), "mujoco: scene YAML (config/scenes/*.yaml)", None, True),
+    "checkpoint_file": ("", "mujoco: the world's state is written here (atomically) each time the arm "
+                            "rests with the gripper open; a file there when the node starts is resumed "
+                            "from instead of the scene's start ('' = none)", None, True),
+    "real_time_factor": (1.0, "mujoco: sim seconds per wall second; 0 = as fast as possible", (0.0, 100.0), False),
+    "idle_real_time_factor": (1.0, "mujoco, with real_time_factor 0: pace while nothing moves (1 = real "
+                                   "time, so waiting for perception costs sim time; 0 = as fast as possible)",
+                              (0.0, 100.0), True),
+    "publish_rate_hz": (50.0, "joint_states, world_state and clock rate [Hz]", (1.0, 500.0), True),
+    "status_rate_hz": (5.0, "robot/status heartbeat [Hz]", (0.1, 100.0), True),
+    "speed_scale": (1.0, "fraction of the A465 velocity and acceleration limits allowed", (0.01, 1.0), False),
+    "viewer": (False, "mujoco: open the MuJoCo viewer (needs a display)", None, True),
+    "tty_dev": ("/dev/ttyUSB0", "crs97: serial device of the MARS control unit", None, True),
+    "home_on_start": (True, "crs97: hard home and soft home at start", None, True),
+    "crs97_time_scale": (1.0, "crs97: how much faster than real the controller runs (1 for the real arm; "
+                              "the MARS emulator's --time-scale in tests)", (1.0, 1000.0), True),
+}
+
 HOLD_TOLERANCE_RAD = 0.01
 STATE_NAMES = {RobotStatus.STATE_IDLE: "idle", RobotStatus.STATE_MOVING: "moving",
                RobotStatus.STATE_ERROR: "error", RobotStatus.STATE_ESTOP: "estop"}
@@ -55,37 +76,11 @@ STATE_NAMES = {RobotStatus.STATE_IDLE: "idle", RobotStatus.STATE_MOVING: "moving
 class RobotNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("robot_node", **kwargs)
-        ro = dict(read_only=True)
-        self.declare_parameter("backend", "mujoco", ParameterDescriptor(
-            description="mujoco | crs97", **ro))
-        self.declare_parameter("scene_file", default_scene_file(), ParameterDescriptor(
-            description="mujoco: scene YAML (config/scenes/*.yaml)", **ro))
-        self.declare_parameter("real_time_factor", 1.0, ParameterDescriptor(
-            description="mujoco: sim seconds per wall second; 0 = as fast as possible",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100.0, step=0.0)]))
-        self.declare_parameter("idle_real_time_factor", 1.0, ParameterDescriptor(
-            description="mujoco, with real_time_factor 0: pace while nothing moves (1 = real time, "
-                        "so waiting for perception costs sim time; 0 = as fast as possible)",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100.0, step=0.0)], **ro))
-        self.declare_parameter("publish_rate_hz", 50.0, ParameterDescriptor(
-            description="joint_states, world_state and clock rate [Hz]",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=500.0, step=0.0)], **ro))
-        self.declare_parameter("status_rate_hz", 5.0, ParameterDescriptor(
-            description="robot/status heartbeat [Hz]",
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=100.0, step=0.0)], **ro))
-        self.declare_parameter("speed_scale", 1.0, ParameterDescriptor(
-            description="fraction of the A465 velocity and acceleration limits allowed",
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1.0, step=0.0)]))
-        self.declare_parameter("viewer", False, ParameterDescriptor(
-            description="mujoco: open the MuJoCo viewer (needs a display)", **ro))
-        self.declare_parameter("tty_dev", "/dev/ttyUSB0", ParameterDescriptor(
-            description="crs97: serial device of the MARS control unit", **ro))
-        self.declare_parameter("home_on_start", True, ParameterDescriptor(
-            description="crs97: hard home and soft home at start", **ro))
-        self.declare_parameter("crs97_time_scale", 1.0, ParameterDescriptor(
-            description="crs97: how much faster than real the controller runs (1 for the real "
-                        "arm; the MARS emulator's --time-scale in tests)",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0, step=0.0)], **ro))
+        for name, (default, description, bounds, read_only) in PARAMETERS.items():
+            desc = ParameterDescriptor(description=description, read_only=read_only)
+            if bounds is not None:
+                desc.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+            self.declare_parameter(name, default, desc)
 
         name = self.get_parameter("backend").value
         if name not in BACKENDS:
@@ -128,7 +123,11 @@ class RobotNode(CheckedParameters, Node):
                 self.get_parameter("scene_file").value,
                 real_time_factor=self.get_parameter("real_time_factor").value,
                 idle_real_time_factor=self.get_parameter("idle_real_time_factor").value,
-                publish_period_s=1.0 / self.get_parameter("publish_rate_hz").value)
+                publish_period_s=1.0 / self.get_parameter("publish_rate_hz").value,
+                checkpoint_path=self.get_parameter("checkpoint_file").value or None)
+            if backend.resumed_from is not None:
+                self.get_logger().warning(f"resumed the simulation from {backend.resumed_from} "
+                                          f"(sim time {backend.sim.time_s:.2f} s), not from the scene's start")
             self.sim_publisher = SimPublisher(self, backend, self.publish_joint_states, self.publish_status)
             return backend
         from .crs97_robot import Crs97RobotBackend

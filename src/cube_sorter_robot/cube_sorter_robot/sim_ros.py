@@ -58,6 +58,7 @@ class SimPublisher:
         node.create_service(WriteFinalState, "sim/write_final_state", self._on_write_final_state)
         self.last_snapshot: SimSnapshot | None = None
         self._boxes_msgs = None
+        self._told_problem: str | None = None
 
     def _box_msgs(self, boxes: tuple[BodyPose, ...]) -> list[BoxState]:
         if self._boxes_msgs is None:
@@ -68,6 +69,10 @@ class SimPublisher:
         return self._boxes_msgs
 
     def on_sim_tick(self, snap: SimSnapshot) -> None:
+        problem = getattr(self.backend, "checkpoint_problem", None)
+        if problem and problem != self._told_problem:
+            self._told_problem = problem
+            self.node.get_logger().warning(f"{problem} (a restarted robot_node would start from an older state)")
         try:
             self._publish(snap)
         except Exception as exc:  # the context is shut down while the node stops: end quietly
