@@ -52,6 +52,23 @@ def test_planner_node_takes_a_good_value_and_an_integer_for_a_number(ros_env, pl
     assert "1.0" in _param_get("/planner_node", "sorted_distance_m", ros_env)
 
 
+def test_twin_world_node_refuses_a_change_of_its_read_only_parameters(ros_env, repo_root, tmp_path):
+    proc = start_ros2_run(["cube_sorter_robot", "twin_world_node", "--ros-args", "-p",
+                           f"scene_file:={repo_root / 'config/scenes/small.yaml'}", "-p",
+                           f"tty_link:={tmp_path / 'mars_tty'}"], ros_env)
+    try:
+        _wait_for("/twin_world_node", ros_env)
+        for name, value in (("time_scale", "2.0"), ("time_scale", "abc"), ("viewer", "true")):
+            out = _param_set("/twin_world_node", name, value, ros_env)
+            text = (out.stdout + out.stderr).strip()
+            assert out.returncode == 1 and f"{name} is read-only" in text and len(text.splitlines()) == 1, text
+        assert "4.0" in _param_get("/twin_world_node", "time_scale", ros_env)
+        assert proc.poll() is None
+    finally:
+        log = stop(proc)
+    assert "Traceback" not in log, log
+
+
 @pytest.fixture(scope="module")
 def planner(repo_root_module, ros_env_module):
     proc = start_ros2_run(["cube_sorter_planner", "planner_node", "--ros-args", "-p",

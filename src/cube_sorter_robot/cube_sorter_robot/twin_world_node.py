@@ -28,12 +28,14 @@ from rclpy.node import Node
 from .backend import BackendError
 from .files import default_scene_file
 from .mujoco_backend import SimRunner, load_scene_file
-from .node_main import declare_read_only, run_node
+from .node_main import CheckedParameters, declare_read_only, run_node
 from .sim_ros import SimPublisher
 from .twin import TwinSim
 
 
-class TwinWorldNode(Node):
+class TwinWorldNode(CheckedParameters, Node):
+    """Every parameter is read-only: ``ros2 param set`` is refused in one line (CheckedParameters)."""
+
     def __init__(self, **kwargs):
         super().__init__("twin_world_node", **kwargs)
         self.tty_link = ""
