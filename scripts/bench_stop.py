@@ -13,6 +13,10 @@ as is anything else left in its process group. The node runs with its logger at 
 the line ``run_node`` logs once the node is destroyed ("... stopped, node destroyed") shows that its
 cleanup ran. It prints numbers, it judges nothing; ``--json`` keeps every cycle.
 
+A cycle whose exit run_node's watchdog had to end (the process still there after its cleanup,
+node_main._ExitWatchdog) is counted as "forced" and its log kept: it exited in time, but only
+because it was made to.
+
 The logs of cycles that went wrong (slow, killed, a non-zero exit, a traceback, no cleanup line)
 are kept in ``--log-dir``; with ``--gdb`` the native stacks of a node that has not exited after
 ``--slow`` seconds are appended to its log first. ``--sigint-ignored`` starts the nodes with SIGINT
@@ -36,6 +40,8 @@ from collections import Counter
 from pathlib import Path
 
 from cube_sorter_robot.node_main import STOPPED_TEXT  # what run_node logs (debug) after destroy_node
+
+FORCED_TEXT = "still not exited"  # what run_node's exit watchdog prints before it ends the process
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / "config" / "params"
@@ -106,7 +112,7 @@ def stop_cycle(node: str, sig: signal.Signals, env: dict, log_path: Path, comman
     with SIGINT ignored, as a non-interactive shell starts a background job (sort_cubes.sh's ``&``)."""
     result = {"node": node, "signal": sig.name, "up": False, "up_s": None, "exit_s": None,
               "returncode": None, "killed": False, "leftovers": 0, "cleanup_line": False,
-              "traceback": False}
+              "traceback": False, "forced": False}
     mark = f"[{node}]: "
     with open(log_path, "w") as log:
         t_start = time.monotonic()
@@ -154,12 +160,13 @@ def stop_cycle(node: str, sig: signal.Signals, env: dict, log_path: Path, comman
     text = log_path.read_text(errors="replace")
     result["cleanup_line"] = STOPPED_TEXT in text
     result["traceback"] = "Traceback" in text
+    result["forced"] = FORCED_TEXT in text
     return result
 
 
 def went_wrong(r: dict, slow_s: float) -> bool:
     return (not r["up"] or r["killed"] or r["leftovers"] or r["returncode"] != 0 or r["traceback"]
-            or not r["cleanup_line"] or r["exit_s"] is None or r["exit_s"] > slow_s)
+            or r.get("forced") or not r["cleanup_line"] or r["exit_s"] is None or r["exit_s"] > slow_s)
 
 
 def summary(node: str, results: list[dict], slow_s: float) -> dict:
@@ -179,6 +186,7 @@ def summary(node: str, results: list[dict], slow_s: float) -> dict:
         "exit_codes": dict(sorted(Counter(r["returncode"] for r in stopped).items())),
         "cleanup_lines": sum(1 for r in stopped if r["cleanup_line"]),
         "tracebacks": sum(1 for r in results if r["traceback"]),
+        "forced": sum(1 for r in results if r.get("forced")),
         "killed": sum(1 for r in stopped if r["killed"]),
         "leftovers": sum(r["leftovers"] for r in results),
         "per_signal": per_signal,
@@ -192,7 +200,7 @@ def _seconds(v) -> str:
 
 def print_table(rows: list[dict], slow_s: float) -> None:
     head = (f"{'node':<22}{'cycles':>7}{'up':>5}{f'<={slow_s:g}s':>7}{'median s':>10}{'max s':>9}"
-            f"{'killed':>8}{'left':>6}{'cleanup':>9}{'tb':>4}  exit codes / per signal (<=, of)")
+            f"{'killed':>8}{'left':>6}{'cleanup':>9}{'tb':>4}{'forced':>7}  exit codes / per signal (<=, of)")
     print(head)
     print("-" * len(head))
     for s in rows:
@@ -200,7 +208,7 @@ def print_table(rows: list[dict], slow_s: float) -> None:
         codes = ",".join(f"{code}x{n}" for code, n in s["exit_codes"].items())
         print(f"{s['node']:<22}{s['cycles']:>7}{s['up']:>5}{s['within']:>7}{_seconds(s['median_s']):>10}"
               f"{_seconds(s['max_s']):>9}{s['killed']:>8}{s['leftovers']:>6}{s['cleanup_lines']:>9}"
-              f"{s['tracebacks']:>4}  {codes}  {sig}")
+              f"{s['tracebacks']:>4}{s['forced']:>7}  {codes}  {sig}")
 
 
 def main(argv=None) -> int:
@@ -244,7 +252,7 @@ def main(argv=None) -> int:
             if went_wrong(r, args.slow):
                 print(f"  {node} #{i} {sig.name}: up={r['up']} exit_s={_seconds(r['exit_s'])} "
                       f"rc={r['returncode']} killed={r['killed']} cleanup={r['cleanup_line']} "
-                      f"traceback={r['traceback']} -> {log_path}", flush=True)
+                      f"traceback={r['traceback']} forced={r['forced']} -> {log_path}", flush=True)
             else:
                 log_path.unlink()
         s = summary(node, results, args.slow)
