@@ -24,6 +24,9 @@ gripper estimates, and for an unreachable cube the planner's reason; then a summ
 cubes per simulated minute of motion and gripping (no perception) and the median, mean and
 maximum planning times. Benchmarks measure;
 nothing here passes or fails.
+
+``motion_bound(scene)`` is the in-order pass as a function (no printing, one repeat):
+scripts/benchmark.py's motion-only bound of each scene.
 """
 
 from __future__ import annotations
@@ -127,8 +130,12 @@ def run_alone(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
     summary("alone", plan_ms, motion_s, grip_s, unreachable, len(scene.cubes))
 
 
-def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
-    print("in order (highest layer first; the cubes not yet moved are obstacles; piles grow):")
+def in_order_pass(scene, planner, assignment, carry_z, photo_q, repeats, show=None) -> dict:
+    """The **in order** pass (see the module docstring), on the scene's truth. ``show`` gets a
+    line per cube planned and per cube left unreachable (nothing printed without it). Returns
+    ``plan_ms`` (per cube planned: (best wall, best CPU) ms), ``motion_s`` and ``grip_s`` (per
+    cube planned, in the order planned) and ``unreachable`` (cube name -> the planner's last
+    reason) for the cubes that no retry could plan."""
     half = 0.5 * scene.cube_size_m
     where = {c.name: (scene.cube_center(c), c.yaw_rad) for c in scene.cubes}
     pile = {b.marker_id: 0 for b in scene.boxes}
@@ -161,7 +168,8 @@ def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
                 left.append(cube)
                 continue
             moves, grip, line = describe(cube.name, cube.layer, segments, ms)
-            print(line)
+            if show:
+                show(line)
             plan_ms.append(ms)
             motion_s.append(moves)
             grip_s.append(grip)
@@ -172,8 +180,37 @@ def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
             break
         pending = left
     for cube in pending:
-        print(f"  {cube.name:8s} L{cube.layer}  UNREACHABLE {reasons[cube.name]}")
-    summary("in order", plan_ms, motion_s, grip_s, len(pending), len(scene.cubes))
+        if show:
+            show(f"  {cube.name:8s} L{cube.layer}  UNREACHABLE {reasons[cube.name]}")
+    return {"plan_ms": plan_ms, "motion_s": motion_s, "grip_s": grip_s,
+            "unreachable": {c.name: reasons[c.name] for c in pending}}
+
+
+def run_in_order(scene, planner, assignment, carry_z, photo_q, repeats) -> None:
+    print("in order (highest layer first; the cubes not yet moved are obstacles; piles grow):")
+    done = in_order_pass(scene, planner, assignment, carry_z, photo_q, repeats, show=print)
+    summary("in order", done["plan_ms"], done["motion_s"], done["grip_s"], len(done["unreachable"]),
+            len(scene.cubes))
+
+
+def motion_bound(scene) -> dict:
+    """The motion-only bound of a scene: the **in order** pass from the photo pose (each cube
+    planned once), as what the arm alone would need: ``cubes_per_sim_min`` = 60 x cubes planned
+    / (their motion + gripper seconds); no perception, no photo moves, no settling. Also
+    ``cubes`` (in the scene), ``planned``, ``unreachable`` (names), ``motion_s``, ``grip_s``
+    (sums) and ``compute_s`` (wall seconds this took, the planner built and the photo move
+    planned included)."""
+    t0 = time.perf_counter()
+    planner = MotionPlanner()
+    assignment, carry_z = assignment_and_carry_height(scene)
+    photo = planner.plan_photo(HOME_Q)
+    done = in_order_pass(scene, planner, assignment, carry_z, photo.q_end, repeats=1)
+    motion, grip = float(sum(done["motion_s"])), float(sum(done["grip_s"]))
+    planned = len(done["motion_s"])
+    return {"cubes": len(scene.cubes), "planned": planned, "unreachable": sorted(done["unreachable"]),
+            "motion_s": motion, "grip_s": grip,
+            "cubes_per_sim_min": 60.0 * planned / (motion + grip) if planned and motion + grip > 0 else None,
+            "compute_s": time.perf_counter() - t0}
 
 
 def main() -> int:

@@ -170,7 +170,8 @@ def detection_figures(scene, run_dir: Path) -> dict:
     lists ``xy_errors_m``, ``z_errors_m``, and counts ``layer_errors`` (detected layer against
     round((z_centre - size/2) / size) of the truth), ``detections_matched``, ``unmatched``,
     ``frames``, ``frames_with_truth``, plus ``detection_ms`` (image in to detections out, per
-    frame) and ``detect_markers_ms`` (the bare ArUco detection part of it)."""
+    frame), ``detect_markers_ms`` (the bare ArUco detection part of it) and
+    ``detection_vs_bare_ms`` (both, [total, bare], for the frames that log both)."""
     from cube_sorter_robot.files import read_json_lines
     from cube_sorter_robot.outcome import box_containing
 
@@ -183,7 +184,9 @@ def detection_figures(scene, run_dir: Path) -> dict:
     out = {"frames": len(frames), "frames_with_truth": 0, "xy_errors_m": [], "z_errors_m": [],
            "layer_errors": 0, "detections_matched": 0, "unmatched": 0,
            "detection_ms": [float(f["total_ms"]) for f in frames if "total_ms" in f],
-           "detect_markers_ms": [float(f["detect_ms"]) for f in frames if "detect_ms" in f]}
+           "detect_markers_ms": [float(f["detect_ms"]) for f in frames if "detect_ms" in f],
+           "detection_vs_bare_ms": [[float(f["total_ms"]), float(f["detect_ms"])] for f in frames
+                                    if "total_ms" in f and "detect_ms" in f]}
     for f in frames:
         cubes = truth.get(round(float(f.get("stamp", -1.0)), 6))
         if cubes is None:
@@ -216,8 +219,9 @@ def detection_figures(scene, run_dir: Path) -> dict:
 
 
 def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, timed_out: bool,
-                  reachable: dict | None = None) -> dict:
-    """Every figure of one scene's run, from its files; success only from final_state.json."""
+                  reachable: dict | None = None, bound: dict | None = None) -> dict:
+    """Every figure of one scene's run, from its files; success only from final_state.json.
+    ``bound``: the scene's motion_bound (None: its speed figures n/a)."""
     from cube_sorter_robot.outcome import judge
 
     layers = max((c.layer for c in scene.cubes), default=-1) + 1
@@ -275,7 +279,59 @@ def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, ti
     row["detections_matched"] = det["detections_matched"] if has_truth else None
     row["layer_errors"] = det["layer_errors"] if has_truth else None
     row["unmatched_detections"] = det["unmatched"] if has_truth else None
+    row.update(speed_figures(row, report, det["detection_vs_bare_ms"], bound))
     return row
+
+
+def _ratio(num, den):
+    return num / den if num is not None and den else None
+
+
+def speed_figures(row: dict, report: dict | None, detection_vs_bare_ms: list, bound: dict | None) -> dict:
+    """The speed table's figures of one run (see SPEED) from its row so far, its run_report.json
+    (``report``), the [total, bare detectMarkers] ms of its frames and its motion bound."""
+    n_sorted = row.get("sorted") or 0
+    report_sim = ((report or {}).get("timings") or {}).get("total_sim_s")
+    bound = bound or {}
+    out = {"detection_vs_bare_ms": detection_vs_bare_ms, "report_sim_s": report_sim,
+           "bound_cubes_per_sim_min": bound.get("cubes_per_sim_min"), "bound_planned": bound.get("planned"),
+           "bound_sim_s": (bound["motion_s"] + bound["grip_s"]) if "motion_s" in bound else None,
+           "bound_compute_s": bound.get("compute_s"),
+           "perception_share": _ratio(row.get("perceive_sim_s"), report_sim),
+           "plan_ms_per_cube": (1000.0 * row["plan_wall_s"] / n_sorted
+                                if row.get("plan_wall_s") is not None and n_sorted else None),
+           "real_time_factor": _ratio(row.get("sim_s"), row.get("wall_s"))}
+    out["bound_ratio"] = _ratio(row.get("cubes_per_sim_min"), out["bound_cubes_per_sim_min"])
+    totals_ms, bare_ms = [t for t, _ in detection_vs_bare_ms], [b for _, b in detection_vs_bare_ms]
+    out["detect_markers_ms"] = _mean(bare_ms)
+    out["detect_ratio"] = _ratio(_mean(totals_ms), _mean(bare_ms))
+    return out
+
+
+def speed_totals(rows: list[dict]) -> dict:
+    """The speed table's TOTAL row: ratios of sums, each over the scenes that have both parts."""
+    def both(a, b):
+        pairs = [(r[a], r[b]) for r in rows if r.get(a) is not None and r.get(b) is not None]
+        return (sum(x for x, _ in pairs), sum(y for _, y in pairs)) if pairs else (None, None)
+    pairs_ms = [p for r in rows for p in r.get("detection_vs_bare_ms", [])]
+    b_planned, b_sim = both("bound_planned", "bound_sim_s")
+    bound = 60.0 * b_planned / b_sim if b_sim else None
+    # of bound: the scenes with a run (sim s) and a bound, their sorted per sim minute over their bound
+    ran = [r for r in rows if r.get("sim_s") and r.get("bound_sim_s")]
+    ran_cpm = _ratio(60.0 * sum(r.get("sorted") or 0 for r in ran), sum(r["sim_s"] for r in ran))
+    ran_bound = _ratio(60.0 * sum(r["bound_planned"] for r in ran), sum(r["bound_sim_s"] for r in ran))
+    perceive, report_sim = both("perceive_sim_s", "report_sim_s")
+    plan_wall, plan_sorted = both("plan_wall_s", "sorted")
+    run_sim, run_wall = both("sim_s", "wall_s")
+    bound_compute = [r["bound_compute_s"] for r in rows if r.get("bound_compute_s") is not None]
+    return {"bound_cubes_per_sim_min": bound, "bound_planned": b_planned, "bound_sim_s": b_sim,
+            "bound_compute_s": sum(bound_compute) if bound_compute else None,
+            "bound_ratio": _ratio(ran_cpm, ran_bound),
+            "perception_share": _ratio(perceive, report_sim),
+            "plan_ms_per_cube": 1000.0 * plan_wall / plan_sorted if plan_sorted else None,
+            "detect_markers_ms": _mean([b for _, b in pairs_ms]),
+            "detect_ratio": _ratio(_mean([t for t, _ in pairs_ms]), _mean([b for _, b in pairs_ms])),
+            "real_time_factor": _ratio(run_sim, run_wall)}
 
 
 def totals(rows: list[dict]) -> dict:
@@ -303,7 +359,8 @@ def totals(rows: list[dict]) -> dict:
             "detection_s_p95": _percentile(det_ms, 95) / 1000 if det_ms else None,
             "not_timed_out": sum(r.get("status") != "timeout" for r in rows),
             "calib_mm": max((r["calib_mm"] for r in rows if r.get("calib_mm") is not None), default=None),
-            "calib_deg": max((r["calib_deg"] for r in rows if r.get("calib_deg") is not None), default=None)}
+            "calib_deg": max((r["calib_deg"] for r in rows if r.get("calib_deg") is not None), default=None),
+            **speed_totals(rows)}
 
 
 # ------------------------------------------------------------------------------------------
@@ -346,11 +403,44 @@ COMPARE = [("success", "success", 0), ("sorted", "sorted", 0), ("misplaced", "mi
            ("lost", "lost", 0), ("cubes/sim min", "cubes_per_sim_min", 1), ("wall s", "wall_s", 0),
            ("plan wall s", "plan_wall_s", 2), ("retries", "grasp_retries", 0),
            ("xy err p95 mm", "xy_err_p95_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
-           ("layer errors", "layer_errors", 0), ("calib mm", "calib_mm", 2)]
+           ("layer errors", "layer_errors", 0), ("calib mm", "calib_mm", 2),
+           ("of bound", "bound_ratio", 2), ("real-time factor", "real_time_factor", 1)]
+SPEED = [  # (header, key, digits): the speed table, one row per scene and TOTAL
+    ("scene", "scene", 0), ("sorted", "sorted", 0), ("cubes/sim min", "cubes_per_sim_min", 1),
+    ("bound cubes/sim min", "bound_cubes_per_sim_min", 1), ("of bound", "bound_ratio", 2),
+    ("bound planned", "bound_planned", 0), ("perception share", "perception_share", 2),
+    ("plan ms/cube", "plan_ms_per_cube", 0), ("detect ms/frame", "detection_ms", 1),
+    ("bare ms/frame", "detect_markers_ms", 1), ("detect/bare", "detect_ratio", 2),
+    ("wall s", "wall_s", 0), ("real-time factor", "real_time_factor", 1),
+]
 
 
 def _ms(seconds):
     return None if seconds is None else 1000.0 * seconds
+
+
+def speed_markdown(result: dict) -> list[str]:
+    """The "## Speed" section: how each figure is made, then the table (scenes and TOTAL)."""
+    tot = result["totals"]
+    lines = ["## Speed", "",
+             "cubes/sim min: cubes sorted (ground truth) per simulated minute of the run. bound: the "
+             "motion-only bound of the same scene, scripts/bench_motion.py's in-order pass "
+             "(motion_bound) on the scene's truth, computed once per scene before its run "
+             f"({fmt(tot.get('bound_compute_s'))} s in all): from the photo pose every cube's "
+             "pick-and-place planned, highest layer first, the cubes not yet moved as obstacles, "
+             "piles growing in the boxes; 60 x cubes planned (bound planned) / their motion + "
+             "gripper seconds; no perception, photo moves or settling. of bound: cubes/sim min / "
+             "bound (the figure to raise). perception share: perceive sim s / total sim s "
+             "(run_report.json). plan ms/cube: plan wall ms / cubes sorted. detect ms/frame: "
+             "marker_detector_node's image in to detections out, mean per frame; bare ms/frame: "
+             "its detectMarkers part; detect/bare: the ratio of their means over the frames that "
+             "log both. real-time factor: sim s / wall s of sort_cubes.sh (node start and judging "
+             "included). TOTAL: ratios of sums, each over the scenes that have both parts.", "",
+             "| " + " | ".join(h for h, _, _ in SPEED) + " |",
+             "|" + "---|" * len(SPEED)]
+    for r in result["scenes"] + [dict(tot, scene="TOTAL")]:
+        lines.append("| " + " | ".join(fmt(r.get(k), d) for _, k, d in SPEED) + " |")
+    return lines + [""]
 
 
 def markdown(result: dict, previous: dict | None = None) -> str:
@@ -388,7 +478,7 @@ def markdown(result: dict, previous: dict | None = None) -> str:
                  f"{fmt(tot['calib_deg'], 3)} deg from the truth"] if tot.get("calib_mm") is not None else []),
               f"- detection time per frame: mean {fmt(_ms(tot['detection_s_per_frame']), 1)} ms, "
               f"p95 {fmt(_ms(tot['detection_s_p95']), 1)} ms",
-              ""]
+              "", *speed_markdown(result)]
     if previous is not None:
         prev_rows = {r["scene"]: r for r in previous.get("scenes", [])}
         lines += [f"## Against the previous run ({previous.get('date', NA)}, "
@@ -540,13 +630,24 @@ def run_scene(scene_file: Path, run_dir: Path, timeout_s: float,
     return rc, time.monotonic() - t0, timed_out
 
 
-def _stress_module():
+def _script_module(stem: str):
+    """scripts/<stem>.py as a module (the scripts are no package)."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("benchmark_stress", ROOT / "scripts" / "benchmark_stress.py")
+    spec = importlib.util.spec_from_file_location(stem, ROOT / "scripts" / f"{stem}.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _stress_module():
+    return _script_module("benchmark_stress")
+
+
+def motion_bound(scene) -> dict:
+    """The scene's motion-only bound: scripts/bench_motion.py's motion_bound (its in-order pass
+    on the scene's truth, which a benchmark may read: it is a judge)."""
+    return _script_module("bench_motion").motion_bound(scene)
 
 
 def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: str,
@@ -598,7 +699,8 @@ def stress_main(n: int, first_seed: int, out: Path, timeout_s: float, command: s
             scene = load_scene(scene_file)
             rc, wall, timed_out = run_scene(scene_file, run_dir, timeout_s)
         row = bs.stress_row(scene, args, run_dir, summarize_run(scene, run_dir, rc, round(wall, 1), timed_out))
-        for key in ("xy_errors_m", "z_errors_m", "detection_ms_per_frame"):   # bulky, in the runs' files
+        # bulky, in the runs' files
+        for key in ("xy_errors_m", "z_errors_m", "detection_ms_per_frame", "detection_vs_bare_ms"):
             row.pop(key, None)
         rows.append(row)
         print(f"[{i + 1}/{n}] seed {seed}: {row['cubes']} cubes, {row['max_layers']} layers, "
@@ -680,19 +782,22 @@ def main(argv: list[str] | None = None) -> int:
         save_scene(scene, scene_file)
         scene = load_scene(scene_file)
         run_dir = out / "runs" / scene.name
+        bound = motion_bound(scene)   # before the run, so that it does not share the CPU with it
         rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout, ("--calibrate",) if args.calibrate else ())
-        row = summarize_run(scene, run_dir, rc, round(wall, 1), timed_out)
+        row = summarize_run(scene, run_dir, rc, round(wall, 1), timed_out, bound=bound)
         rows.append(row)
         print(f"[{i}/{len(scenes)}] {scene.name}: {row['status']}, "
               f"{'SUCCESS' if row['success'] else 'FAILURE'}, sorted {row['sorted']}/{row['cubes']} "
               f"({fmt(row['reachable'])} reachable), lost {fmt(row['lost'])}, "
-              f"{fmt(row['cubes_per_sim_min'])} cubes/sim min, {wall:.0f} s wall", flush=True)
+              f"{fmt(row['cubes_per_sim_min'])} cubes/sim min (bound {fmt(row['bound_cubes_per_sim_min'])}, "
+              f"computed in {bound['compute_s']:.1f} s), {wall:.0f} s wall", flush=True)
         # partial results survive an interrupted suite
         write_text_atomic(out / "benchmark.json",
                           json.dumps(build_result(rows, "quick" if args.quick else "full", command, out),
                                      indent=2) + "\n")
     result = build_result(rows, "quick" if args.quick else "full", command, out)
     write_outputs(result, out, previous)
+    print("\n" + "\n".join(speed_markdown(result)))
     t = result["totals"]
     print(f"benchmark: {t['scenes_success']}/{t['scenes']} scenes successful, {t['sorted']}/{t['cubes']} cubes "
           f"sorted; {out}/benchmark.md")

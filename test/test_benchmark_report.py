@@ -156,7 +156,7 @@ def test_rows_totals_table_json(bench, scene, tmp_path):
     assert doc["totals"]["sorted"] == 4 and len(doc["scenes"]) == 3
     assert doc["scenes"][2]["cubes_per_sim_min"] is None
     md = (out / "benchmark.md").read_text()
-    table = [line for line in md.splitlines() if line.startswith("| ")]
+    table = [line for line in md.split("## Totals")[0].splitlines() if line.startswith("| ")]
     assert len(table) == 4       # header + 3 scenes
     assert "scripts/benchmark.sh --quick" in md and "2026-01-01" in md
     assert "| timeout | NO |" in md and "n/a" in md
@@ -173,6 +173,96 @@ def test_rows_totals_table_json(bench, scene, tmp_path):
     good_line = next(line for line in md2.splitlines() if line.startswith("| good |") and " / " in line)
     assert "REGRESSED" in good_line and "2 / 3 (-1)" in good_line and "4.0 / 6.0 (-2.0)" in good_line
     assert "not in this one: dead" in md2
+
+
+def _bound(planned: int, motion_s: float, grip_s: float) -> dict:
+    """A motion_bound result as bench_motion.motion_bound makes it."""
+    return {"cubes": 4, "planned": planned, "unreachable": [], "motion_s": motion_s, "grip_s": grip_s,
+            "cubes_per_sim_min": 60.0 * planned / (motion_s + grip_s), "compute_s": 0.5}
+
+
+def test_speed_table_figures_from_the_run_files(bench, scene, tmp_path):
+    from dataclasses import replace
+    # "good": 3 sorted in 30 sim s (5 of them perceiving), 20 s wall, plan 0.5 s wall; frames
+    # 12/18/15 ms in all, of which 7/9/8 ms detectMarkers; bound 3 cubes in 12 + 3 s -> 12/min
+    good = _run_dir(tmp_path, "good", _final(scene, {"cube_00": 0, "cube_01": 1, "cube_02": 1}, 30.0),
+                    _report(scene, 30.0, 0.5, 0, 0.0), frames_of=scene)
+    r_good = bench.summarize_run(replace(scene, name="good"), good, 0, 20.0, False, REACHABLE,
+                                 bound=_bound(3, 12.0, 3.0))
+    assert r_good["cubes_per_sim_min"] == pytest.approx(6.0)
+    assert r_good["bound_cubes_per_sim_min"] == pytest.approx(12.0) and r_good["bound_planned"] == 3
+    assert r_good["bound_ratio"] == pytest.approx(0.5)
+    assert r_good["perception_share"] == pytest.approx(5.0 / 30.0)
+    assert r_good["plan_ms_per_cube"] == pytest.approx(500.0 / 3)
+    assert r_good["detection_ms"] == pytest.approx(15.0) and r_good["detect_markers_ms"] == pytest.approx(8.0)
+    assert r_good["detect_ratio"] == pytest.approx(15.0 / 8.0)
+    assert r_good["real_time_factor"] == pytest.approx(1.5)
+
+    # "slow": 1 sorted in 40 sim s (5 perceiving), 25 s wall, plan 0.25 s; no frame logs; the
+    # real-time factor from final_state's sim time when run_report.json has none
+    slow = _run_dir(tmp_path, "slow", _final(scene, {"cube_00": (0.5, 0.0, -0.3), "cube_01": 1, "cube_02": 0}, 40.0),
+                    _report(scene, 40.0, 0.25, 0, 0.0))
+    r_slow = bench.summarize_run(replace(scene, name="slow"), slow, 1, 25.0, False, REACHABLE,
+                                 bound=_bound(3, 17.0, 3.0))
+    assert r_slow["sorted"] == 1 and r_slow["bound_ratio"] == pytest.approx(1.5 / 9.0)
+    assert r_slow["perception_share"] == pytest.approx(0.125) and r_slow["plan_ms_per_cube"] == pytest.approx(250.0)
+    assert r_slow["detection_ms"] is None and r_slow["detect_markers_ms"] is None and r_slow["detect_ratio"] is None
+    assert r_slow["real_time_factor"] == pytest.approx(1.6)
+
+    # "noreport": final_state.json only: no phases, so no share or plan time; sim from final_state
+    noreport = _run_dir(tmp_path, "noreport", _final(scene, {"cube_00": 0, "cube_01": 1, "cube_02": 1}, 24.0), None)
+    r_noreport = bench.summarize_run(replace(scene, name="noreport"), noreport, 0, 12.0, False, REACHABLE)
+    assert r_noreport["perception_share"] is None and r_noreport["plan_ms_per_cube"] is None
+    assert r_noreport["bound_cubes_per_sim_min"] is None and r_noreport["bound_ratio"] is None  # no bound given
+    assert r_noreport["real_time_factor"] == pytest.approx(2.0)
+
+    # "dead": timed out, no files; it has a bound but no run: n/a everywhere but the bound
+    dead = _run_dir(tmp_path, "dead", None, None)
+    r_dead = bench.summarize_run(replace(scene, name="dead"), dead, None, 310.0, True, REACHABLE,
+                                 bound=_bound(2, 8.0, 2.0))
+    assert r_dead["bound_cubes_per_sim_min"] == pytest.approx(12.0)
+    for key in ("bound_ratio", "perception_share", "plan_ms_per_cube", "detect_ratio", "real_time_factor"):
+        assert r_dead[key] is None, key
+
+    rows = [r_good, r_slow, r_noreport, r_dead]
+    tot = bench.totals(rows)
+    # the bound over every scene that has one: 8 cubes in 15 + 20 + 10 s
+    assert tot["bound_cubes_per_sim_min"] == pytest.approx(60.0 * 8 / 45.0)
+    assert tot["bound_compute_s"] == pytest.approx(1.5)
+    # of bound: the scenes that ran and have a bound: 4 sorted in 70 sim s against 6 in 35 s
+    assert tot["bound_ratio"] == pytest.approx((60.0 * 4 / 70.0) / (60.0 * 6 / 35.0))
+    assert tot["perception_share"] == pytest.approx(10.0 / 70.0)      # run_report.json's runs only
+    assert tot["plan_ms_per_cube"] == pytest.approx(750.0 / 4)
+    assert tot["detect_ratio"] == pytest.approx(15.0 / 8.0) and tot["detect_markers_ms"] == pytest.approx(8.0)
+    assert tot["real_time_factor"] == pytest.approx((30.0 + 40.0 + 24.0) / (20.0 + 25.0 + 12.0))
+
+    out = tmp_path / "out"
+    result = bench.build_result(rows, "quick", "scripts/benchmark.sh --quick", out, date="2026-01-01T00:00:00")
+    bench.write_outputs(result, out)
+    doc = json.loads((out / "benchmark.json").read_text())
+    assert doc["scenes"][0]["bound_ratio"] == pytest.approx(0.5)
+    assert doc["totals"]["perception_share"] == pytest.approx(10.0 / 70.0)
+    md = (out / "benchmark.md").read_text()
+    speed = md.split("## Speed")[1]
+    assert "bench_motion.py" in speed and "in-order" in speed and "1.5 s in all" in speed
+    table = [line.split(" | ") for line in speed.splitlines() if line.startswith("| ")]
+    header = [h.strip("| ") for h in table[0]]
+    assert [r[0].strip("| ") for r in table[1:]] == ["good", "slow", "noreport", "dead", "TOTAL"]
+    cells = dict(zip(header, (c.strip("| ") for c in table[1])))
+    assert (cells["cubes/sim min"], cells["bound cubes/sim min"], cells["of bound"]) == ("6.0", "12.0", "0.50")
+    assert (cells["perception share"], cells["plan ms/cube"], cells["detect/bare"]) == ("0.17", "167", "1.88")
+    assert cells["real-time factor"] == "1.5"
+    total = dict(zip(header, (c.strip("| ") for c in table[-1])))
+    assert total["of bound"] == "0.33" and total["perception share"] == "0.14"
+
+
+def test_motion_bound_is_bench_motions_in_order_pass(bench, scene):
+    bound = bench.motion_bound(scene)
+    # the cube at 0.72 m is beyond the arm: the other three are planned
+    assert (bound["cubes"], bound["planned"], bound["unreachable"]) == (4, 3, ["cube_03"])
+    assert bound["motion_s"] > 0 and bound["grip_s"] > 0
+    assert bound["cubes_per_sim_min"] == pytest.approx(60.0 * 3 / (bound["motion_s"] + bound["grip_s"]))
+    assert bound["compute_s"] > 0
 
 
 def test_a_calibrate_run_shows_its_calibration_errors(bench, scene, tmp_path):
