@@ -8,7 +8,10 @@ Builds the scenes (random_scene with fixed seeds and hand-written scenes), valid
 them into OUT/scenes/, runs ``scripts/sort_cubes.sh --scene FILE --report OUT/runs/<name>`` for
 each one after the other (its output in OUT/runs/<name>.log; a failed or timed-out run is
 recorded as such and the suite goes on), then reads each run's files and writes
-OUT/benchmark.md (table, totals, command, date), OUT/benchmark.json (every figure) and PNG plots.
+OUT/benchmark.md (table, totals, the speed table, command, date), OUT/benchmark.json (every
+figure) and PNG plots. The speed table (also printed at the end) sets each scene's cubes per
+simulated minute beside its motion-only bound: scripts/bench_motion.py's motion_bound, computed
+once per scene before its run.
 
 --stress runs the stress set instead: N scenes of the stress profile, scene i from seed S + i
 (default S = 1000), with a table of seed, size, options, sorted/reachable, lost, verdict and
@@ -329,6 +332,7 @@ def speed_totals(rows: list[dict]) -> dict:
             "bound_ratio": _ratio(ran_cpm, ran_bound),
             "perception_share": _ratio(perceive, report_sim),
             "plan_ms_per_cube": 1000.0 * plan_wall / plan_sorted if plan_sorted else None,
+            "detection_ms": _mean([t for r in rows for t in r.get("detection_ms_per_frame", [])]),
             "detect_markers_ms": _mean([b for _, b in pairs_ms]),
             "detect_ratio": _ratio(_mean([t for t, _ in pairs_ms]), _mean([b for _, b in pairs_ms])),
             "real_time_factor": _ratio(run_sim, run_wall)}

@@ -234,6 +234,7 @@ def test_speed_table_figures_from_the_run_files(bench, scene, tmp_path):
     assert tot["perception_share"] == pytest.approx(10.0 / 70.0)      # run_report.json's runs only
     assert tot["plan_ms_per_cube"] == pytest.approx(750.0 / 4)
     assert tot["detect_ratio"] == pytest.approx(15.0 / 8.0) and tot["detect_markers_ms"] == pytest.approx(8.0)
+    assert tot["detection_ms"] == pytest.approx(15.0)
     assert tot["real_time_factor"] == pytest.approx((30.0 + 40.0 + 24.0) / (20.0 + 25.0 + 12.0))
 
     out = tmp_path / "out"
@@ -254,6 +255,7 @@ def test_speed_table_figures_from_the_run_files(bench, scene, tmp_path):
     assert cells["real-time factor"] == "1.5"
     total = dict(zip(header, (c.strip("| ") for c in table[-1])))
     assert total["of bound"] == "0.33" and total["perception share"] == "0.14"
+    assert (total["detect ms/frame"], total["bare ms/frame"], total["real-time factor"]) == ("15.0", "8.0", "1.6")
 
 
 def test_motion_bound_is_bench_motions_in_order_pass(bench, scene):
