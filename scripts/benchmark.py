@@ -744,6 +744,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="each scene with sort_cubes.sh --calibrate: the detector works from the camera and hand-eye "
                    "files measured in the run, not the simulator's truth; the calib columns give their errors "
                    "(compare with a run without it through --previous)")
+    p.add_argument("--no-bound", action="store_true",
+                   help="skip the motion-only bound of each scene (the speed table's 'bound' columns: n/a); it "
+                   "costs about 3 min of planning on the full set")
     args = p.parse_args(argv)
     command = "scripts/benchmark.sh " + shlex.join(argv if argv is not None else sys.argv[1:])
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -786,15 +789,16 @@ def main(argv: list[str] | None = None) -> int:
         save_scene(scene, scene_file)
         scene = load_scene(scene_file)
         run_dir = out / "runs" / scene.name
-        bound = motion_bound(scene)   # before the run, so that it does not share the CPU with it
+        bound = None if args.no_bound else motion_bound(scene)   # before the run: not sharing the CPU with it
         rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout, ("--calibrate",) if args.calibrate else ())
         row = summarize_run(scene, run_dir, rc, round(wall, 1), timed_out, bound=bound)
         rows.append(row)
+        speed = (f"bound {fmt(row['bound_cubes_per_sim_min'])}, computed in {bound['compute_s']:.1f} s"
+                 if bound else "no bound: --no-bound")
         print(f"[{i}/{len(scenes)}] {scene.name}: {row['status']}, "
               f"{'SUCCESS' if row['success'] else 'FAILURE'}, sorted {row['sorted']}/{row['cubes']} "
               f"({fmt(row['reachable'])} reachable), lost {fmt(row['lost'])}, "
-              f"{fmt(row['cubes_per_sim_min'])} cubes/sim min (bound {fmt(row['bound_cubes_per_sim_min'])}, "
-              f"computed in {bound['compute_s']:.1f} s), {wall:.0f} s wall", flush=True)
+              f"{fmt(row['cubes_per_sim_min'])} cubes/sim min ({speed}), {wall:.0f} s wall", flush=True)
         # partial results survive an interrupted suite
         write_text_atomic(out / "benchmark.json",
                           json.dumps(build_result(rows, "quick" if args.quick else "full", command, out),
