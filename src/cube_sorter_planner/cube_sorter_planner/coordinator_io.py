@@ -132,6 +132,15 @@ def log(logger, cmd: Log) -> None:
         logger.info(cmd.text)
 
 
+def write_report(recorder, report_dir: str, logger, what: str) -> None:
+    """run_report.json (``recorder``) into ``report_dir`` ('' = none); a failure is one error line."""
+    if report_dir:
+        try:
+            logger.info(f"{what} written to {recorder.write(report_dir)}")
+        except OSError as exc:
+            logger.error(f"{what} not written: {exc}")
+
+
 def gripper_msg(opening_m: float) -> GripperCommand:
     return GripperCommand(opening_m=float(opening_m), max_force_n=0.0)
 

@@ -18,6 +18,7 @@ import threading
 import time
 
 from geometry_msgs.msg import PoseArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -75,7 +76,7 @@ class CoordinatorNode(CheckedParameters, Node):
         self.machine = cm.CellMachine(MotionPlanner(kin, MotionConfig(speed_scale=speed)), kin.q_default_seed,
                                       CellGeometry.of_cell(cell), config, RunRecorder(self.run_name or cell.name),
                                       clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
-        self._lock = threading.Lock()    # one step of the machine at a time
+        self._lock = threading.RLock()   # one step of the machine at a time
         self.finished = False            # the run is over and everything is written
         self.exit_code = 0
         self._debug_image: Image | None = None
@@ -88,16 +89,18 @@ class CoordinatorNode(CheckedParameters, Node):
         self.trigger = self.create_client(Trigger, "camera/trigger")
         self.final_state_client = self.create_client(WriteFinalState, "sim/write_final_state")
         feed = functools.partial(io.checked, self._feed, self.get_logger())   # malformed: dropped, warned
+        alive = MutuallyExclusiveCallbackGroup()   # the heartbeat and the ticks: never behind a huge message
         self.create_subscription(PickList, "planner/pick_list", feed(io.pick_list_event, "planner/pick_list"), LATCHED)
         self.create_subscription(MarkerArray, "vision/markers",
                                  feed(lambda m: io.markers_event(m, self.machine.geometry), "vision/markers"), RELIABLE)
-        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10)
+        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10,
+                                 callback_group=alive)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self._execute(self.machine.start())
         # wall-clock ticks: with robot_node dead, /clock (sim time) stops, and the heartbeat check with it
-        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME), callback_group=alive)
 
     def _feed(self, event) -> None:
         with self._lock:
@@ -111,18 +114,19 @@ class CoordinatorNode(CheckedParameters, Node):
         self._feed(event)
 
     def _on_timer(self) -> None:
-        if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
-            self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
-            self.finished = True   # (a dead robot_node's service can look ready for a while)
-        fut = self._trigger_future
-        if isinstance(fut, str):
-            self._trigger_future = None
-            self._feed(ev.TriggerAnswer(False, fut))
-        elif fut is not None and fut.done():
-            self._trigger_future = None
-            res = fut.result()
-            self._feed(ev.TriggerAnswer(res is not None and res.success, res.message if res else "no response"))
-        self._feed(ev.Tick(camera_ready=self.trigger.service_is_ready()))
+        with self._lock:   # (it runs beside the other callbacks: another group, another thread)
+            if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
+                self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
+                self.finished = True   # (a dead robot_node's service can look ready for a while)
+            fut = self._trigger_future
+            if isinstance(fut, str):
+                self._trigger_future = None
+                self._feed(ev.TriggerAnswer(False, fut))
+            elif fut is not None and fut.done():
+                self._trigger_future = None
+                res = fut.result()
+                self._feed(ev.TriggerAnswer(res is not None and res.success, res.message if res else "no response"))
+            self._feed(ev.Tick(camera_ready=self.trigger.service_is_ready()))
 
     def _on_debug_image(self, msg: Image) -> None:
         self._debug_image = msg
@@ -162,11 +166,7 @@ class CoordinatorNode(CheckedParameters, Node):
         super().destroy_node()
 
     def _write_report(self, what: str) -> None:
-        if self.report_dir:
-            try:
-                self.get_logger().info(f"{what} written to {self.machine.recorder.write(self.report_dir)}")
-            except OSError as exc:
-                self.get_logger().error(f"{what} not written: {exc}")
+        io.write_report(self.machine.recorder, self.report_dir, self.get_logger(), what)
 
     def _finish(self, c: ev.Finish) -> None:
         self.exit_code = c.exit_code

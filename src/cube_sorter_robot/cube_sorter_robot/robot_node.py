@@ -32,6 +32,7 @@ import threading
 from builtin_interfaces.msg import Time
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -107,7 +108,8 @@ class RobotNode(CheckedParameters, Node):
         self.create_service(Trigger, "robot/estop", self._on_estop)
         self.create_service(Trigger, "robot/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(1.0 / self.get_parameter("status_rate_hz").value, self._on_status_timer)
+        self.create_timer(1.0 / self.get_parameter("status_rate_hz").value, self._on_status_timer,
+                          callback_group=MutuallyExclusiveCallbackGroup())   # the heartbeat: never behind a command
         if name == "crs97":
             self.create_timer(1.0 / self.get_parameter("publish_rate_hz").value, self.publish_joint_states)
         self.publish_status()
