@@ -155,6 +155,10 @@ def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, e
     blocked.publish(msg)
     assert not spin_until(executor, lambda: len(node.motion_blocked) == 1, timeout_s=1.0)
     msg.header.frame_id = "base_link"
+    pose.position.y = 1e308                                # finite, but no cube is there: dropped
+    blocked.publish(msg)
+    assert not spin_until(executor, lambda: len(node.motion_blocked) == 1, timeout_s=1.0)
+    msg.poses[0].position.y = 0.0
     blocked.publish(msg)
     assert spin_until(executor, lambda: len(node.motion_blocked) == 1)
     markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))

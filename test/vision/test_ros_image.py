@@ -25,6 +25,8 @@ def test_a_good_camera_info_is_taken():
     ({"d": [0.0] * 3}, "3 distortion coefficients"),
     ({"k": [1000.0, 0.0, 1e308, 0.0, 1000.0, 600.0, 0.0, 0.0, 1.0]}, "principal point"),
     ({"k": [0.0] * 9}, "not calibrated"),
+    ({"k": [1000.0, 0.0, 960.0, 0.0, 1e308, 600.0, 0.0, 0.0, 1.0]}, "not calibrated"),
+    ({"k": [-1000.0, 0.0, 960.0, 0.0, 1000.0, 600.0, 0.0, 0.0, 1.0]}, "not calibrated"),
 ])
 def test_a_camera_info_no_camera_has_is_refused(change, why):
     with pytest.raises(ValueError, match=why):

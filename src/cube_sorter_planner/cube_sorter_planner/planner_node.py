@@ -186,8 +186,9 @@ class PlannerNode(CheckedParameters, Node):
             self.get_logger().warning(f"coordinator/blocked_cubes in frame '{msg.header.frame_id[:40]}', "
                                       "not base_link: dropped")
             return
-        if not all(math.isfinite(v) for xyz in points for v in xyz):
-            self.get_logger().warning("coordinator/blocked_cubes with a position that is not finite: dropped")
+        if not all(math.isfinite(v) and abs(v) <= 100.0 for xyz in points for v in xyz):
+            self.get_logger().warning("coordinator/blocked_cubes with a position that is not finite or beyond "
+                                      "100 m: dropped")
             return
         self.motion_blocked = points
         if points:

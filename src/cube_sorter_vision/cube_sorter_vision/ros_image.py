@@ -83,11 +83,17 @@ def intrinsics_to_msg(cam: CameraIntrinsics, header=None) -> CameraInfo:
     return msg
 
 
+#: no lens gives a focal length this long in pixels (a 1920 px wide image would see 0.1 deg)
+MAX_FOCAL_PX = 1e6
+
+
 def msg_to_intrinsics(msg: CameraInfo) -> CameraIntrinsics:
     """CameraInfo -> CameraIntrinsics; ValueError when it cannot describe a camera (all zeros, a
-    principal point outside the image, distortion coefficients OpenCV cannot take or not finite)."""
+    focal length not in (0, MAX_FOCAL_PX), a principal point outside the image, distortion
+    coefficients OpenCV cannot take or not finite)."""
     K = np.array(msg.k, dtype=float).reshape(3, 3)
-    if msg.width <= 0 or msg.height <= 0 or K[0, 0] <= 0 or K[1, 1] <= 0 or not np.all(np.isfinite(K)):
+    if msg.width <= 0 or msg.height <= 0 or not np.all(np.isfinite(K)) or \
+            not (0 < K[0, 0] < MAX_FOCAL_PX and 0 < K[1, 1] < MAX_FOCAL_PX):
         raise ValueError(f"camera_info is not calibrated (size {msg.width}x{msg.height}, "
                          f"fx {K[0, 0]}, fy {K[1, 1]})")
     if not (0 <= K[0, 2] <= msg.width and 0 <= K[1, 2] <= msg.height):
