@@ -173,3 +173,26 @@ def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, e
     markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
     assert spin_until(executor, lambda: node.plans_published == 2)
     assert spin_until(executor, lambda: len(got[-1].picks) == 2)
+
+
+def test_a_huge_markers_message_is_dropped_before_it_is_taken_apart(ros_context, executor, spin_until, scene_file,
+                                                                     cell_file):
+    from cube_sorter_planner.planner_node import MAX_MARKERS_BYTES
+
+    scene = load_scene(scene_file)
+    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
+    other = rclpy.create_node("test_huge", context=ros_context)
+    executor.add_node(node)
+    executor.add_node(other)
+    markers = other.create_publisher(MarkerArray, "vision/markers", 10)
+    got = []
+    other.create_subscription(PickList, "planner/pick_list", got.append, LATCHED)
+    assert spin_until(executor, lambda: markers.get_subscription_count() > 0)
+    huge = _photo(scene, [(10, 0.45, 0.0, 0.0)])
+    huge.markers = list(huge.markers) * (MAX_MARKERS_BYTES // 100)
+    markers.publish(huge)
+    assert spin_until(executor, lambda: node.markers_dropped == 1)
+    assert not spin_until(executor, lambda: bool(got), timeout_s=0.5)   # no pick list for it
+    assert node.plans_refused == 0                                       # it was never planned
+    markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
+    assert spin_until(executor, lambda: bool(got) and len(got[-1].picks) == 2)

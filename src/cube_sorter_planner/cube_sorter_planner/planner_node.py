@@ -38,6 +38,7 @@ from geometry_msgs.msg import Point, Pose, PoseArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from cube_sorter_interfaces.msg import BoxAssignment, Marker, MarkerArray, Pick, PickList, UnsolvableCube
@@ -46,6 +47,9 @@ from .planning import ORDER_METRICS, BoxDetection, CubeDetection, PlannerConfig,
 from cube_sorter_robot.cell import default_cell_file, load_cell
 from cube_sorter_robot.node_main import CheckedParameters, run_node
 from cube_sorter_robot.transforms import matrix_from_quat_wxyz, quat_wxyz_of_yaw
+
+#: a photo's MarkerArray is a few kB (about 110 bytes a marker; 40 cubes, 5 faces each: 22 kB)
+MAX_MARKERS_BYTES = 512 * 1024
 
 ALGORITHM_PARAMS = {
     # name: (default, description, range or None)
@@ -101,10 +105,11 @@ class PlannerNode(CheckedParameters, Node):
         self.state = PlannerState()
         self.plans_published = 0
         self.plans_refused = 0
+        self.markers_dropped = 0   # vision/markers messages too large to be a photo
         qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(PickList, "planner/pick_list", qos)
-        self.create_subscription(MarkerArray, "vision/markers", self._on_markers, 10)
+        self.create_subscription(MarkerArray, "vision/markers", self._on_markers_raw, 10, raw=True)
         self.motion_blocked: list[tuple[float, float, float]] = []
         self.create_subscription(PoseArray, "coordinator/blocked_cubes", self._on_blocked, qos)
         self.create_service(Trigger, "planner/reset", self._on_reset)
@@ -194,6 +199,16 @@ class PlannerNode(CheckedParameters, Node):
         if points:
             self.get_logger().info(f"{len(points)} cube(s) blocked for now: " + ", ".join(
                 f"({x:.3f}, {y:.3f}, {z:.3f})" for x, y, z in points))
+
+    def _on_markers_raw(self, data: bytes) -> None:
+        """The size is checked before the message is taken apart: a flood of huge ones would
+        otherwise keep this node from the photos."""
+        if len(data) > MAX_MARKERS_BYTES:
+            self.markers_dropped += 1
+            self.get_logger().warning(f"markers refused: a message of {len(data)} bytes, more than any photo "
+                                      f"gives (at most {MAX_MARKERS_BYTES}): dropped", throttle_duration_sec=5.0)
+            return
+        self._on_markers(deserialize_message(data, MarkerArray))
 
     def _on_markers(self, msg: MarkerArray) -> None:
         out = PickList()
