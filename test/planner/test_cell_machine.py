@@ -221,7 +221,7 @@ def test_a_cube_blocked_at_the_pick_is_sent_to_the_planner_then_tried_again(kine
 
         def plan_pick_and_place(self, request, q_start, obstacles=None):
             BlockedPick.calls += 1
-            if BlockedPick.calls <= 2:                    # the first try, either finger axis
+            if BlockedPick.calls <= 1:                    # the first try (the forearm: no other grasp helps)
                 raise Unreachable("descend: the forearm would hit the cube at (0.5, 0, 0.1)", phase="descend",
                                   part="forearm", obstacle="the cube at (0.5, 0, 0.1)", obstacle_kind=OBSTACLE_CUBE)
             return super().plan_pick_and_place(request, q_start, obstacles)
@@ -647,7 +647,8 @@ def test_a_neighbour_along_the_planners_finger_axis_makes_it_grasp_across_the_ot
     assert cell.run() == 0
     cube = cell.recorder.cubes[0]
     assert cube.outcome is Outcome.SORTED and cube.attempts == 1
-    assert cube.grasp.startswith("the other finger axis (the planner's: ") and "cube" in cube.grasp, cube.grasp
+    assert cube.grasp.startswith("the other finger axis, fingers open 65 mm (the first choice, the planner's finger "
+                                 "axis, fingers open 65 mm: descend: the finger") and "cube" in cube.grasp, cube.grasp
     # the same cube alone: the planner's axis is used
     alone = Cell(kinematics, [(_pick(),), ()])
     assert alone.run() == 0

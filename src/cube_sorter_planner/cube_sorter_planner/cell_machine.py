@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from cube_sorter_robot.motion import PickRequest, Segment, Unreachable
+from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, plan_any_grasp
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
@@ -555,25 +555,11 @@ class CellMachine:
         self._run(segments, JobEnd.PLACED, cube=rec)
 
     def _plan_either_axis(self, req: PickRequest) -> tuple[list[Segment], str]:
-        """The pick and place with the planner's finger axis or, when no motion fits it on the
-        way to the cube (a place that fails is a matter for parking), the other axis of the
-        cube's faces (fingers and place turned a quarter turn: the cube lands as square to its
-        box); the first failure is raised when neither fits. Also says how."""
-        try:
-            segments = self.motion.plan_pick_and_place(req, self.q_start())
-            axis = "the planner's finger axis"
-        except Unreachable as first:
-            if first.phase in PLACE_PHASES:
-                raise
-            turned = replace(req, finger_yaw_rad=req.finger_yaw_rad + 0.5 * math.pi,
-                             place_finger_yaw_rad=req.place_finger_yaw_rad + 0.5 * math.pi)
-            try:
-                segments = self.motion.plan_pick_and_place(turned, self.q_start())
-            except Unreachable:
-                raise first from None
-            axis = f"the other finger axis (the planner's: {first})"
-        notes = sorted({s.note for s in segments if s.note})
-        return segments, "; ".join([axis, *notes])
+        """The pick and place with the first grasp that fits by the full collision model (either
+        axis of the cube's faces, either finger direction, narrower openings, tilts:
+        ``motion.grasps``); the failure of the most promising when none fits. Also says how."""
+        plan = plan_any_grasp(self.motion, req, self.q_start())
+        return plan.segments, plan.description
 
     def _no_motion(self, pick: PickView, req: PickRequest, rec: CubeRecord, exc: Exception, wall0: float) -> None:
         blocked = isinstance(exc, Unreachable) and exc.blocked_by_cube
@@ -611,7 +597,7 @@ class CellMachine:
         half = 0.5 * self.geometry.cube_size_m
         for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
             try:
-                segments = self.motion.plan_pick_and_place(replace(req, place_center_m=(x, y, half)), self.q_start())
+                segments, rec.grasp = self._plan_either_axis(replace(req, place_center_m=(x, y, half)))
             except (Unreachable, ValueError):
                 continue
             self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)

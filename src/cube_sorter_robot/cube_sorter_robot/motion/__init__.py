@@ -103,7 +103,9 @@ Modules (one idea each; import from this package, the names below are re-exporte
     ``paths``       tool orientations (down, tilted), the straight and the transfer poses,
                     the joint path along them (IK solution by IK solution);
     ``timing``      :func:`time_parameterize`;
-    ``planner``     :class:`MotionPlanner`, which puts these together.
+    ``planner``     :class:`MotionPlanner`, which puts these together;
+    ``grasps``      :func:`plan_any_grasp`: the first grasp of a cube that fits (either axis
+                    of its faces, narrower openings, tilts), through the planner.
     Names with a leading underscore are shared between these modules and are not for callers
     (``_obb_separated`` is re-exported for the tests).
 """
@@ -125,6 +127,7 @@ from cube_sorter_robot.motion.collision import (
     PALM_HALF_SIZE_M,
 )
 from cube_sorter_robot.motion.collision import _obb_separated  # noqa: F401  (tests import it here)
+from cube_sorter_robot.motion.grasps import GraspChoice, GraspPlan, plan_any_grasp
 from cube_sorter_robot.motion.obstacles import BoxObstacle, Obstacles
 from cube_sorter_robot.motion.paths import MAX_JOINT_STEP_RAD, PLACE_TILT_AXES, TILT_STEP_RAD
 from cube_sorter_robot.motion.planner import MotionPlanner
@@ -152,6 +155,9 @@ __all__ = [
     "BoxObstacle",
     "Obstacles",
     "MotionPlanner",
+    "GraspChoice",
+    "GraspPlan",
+    "plan_any_grasp",
     "time_parameterize",
     # constants [m, rad, s]: the gripper's shape, clearances, steps (their modules say more)
     "APPROACH_SAG_M",

@@ -98,6 +98,19 @@ def grasp_options(yaw: float, max_tilt_rad: float) -> list[list[tuple[np.ndarray
     return levels
 
 
+def grasp_tilt_level(yaw: float, tilt_rad: float) -> list[tuple[np.ndarray, str]]:
+    """One level of grasp orientations tilted ``tilt_rad`` [rad] about the finger axis, either
+    way, at finger yaw ``yaw`` and yaw + pi: a grasp that leans the fingers and the palm away
+    from an obstacle beside the cube (the pads stay vertical, flat on its faces)."""
+    level = []
+    for finger_yaw in (yaw, yaw + math.pi):
+        axis = np.array((math.cos(finger_yaw), math.sin(finger_yaw), 0.0))
+        for sign in (1.0, -1.0):
+            note = f"grasp with the tool tilted {tilt_rad:.2f} rad about the finger axis (to clear an obstacle)"
+            level.append((rotation_about(axis, sign * tilt_rad) @ _rot_down(finger_yaw), note))
+    return level
+
+
 def place_options(yaw: float, place: np.ndarray,
                   max_tilt_rad: float) -> list[list[tuple[np.ndarray, str]]]:
     """Place orientations by tilt level, as ``grasp_options``; tilts about

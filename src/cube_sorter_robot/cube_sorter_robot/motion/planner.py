@@ -18,8 +18,8 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _rot_down, follow, grasp_options, line_poses, place_options, place_poses,
-    transfer_poses)
+    _PathFailure, _rot_down, follow, grasp_options, grasp_tilt_level, line_poses, place_options,
+    place_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize)
 from cube_sorter_robot.motion.types import (
@@ -187,15 +187,21 @@ class MotionPlanner:
 
         Returns:
             approach, open, descend, close, lift, transfer, lower, open, retreat: nine
-            segments; each move starts where the previous one ended. When every motion with
-            the fingers open to ``open_width_m`` collides, the same is planned with
-            ``narrow_open_width_m`` (the gripper segments then open that wide).
+            segments; each move starts where the previous one ended. The fingers open to
+            ``request.open_width_m`` when it is given; otherwise to ``open_width_m`` and, when
+            every motion with that collides, the same is planned with ``narrow_open_width_m``
+            (the gripper segments then open that wide).
 
         Raises:
             ValueError: malformed input (see ``PickRequest``), or the configuration does not
                 fit the cube (opening not wider than the cube, grasp offset beyond its faces).
             Unreachable: no collision-free motion; the message names the phase and why.
         """
+        opening = getattr(request, "open_width_m", None)
+        if opening is not None:     # the caller chose the opening (motion.grasps)
+            planner = self if opening == self.config.open_width_m else MotionPlanner(
+                self.kinematics, replace(self.config, open_width_m=opening, narrow_open_width_m=None), self.obstacles)
+            return planner._plan_pick_and_place(request, q_start, obstacles)
         try:
             return self._plan_pick_and_place(request, q_start, obstacles)
         except Unreachable as wide_failure:
@@ -251,7 +257,8 @@ class MotionPlanner:
         carry_z = max(request.transfer_center_z_m, cube[2] + cfg.approach_clearance_m,
                       rest_bottom_z + half + cfg.place_release_height_m + cfg.approach_clearance_m)
 
-        grasp_levels = grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad)
+        grasp_levels = (grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad) if request.grasp_tilt_rad == 0.0
+                        else [grasp_tilt_level(request.finger_yaw_rad, request.grasp_tilt_rad)])
         place_levels = place_options(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
         failures: list[_Failure] = []
         grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))

@@ -232,6 +232,11 @@ class PickRequest:
     place_finger_yaw_rad: direction the fingers close along at the place.
     transfer_center_z_m: z of the carried cube's centre during the horizontal transfer.
     cube_size_m: the cube edge.
+    open_width_m: the finger opening for this motion (approach, descent, release), wider than
+        the cube; ``None``: ``MotionConfig.open_width_m``, then its ``narrow_open_width_m``.
+    grasp_tilt_rad: 0: the grasp points down where it can (tilted only where that is out of
+        reach); t > 0: the grasp tilts t [rad] about the finger axis, either way (the pads stay
+        flat on the faces), to lean the fingers or the palm away from an obstacle.
     """
 
     cube_center_m: tuple[float, float, float]
@@ -240,6 +245,8 @@ class PickRequest:
     place_finger_yaw_rad: float
     transfer_center_z_m: float
     cube_size_m: float = 0.04
+    open_width_m: float | None = None
+    grasp_tilt_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("cube_center_m", "place_center_m"):
@@ -258,6 +265,17 @@ class PickRequest:
         if not 0.0 < self.cube_size_m < GRIPPER_OPENING_MAX_M:
             raise ValueError(f"PickRequest.cube_size_m must be in (0, {GRIPPER_OPENING_MAX_M})"
                              f" m, got {self.cube_size_m}")
+        if self.open_width_m is not None:
+            if not (_finite(self.open_width_m)
+                    and self.cube_size_m < float(self.open_width_m) <= GRIPPER_OPENING_MAX_M):
+                raise ValueError(f"PickRequest.open_width_m must be None or in (cube_size_m = "
+                                 f"{self.cube_size_m}, {GRIPPER_OPENING_MAX_M}] m, got "
+                                 f"{self.open_width_m!r}")
+            object.__setattr__(self, "open_width_m", float(self.open_width_m))
+        if not (_finite(self.grasp_tilt_rad) and 0.0 <= float(self.grasp_tilt_rad) < 0.5 * math.pi):
+            raise ValueError(f"PickRequest.grasp_tilt_rad must be in [0, pi/2) rad, got "
+                             f"{self.grasp_tilt_rad!r}")
+        object.__setattr__(self, "grasp_tilt_rad", float(self.grasp_tilt_rad))
         lowest = max(self.cube_center_m[2], self.place_center_m[2])
         if self.transfer_center_z_m < lowest:
             raise ValueError(f"PickRequest.transfer_center_z_m = {self.transfer_center_z_m} m is "
