@@ -61,6 +61,32 @@ def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp
 
 
 @pytest.mark.slow
+def test_a_cube_8_mm_from_a_box_wall_is_picked_once_its_neighbour_has_gone(repo_root, tmp_path, ros_env):
+    """config/scenes/beside_wall.yaml: a cube 8 mm outside a box wall with a neighbour 12 mm away
+    along the wall; no finger fits between it and either. Every grasp is tried by the collision
+    model: blocked by the neighbour (not given up because of the wall), it is tried again once
+    the neighbour is sorted, and taken with the fingers closing along the wall."""
+    report = tmp_path / "report"
+    scene_file = repo_root / "config/scenes/beside_wall.yaml"
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", "300"], env=env, capture_output=True, text=True, timeout=500)
+    out = run.stdout + run.stderr
+    assert (report / "final_state.json").exists(), out[-3000:]
+    scene = load_scene(scene_file)
+    verdict = judge(scene, json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    beside = next(c for c in verdict.cubes if c.name == "cube_00")          # the one beside the wall
+    assert beside.box == 0, beside
+    rr = json.loads((report / "run_report.json").read_text())
+    [record] = [c for c in rr["cubes"] if abs(c["first_seen_xy"][0] - 0.3365) < 0.005
+                and abs(c["first_seen_xy"][1] - 0.1648) < 0.005]
+    assert record["outcome"] == "sorted" and record["blocks"] >= 1, record
+    assert record["grasp"].startswith("the other finger axis"), record["grasp"]
+    assert run.returncode == 0, out[-3000:]
+
+
+@pytest.mark.slow
 def test_sort_cubes_calibrate_sorts_with_the_files_it_measured(repo_root, tmp_path, ros_env):
     """--calibrate: the intrinsics from rendered ChArUco views, the camera pose from the arm
     showing a cube it picked itself (calibrate_hand_eye --live --pick-free), then the small
