@@ -57,7 +57,11 @@ Configuration choice (IK)
     horizontal axes (the cube drops the last millimetres into a box, a small tilt does no
     harm; the release is raised until the tilted fingers clear the floor as well). The
     segments whose tool is tilted say so in their ``note``. (Whether the place is within
-    reach at all is decided with the cube held as by a grasp pointing down.)
+    reach at all is decided with the cube held as by a grasp pointing down.) A request with
+    ``grasp_tilt_rad`` t > 0 is grasped tilted by t about the finger axis only (either way):
+    ``grasps.plan_any_grasp`` asks for that when no grasp pointing down misses what stands
+    beside the cube; a request with ``open_width_m`` opens the fingers that wide instead of
+    ``open_width_m`` (and its ``narrow_open_width_m`` second try).
 
 Time parameterisation
     Joint-space moves use ``trajectory.rest_to_rest`` (time-optimal trapezoid). Cartesian
