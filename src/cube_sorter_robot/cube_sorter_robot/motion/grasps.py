@@ -217,7 +217,8 @@ def _hit_at_the_grasp(planner, request: PickRequest, obstacles) -> Unreachable |
                                        np.repeat(np.array(half, float)[None], n, 0), boxes.centers,
                                        boxes.rotations, boxes.halves)
             if not np.all(separated):
-                k = int(np.argmin(separated))
+                hits = np.flatnonzero(~separated)      # a wall rather than the floor under it
+                k = int(next((i for i in hits if "floor" not in boxes.names[i]), hits[0]))
                 hit = (name, boxes.names[k], boxes.kinds[k])
                 break
         if hit is None:
