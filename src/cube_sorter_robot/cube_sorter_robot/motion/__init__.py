@@ -57,7 +57,11 @@ Configuration choice (IK)
     horizontal axes (the cube drops the last millimetres into a box, a small tilt does no
     harm; the release is raised until the tilted fingers clear the floor as well). The
     segments whose tool is tilted say so in their ``note``. (Whether the place is within
-    reach at all is decided with the cube held as by a grasp pointing down.)
+    reach at all is decided with the cube held as by a grasp pointing down.) A request with
+    ``grasp_tilt_rad`` t > 0 is grasped tilted by t about the finger axis only (either way):
+    ``grasps.plan_any_grasp`` asks for that when no grasp pointing down misses what stands
+    beside the cube; a request with ``open_width_m`` opens the fingers that wide instead of
+    ``open_width_m`` (and its ``narrow_open_width_m`` second try).
 
 Time parameterisation
     Joint-space moves use ``trajectory.rest_to_rest`` (time-optimal trapezoid). Cartesian
@@ -103,7 +107,9 @@ Modules (one idea each; import from this package, the names below are re-exporte
     ``paths``       tool orientations (down, tilted), the straight and the transfer poses,
                     the joint path along them (IK solution by IK solution);
     ``timing``      :func:`time_parameterize`;
-    ``planner``     :class:`MotionPlanner`, which puts these together.
+    ``planner``     :class:`MotionPlanner`, which puts these together;
+    ``grasps``      :func:`plan_any_grasp`: the first grasp of a cube that fits (either axis
+                    of its faces, narrower openings, tilts), through the planner.
     Names with a leading underscore are shared between these modules and are not for callers
     (``_obb_separated`` is re-exported for the tests).
 """
@@ -125,6 +131,7 @@ from cube_sorter_robot.motion.collision import (
     PALM_HALF_SIZE_M,
 )
 from cube_sorter_robot.motion.collision import _obb_separated  # noqa: F401  (tests import it here)
+from cube_sorter_robot.motion.grasps import GraspChoice, GraspPlan, plan_any_grasp
 from cube_sorter_robot.motion.obstacles import BoxObstacle, Obstacles
 from cube_sorter_robot.motion.paths import MAX_JOINT_STEP_RAD, PLACE_TILT_AXES, TILT_STEP_RAD
 from cube_sorter_robot.motion.planner import MotionPlanner
@@ -152,6 +159,9 @@ __all__ = [
     "BoxObstacle",
     "Obstacles",
     "MotionPlanner",
+    "GraspChoice",
+    "GraspPlan",
+    "plan_any_grasp",
     "time_parameterize",
     # constants [m, rad, s]: the gripper's shape, clearances, steps (their modules say more)
     "APPROACH_SAG_M",
