@@ -154,3 +154,43 @@ def test_the_digital_twin_sorts_the_small_scene_through_the_crs97_backend(repo_r
     assert "MARS emulator on /dev/pts/" in twin_log and "did not understand" not in twin_log, twin_log[-2000:]
     rr = json.loads((report / "run_report.json").read_text())
     assert rr["final_state"] == "DONE" and rr["counts"]["sorted"] == len(verdict.cubes)
+
+
+#: Three short stacks 49 to 54 mm apart (gaps of 9 to 14 mm, turned -0.4, 0.24 and 0.1 rad):
+#: no finger fits beside any of them on either face axis (the pure planner says so in
+#: test/robot/test_push.py), a layout no benchmark scene has.
+DENSE_PATCH = """\
+name: dense_patch
+dictionary: DICT_4X4_50
+cube: {size: 0.04, marker_size: 0.03}
+box: {inner_size: [0.14, 0.14], wall_height: 0.05, marker_size: 0.05}
+box_marker_ids: [0, 1, 2, 3]
+boxes:
+  - {marker_id: 0, x: 0.33, y: -0.33, yaw: -1.5708}
+  - {marker_id: 1, x: 0.33, y: 0.33, yaw: 1.5708}
+cubes:
+  - {marker_id: 10, x: 0.4299, y: -0.0682, yaw: -0.405}
+  - {marker_id: 11, x: 0.4750, y: -0.0984, yaw: 0.242}
+  - {marker_id: 10, x: 0.4792, y: -0.0497, yaw: 0.100}
+  - {marker_id: 11, x: 0.4792, y: -0.0497, yaw: 0.100, layer: 1}
+"""
+
+
+@pytest.mark.slow
+def test_a_dense_patch_of_short_stacks_is_pushed_apart_and_sorted(repo_root, tmp_path, ros_env):
+    """Short stacks 49-54 mm apart, where no grasp fits: the closed fingers push a cube (contact
+    physics only) until a grasp fits, the next photo sees where it went, and every cube is sorted."""
+    report = tmp_path / "report"
+    scene_file = tmp_path / "dense_patch.yaml"
+    scene_file.write_text(DENSE_PATCH)
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", "300"], env=env, capture_output=True, text=True, timeout=400)
+    out = run.stdout + run.stderr
+    assert (report / "final_state.json").exists(), out[-3000:]
+    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    rr = json.loads((report / "run_report.json").read_text())
+    assert rr["counts"]["pushed"] >= 1, rr["counts"]
+    assert any(c["pushes"] >= 1 and c["outcome"] == "sorted" and "pushed" in c["push"] for c in rr["cubes"]), rr["cubes"]
+    assert run.returncode == 0

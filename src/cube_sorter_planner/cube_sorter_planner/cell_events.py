@@ -44,6 +44,8 @@ class Trigger(enum.Enum):
     CUBE_BLOCKED = "cube blocked"
     CUBE_PARKING = "cube parking"
     CUBE_PARKED = "cube parked"
+    CUBE_PUSHING = "cube pushing"
+    CUBE_PUSHED = "cube pushed"
     GRASP_FAILED = "grasp failed"
     PHOTO_RETAKE = "photo retaken"
     FAULT = "fault"
@@ -68,6 +70,8 @@ TRANSITIONS: dict[tuple[State | None, Trigger], State] = {
     (State.SORT_CUBE, Trigger.CUBE_BLOCKED): State.ORDER,
     (State.SORT_CUBE, Trigger.CUBE_PARKING): State.SORT_CUBE,
     (State.SORT_CUBE, Trigger.CUBE_PARKED): State.ORDER,
+    (State.SORT_CUBE, Trigger.CUBE_PUSHING): State.SORT_CUBE,
+    (State.SORT_CUBE, Trigger.CUBE_PUSHED): State.PHOTO,
     (State.SORT_CUBE, Trigger.GRASP_FAILED): State.PHOTO,
     (State.PHOTO, Trigger.PHOTO_RETAKE): State.PHOTO,
     (State.ERROR, Trigger.ROBOT_BACK): State.INIT,

@@ -36,6 +36,7 @@ from typing import Callable
 import numpy as np
 
 from cube_sorter_robot.motion import PickRequest, Segment, Unreachable
+from cube_sorter_robot.motion.push import plan_push
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
@@ -43,6 +44,7 @@ from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, Marke
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
                           State, Trigger, TriggerAnswer, TriggerPhoto)
 from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
+from .pushing import should_push
 from .run_report import RunRecorder
 from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_obstacles, release_height_m
 
@@ -74,6 +76,7 @@ class JobEnd(enum.Enum):
     AT_PHOTO_POSE = "at photo pose"
     PLACED = "placed"
     PARKED = "parked"
+    PUSHED = "pushed"
     ABANDONED = "abandoned"
 
 
@@ -168,6 +171,7 @@ class CellMachine:
         self._traj_count = 0
         self._photo_t0 = (0.0, 0.0)
         self._cube_t0 = (0.0, 0.0)
+        self._placed_since_photo = False          # a cube was placed or parked since the last photo
         self._throttle: dict = {}
         self._out: list = []
 
@@ -458,6 +462,7 @@ class CellMachine:
                 self._fail(f"{what} ({self.photo_retakes} times retaken)")
                 return
         self.photo_retakes = 0
+        self._placed_since_photo = False
         real = [u for u in pl.unsolvable if not u.is_virtual]
         self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
         self.recorder.sorted_seen = pl.sorted_count
@@ -583,6 +588,15 @@ class CellMachine:
             rec.attempts -= 1
             if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, wall0):
                 return
+            if should_push(exc, rec) and self._push(pick, rec, exc, wall0):
+                return
+            if should_push(exc, rec) and self._placed_since_photo:
+                # the photo's cubes are stale (one has gone since): push it after the next photo
+                rec.mark(Outcome.PENDING, Reason.BLOCKED, f"to push after the next photo: {exc}")
+                self.current = None
+                self._go(Trigger.CUBE_BLOCKED, f"cube id {rec.marker_id}: no push with the cubes of the last "
+                                               "photo; tried again after the next one")
+                return
             self.ledger.block(rec, pick.center_m, str(exc))
             self._publish_planned_around()
             self._log("warning", f"cube id {rec.marker_id} blocked for now ({rec.blocks}/{MAX_BLOCKS}): {exc}")
@@ -621,6 +635,21 @@ class CellMachine:
             self._run(segments, JobEnd.PARKED, cube=rec, spot_m=(x, y, half), detail=str(exc))
             return True
         return False
+
+    def _push(self, pick: PickView, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
+        """No finger fits beside the cube: the closed fingers push it where a grasp fits
+        (motion.push); the next photo says where it went."""
+        try:
+            plan = plan_push(self.motion, pick.center_m, pick.yaw_rad, self.q_start())
+        except (Unreachable, ValueError) as why:
+            self._log("warning", f"cube id {rec.marker_id}: no push either: {why}")
+            return False
+        self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
+        x, y, _ = plan.cube_to_m
+        self._log("warning", f"cube id {rec.marker_id}: no grasp fits ({exc}); {plan.note}")
+        self._go(Trigger.CUBE_PUSHING, f"cube id {rec.marker_id} pushed towards ({x:.3f}, {y:.3f})")
+        self._run(plan.segments, JobEnd.PUSHED, cube=rec, spot_m=plan.cube_to_m, detail=plan.note)
+        return True
 
     # segments ---------------------------------------------------------------------------------
     def _run(self, segments, end: JobEnd, cube: CubeRecord | None = None, spot_m=None, detail: str = "") -> None:
@@ -719,6 +748,7 @@ class CellMachine:
             if rec.outcome is Outcome.PENDING:
                 rec.mark(Outcome.SORTED)
             self._unblock()
+            self._placed_since_photo = True
             sim0, wall0 = self._cube_t0
             sim_s, wall_s = self.clock()
             self.recorder.cube_done(rec, sim_s - sim0, wall_s - wall0)
@@ -731,9 +761,20 @@ class CellMachine:
             rec.first_xy_m, rec.first_z_m = (x, y), z
             rec.mark(Outcome.PENDING, Reason.PARKED, f"at ({x:.3f}, {y:.3f}): {job.detail}")
             rec.parks += 1
+            self._placed_since_photo = True
             self.current = None
             self._unblock()
             self._go(Trigger.CUBE_PARKED, f"cube id {rec.marker_id} parked")
+        elif job.end is JobEnd.PUSHED:
+            rec, (x, y, z) = job.cube, job.spot_m
+            rec.first_xy_m, rec.first_z_m = (x, y), z
+            rec.pushes += 1
+            rec.push = job.detail
+            rec.mark(Outcome.PENDING, Reason.PUSHED, job.detail)
+            self.current = None
+            self.queue = []  # the cube moved: a fresh photo says where
+            self._unblock()
+            self._go(Trigger.CUBE_PUSHED, f"cube id {rec.marker_id} pushed: a fresh photo")
         else:  # ABANDONED
             self.current = None
             self.queue = []  # the scene changed under us: take a fresh photo

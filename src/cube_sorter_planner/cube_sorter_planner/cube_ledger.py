@@ -4,7 +4,7 @@ The camera sees markers, not cubes: from one photo to the next a cube is recogni
 marker id and where it was first seen (a stack holds cubes of one id at one xy, so position and
 height tell them apart). The ledger keeps one ``CubeRecord`` per physical cube with its
 ``Outcome`` and a ``Reason``, and the rules that move a record from one outcome to another:
-attempts, blocks, parks and the cubes fed back to the planner to plan around.
+attempts, blocks, parks, pushes and the cubes fed back to the planner to plan around.
 """
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ SAME_CUBE_M = 0.02
 MAX_ATTEMPTS = 2
 #: A cube blocked by others this many times (with cubes placed in between) is skipped for good.
 MAX_BLOCKS = 10
+#: Pushes of one cube (no grasp fits it: its neighbours leave no room for a finger) at most.
+MAX_PUSHES = 2
 
 
 class Outcome(enum.Enum):
@@ -37,6 +39,7 @@ class Reason(enum.Enum):
     IMPOSSIBLE_REQUEST = "impossible request"
     BLOCKED = "blocked by other cubes"
     PARKED = "parked"
+    PUSHED = "pushed"
     EMPTY_GRASP = "the grasp closed on nothing"
     STILL_IN_PLACE = "still in place"
     NEVER_PICKABLE = "never pickable"
@@ -55,6 +58,8 @@ class CubeRecord:
     detail: str = ""                  # the reason in words, for people
     blocks: int = 0                   # times its motion was found blocked by other cubes
     parks: int = 0                    # times it was set down on the table for later
+    pushes: int = 0                   # times the closed fingers pushed it to make room for a grasp
+    push: str = ""                    # the last push, in words
     box: int = -1
     grasp: str = ""                   # how its last planned grasp was made (the axis; tilt or narrow opening)
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]

@@ -96,10 +96,12 @@ class RunRecorder:
             "counts": {"cubes_seen": len(self.cubes), "sorted": n_sorted, **self.counts(),
                        "grasp_retries": self.retries,
                        "blocked": sum(c.blocks for c in self.cubes),
-                       "parked": sum(c.parks for c in self.cubes)},
+                       "parked": sum(c.parks for c in self.cubes),
+                       "pushed": sum(c.pushes for c in self.cubes)},
             "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy_m), "outcome": c.outcome_name,
                        "reason": c.reason_text, "reason_kind": c.reason.name.lower(), "box": c.box,
-                       "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks, "grasp": c.grasp}
+                       "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks,
+                       "pushes": c.pushes, "push": c.push, "grasp": c.grasp}
                       for c in self.cubes],
             "timings": {
                 "total_sim_s": sim, "total_wall_s": wall,

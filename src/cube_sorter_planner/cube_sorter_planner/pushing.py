@@ -1,0 +1,27 @@
+"""When the coordinator pushes a cube instead of waiting for room around it (no rclpy).
+
+A pick whose every motion has a finger or the palm hit another cube on the way down (the
+neighbours stand too close on both face axes) is a cube no grasp fits *where it stands*: a
+push (``cube_sorter_robot.motion.push.plan_push``) may make room. Other failures are not a
+matter of room beside the cube (the arm's links over a tower, a box wall, out of reach, a
+place that is blocked), and a push does not help them.
+"""
+from __future__ import annotations
+
+from cube_sorter_robot.motion import Unreachable
+
+from .cube_ledger import MAX_PUSHES, CubeRecord
+
+#: The phases of a pick in which a finger or the palm goes down beside the cube.
+PICK_PHASES = ("approach", "descend", "grasp")
+
+
+def lacks_finger_room(exc: Exception) -> bool:
+    """The pick failed because a finger or the palm would hit another cube beside it."""
+    return (isinstance(exc, Unreachable) and exc.blocked_by_cube and exc.phase in PICK_PHASES
+            and (exc.part.startswith("finger") or exc.part == "palm"))
+
+
+def should_push(exc: Exception, rec: CubeRecord) -> bool:
+    """Push this cube now: no finger fits beside it, and it was pushed fewer than MAX_PUSHES times."""
+    return lacks_finger_room(exc) and rec.pushes < MAX_PUSHES

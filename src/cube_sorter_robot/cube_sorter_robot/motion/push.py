@@ -1,0 +1,294 @@
+"""A push: the closed fingers slide one cube along the table (or along the top of the cube
+below it) until a grasp fits it. No ROS.
+
+When no grasp fits a cube (its neighbours stand 5 to 20 mm away on both face axes: no finger
+goes down beside it), the coordinator asks :func:`plan_push` for a push and runs its segments;
+the next photo says where the cube went. The cube moves only by contact and friction (the
+physics simulates the push like any other motion).
+
+The motion, one segment each (tool pointing down, fingers closed to ``PUSH_OPENING_M``)
+    close      the fingers closed (they stay so: the pusher is the closed finger pair);
+    approach   joint-space move to above the start, at ``clear_z`` (above every cube near by);
+    descend    straight down beside the cube, the fingertips ``PUSH_TIP_ABOVE_BOTTOM_M`` above
+               its bottom face, ``PUSH_STANDOFF_M`` from its face;
+    push       straight and horizontal along the face normal, slowly (``PUSH_SPEED_SCALE``):
+               the standoff, then the push distance;
+    back       straight back ``PUSH_BACKOFF_M`` (the fingers leave the face);
+    rise       straight up to ``clear_z``.
+    The Cartesian segments keep one IK branch (``paths.follow``); every IK solution of the
+    pose at the bottom of the descent is tried, the nearest to the arm first.
+
+What is pushed, how far (the physics behind the numbers)
+    - A cube on the table (layer 0) up to ``PUSH_MAX_M``; the top of a 2-high stack (layer 1)
+      up to ``PUSH_MAX_STACKED_M``, so that its centre stays 8 mm inside the face of the cube
+      below (it rests on it; that cube stays: its friction on the table, 0.8 x 2 m g, is twice
+      the push's 0.8 m g). Higher cubes are not pushed: the push's friction force on the cube
+      below, at a height of 2 cubes or more above the next interface, tips the column
+      (0.8 m g x 2 s > 3 m g x s/2): towers are unstacked first.
+    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above the bottom up: the
+      contact's centre is lower than s/(2 mu) = 25 mm (cube 40 mm, mu 0.8), the height above
+      which a push tips a cube over its front edge instead of sliding it.
+    - Only along a face normal (the finger face flat on the cube face), centred on the face or
+      offset sideways by ``PUSH_LATERAL_OFFSETS_M`` (an offset push turns the cube a little;
+      the photo after it sees by how much).
+    - The closed finger pair (28 mm along TCP x, 22 mm along TCP y) is tried both ways round:
+      TCP x along the push (deeper, narrower) and TCP y along it.
+
+Checks (the collision model of ``cube_sorter_robot.motion``): the approach, the descent and the
+rise against every cube (the pushed one where it stands before, and after the push) and box, the
+back-off (it starts touching the pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead of the fingers (the model's
+carried cube), so that its path does not touch another cube or a box; afterwards a grasp must
+fit the cube where it ends, and ``PUSH_SHORTFALL_M`` short of it (:func:`grasp_fits`: the fingers
+at ``open_width_m`` or ``narrow_open_width_m`` and the palm, swept down to the grasp on either face
+axis, and the fingers closed on the cube, touch no other cube or box). The least push distance that passes wins; among equal ones the direction whose end
+is farthest from the other cubes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cube_sorter_robot.motion.collision import (FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
+                                                GRIPPER_CLEARANCE_M, _gripper_parts, _obb_separated,
+                                                check_move)
+from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
+from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
+from cube_sorter_robot.motion.timing import reversed_timing, time_parameterize
+from cube_sorter_robot.motion.types import OBSTACLE_CUBE, Segment, Unreachable, _Failure, _xyz
+from cube_sorter_robot.trajectory import JointLimits, rest_to_rest
+from cube_sorter_robot.transforms import make_T, rot_z
+
+#: The finger opening while pushing [m]: closed, the two fingers side by side.
+PUSH_OPENING_M = 0.0
+#: The fingertips this far above the pushed cube's bottom face [m] (below half its height).
+PUSH_TIP_ABOVE_BOTTOM_M = 0.006
+#: The fingers start this far from the face [m] before the push.
+PUSH_STANDOFF_M = 0.005
+#: After the push the fingers move back this far [m] before they rise.
+PUSH_BACKOFF_M = 0.005
+#: Push distances [m]: from PUSH_MIN_M in steps of PUSH_STEP_M up to the maximum for its layer.
+PUSH_MIN_M = 0.008
+PUSH_STEP_M = 0.004
+PUSH_MAX_M = 0.036
+PUSH_MAX_STACKED_M = 0.012
+#: The highest layer pushed (0: on the table; 1: the top of a 2-high stack).
+PUSH_MAX_LAYER = 1
+#: Sideways offsets [m] of the fingers along the face, tried in this order.
+PUSH_LATERAL_OFFSETS_M = (0.0, 0.006, -0.006, 0.010, -0.010)
+#: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
+PUSH_SPEED_SCALE = 0.08
+#: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
+#: arm give a little: in simulation a cube pushed 8 mm moved about 7).
+PUSH_SHORTFALL_M = 0.003
+#: Heights [m] above the grasp at which ``grasp_fits`` checks the gripper (its way down).
+GRASP_SWEEP_M = (0.0, 0.02, 0.04, 0.06, 0.09, 0.12)
+
+
+@dataclass(frozen=True)
+class PushPlan:
+    """A planned push: its segments, and where the cube should end.
+
+    direction_rad: azimuth of the push [rad]; distance_m: how far the cube moves [m];
+    cube_from_m, cube_to_m: its centre before and (if it slides as planned) after [m];
+    grasp_yaw_rad: a finger yaw that fits the cube there; note: the same in words.
+    """
+
+    segments: list
+    direction_rad: float
+    distance_m: float
+    cube_from_m: tuple
+    cube_to_m: tuple
+    grasp_yaw_rad: float
+    note: str
+
+
+def _cube_boxes(centers, yaws, half: float, name: str = "the pushed cube") -> _Boxes:
+    boxes = _Boxes.empty()
+    for c, yaw in zip(centers, yaws):
+        boxes.add(c, rot_z(float(yaw)), (half, half, half), f"{name} at {_xyz(c)}", OBSTACLE_CUBE)
+    return boxes
+
+
+def _hits(parts_world, boxes: _Boxes) -> bool:
+    """Whether any of the oriented boxes ``parts_world`` [(T (4, 4), half)] overlaps ``boxes``."""
+    if not boxes.names or not parts_world:
+        return False
+    n, k = len(parts_world), len(boxes.names)
+    ca = np.repeat(np.array([T[:3, 3] for T, _ in parts_world]), k, axis=0)
+    Ra = np.repeat(np.array([T[:3, :3] for T, _ in parts_world]), k, axis=0)
+    ha = np.repeat(np.array([h for _, h in parts_world], dtype=float), k, axis=0)
+    cb, Rb, hb = (np.tile(a, (n,) + (1,) * (a.ndim - 1)) for a in (boxes.centers, boxes.rotations, boxes.halves))
+    return bool(np.any(~_obb_separated(ca, Ra, ha, cb, Rb, hb)))
+
+
+def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: float,
+               grasp_offset_m: float = 0.0):
+    """A finger yaw [rad] (a face axis of the cube at ``center_m`` with yaw ``yaw_rad``, half size
+    ``size_half`` [m]) at which the gripper, open to one of ``openings_m`` [m], goes down to the
+    grasp (TCP at the centre plus ``grasp_offset_m``) and closes on the cube without touching
+    ``others``, or None when no axis and opening fits."""
+    center = np.asarray(center_m, dtype=float)
+    for finger_yaw in (yaw_rad, yaw_rad + 0.5 * math.pi):
+        R = _rot_down(finger_yaw)
+        for opening in openings_m:
+            parts = _gripper_parts(opening)
+            world = []
+            for dz in GRASP_SWEEP_M:
+                T_tcp = make_T(R, center + (0.0, 0.0, grasp_offset_m + dz))
+                world += [(T_tcp @ T, half) for T, half, _ in parts]
+            # closed on the cube (the lift starts so)
+            T_tcp = make_T(R, center + (0.0, 0.0, grasp_offset_m))
+            world += [(T_tcp @ T, half) for T, half, _ in _gripper_parts(2.0 * size_half)]
+            if not _hits(world, others):
+                return finger_yaw
+    return None
+
+
+def _slow_limits(limits: JointLimits) -> JointLimits:
+    return JointLimits(limits.q_min_rad, limits.q_max_rad, limits.v_max_rad_s * PUSH_SPEED_SCALE,
+                       limits.a_max_rad_s2 * PUSH_SPEED_SCALE)
+
+
+def push_layer(center_z_m: float, size_m: float, table_z_m: float = 0.0) -> int:
+    """The layer of a cube whose centre is at ``center_z_m`` [m] (0: on the table)."""
+    return int(round((center_z_m - table_z_m - 0.5 * size_m) / size_m))
+
+
+def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
+              obstacles: Obstacles | None = None) -> PushPlan:
+    """The push that makes a grasp fit the cube at ``cube_center_m`` (yaw ``cube_yaw_rad``) [m,
+    rad], from the arm at ``q_start`` [rad]; ``motion`` is the MotionPlanner (its kinematics,
+    limits, config and, unless ``obstacles`` is given, its obstacles). Module docstring.
+
+    Raises:
+        Unreachable: (phase ``"push"``) no push passes; the message says the last reason.
+    """
+    obstacles = motion.obstacles if obstacles is None else obstacles
+    cfg = motion.config
+    size = obstacles.cube_size_m
+    half = 0.5 * size
+    cube = np.array(cube_center_m, dtype=float)
+    q0 = np.asarray(q_start, dtype=float)
+    layer = push_layer(cube[2], size, obstacles.table_z_m)
+    if layer > PUSH_MAX_LAYER:
+        raise Unreachable(f"push of the cube at {_xyz(cube)}: it is on layer {layer}; only cubes up to layer "
+                          f"{PUSH_MAX_LAYER} are pushed (a push tips a taller column)", "push")
+    max_m = PUSH_MAX_M if layer == 0 else PUSH_MAX_STACKED_M
+    others_obst = without_cube(obstacles, cube, half)
+    others = static_boxes(others_obst, None)
+    pushed_here = _cube_boxes([cube], [cube_yaw_rad], half)
+    openings = [w for w in (cfg.open_width_m, cfg.narrow_open_width_m) if w is not None and w > size]
+    near = np.linalg.norm(obstacles.cube_centers_m[:, :2] - cube[:2], axis=1) < 0.15 \
+        if len(obstacles.cube_centers_m) else np.zeros(0, dtype=bool)
+    tops = obstacles.cube_centers_m[near, 2] + half if np.any(near) else np.array([cube[2] + half])
+    box_top = max((b.base_z_m + b.wall_height_m for b in obstacles.boxes), default=0.0)
+    clear_z = max(float(np.max(tops)), cube[2] + half) + cfg.approach_clearance_m + FINGER_TIP_Z_M
+    clear_z = max(clear_z, box_top + cfg.approach_clearance_m + FINGER_TIP_Z_M)
+    tcp_z = cube[2] - half + PUSH_TIP_ABOVE_BOTTOM_M + FINGER_TIP_Z_M
+    # the closed pair: TCP x along the push (half depth 14 mm), or TCP y (11 mm)
+    pusher = ((0.0, FINGER_THICKNESS_M + PUSH_OPENING_M * 0.5), (0.5 * math.pi, 0.5 * FINGER_WIDTH_M))
+
+    def clearance(p):
+        others_xy = others_obst.cube_centers_m[:, :2]
+        return float(np.min(np.linalg.norm(others_xy - p[:2], axis=1))) if len(others_xy) else math.inf
+
+    distances = np.arange(PUSH_MIN_M, max_m + 1e-9, PUSH_STEP_M)
+    directions = [cube_yaw_rad + k * 0.5 * math.pi for k in range(4)]
+    slow = _slow_limits(motion.limits)
+    dead: dict = {}                   # (direction, offset, pusher) -> the descent's failure
+    last = "no direction leaves room for a grasp"
+    tried = 0
+    for distance in distances:
+        ends = []
+        for k, azimuth in enumerate(directions):
+            d = np.array((math.cos(azimuth), math.sin(azimuth), 0.0))
+            end = cube + d * distance
+            fit = grasp_fits(end, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            if fit is not None and distance > PUSH_SHORTFALL_M + 1e-9:
+                short = cube + d * (distance - PUSH_SHORTFALL_M)
+                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            if fit is not None:
+                ends.append((-clearance(end), k, azimuth, d, end, fit))
+        for _, k, azimuth, d, end, fit in sorted(ends, key=lambda e: (e[0], e[1])):
+            t = np.array((-d[1], d[0], 0.0))
+            for offset in PUSH_LATERAL_OFFSETS_M:
+                for turn, depth_half in pusher:
+                    key = (k, offset, turn)
+                    if key in dead:
+                        continue
+                    tried += 1
+                    result = _push_motion(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
+                                          distance, tcp_z, clear_z, others, pushed_here, slow, half)
+                    if isinstance(result, _Failure):
+                        last = result.message
+                        if result.phase in ("descend", "approach", "reach"):
+                            dead[key] = result
+                        continue
+                    note = (f"pushed {distance * 1000:.0f} mm along azimuth {math.degrees(azimuth):.0f} deg"
+                            f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}; "
+                            f"a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
+                    return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
+                                    tuple(end.tolist()), float(fit), note)
+    raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
+                      "push")
+
+
+def _push_motion(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
+                 others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float):
+    """The segments of one push, or the _Failure that stops it."""
+    kin = motion.kinematics
+    R = _rot_down(azimuth + turn)
+    reach = half + depth_half            # the finger face on the cube face
+    contact = cube - d * reach + t * offset
+    contact[2] = tcp_z
+    start = contact - d * PUSH_STANDOFF_M
+    end = contact + d * distance
+    back = end - d * PUSH_BACKOFF_M
+    T = {name: make_T(R, p) for name, p in (("start", start), ("end", end), ("back", back))}
+    T["top"] = make_T(R, (start[0], start[1], clear_z))
+    T["high"] = make_T(R, (back[0], back[1], clear_z))
+    step = motion.config.cartesian_step_m
+    paths = {"up": line_poses(kin, T["start"], T["top"], "descend", step),
+             "push": line_poses(kin, T["start"], T["end"], "push", 0.004),
+             "back": line_poses(kin, T["end"], T["back"], "back", 0.004),
+             "rise": line_poses(kin, T["back"], T["high"], "rise", step)}
+    solutions = kin.ik_tcp(T["start"], q0)
+    if not solutions:
+        return _Failure("reach", f"push: no IK solution for the fingers beside the cube at {_xyz(start)}",
+                        out_of_reach=True)
+    pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
+    T_tcp_cube = np.linalg.inv(T["start"]) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M)
+    failure = None
+    lim = motion.limits
+    for q_start in solutions:
+        try:
+            up = follow(q_start, paths["up"])
+            push = follow(q_start, paths["push"])
+            back = follow(push[-1], paths["back"])
+            rise = follow(back[-1], paths["rise"])
+        except _PathFailure as error:
+            failure = error.failure
+            continue
+        up_points = tuple(time_parameterize(up, lim))
+        moves = [("approach", q0, tuple(rest_to_rest(q0, up[-1], lim)), others.plus(pushed_here), None),
+                 ("descend", up[-1], tuple(reversed_timing(up[0], up_points)), others.plus(pushed_here), None),
+                 ("push", q_start, tuple(time_parameterize(push, slow)), others, (T_tcp_cube, half)),
+                 ("back", push[-1], tuple(time_parameterize(back, slow)), others, None),
+                 ("rise", back[-1], tuple(time_parameterize(rise, lim)), others.plus(pushed_after), None)]
+        failure = None
+        for label, qa, points, boxes, carried in moves:
+            if points:
+                failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, PUSH_OPENING_M,
+                                     carried, motion.obstacles.table_z_m)
+            if failure is not None:
+                break
+        if failure is not None:
+            continue
+        ends = {"approach": up[-1], "descend": q_start, "push": push[-1], "back": back[-1], "rise": rise[-1]}
+        segments = [Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3, q_end=q0)]
+        for label, qa, points, _, _ in moves:
+            segments.append(motion._move(label, points, qa, ends[label], "push"))
+        return segments
+    return failure
