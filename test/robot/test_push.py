@@ -1,0 +1,136 @@
+"""The push planner (cube_sorter_robot.motion.push), pure: which cube it pushes where, that a
+grasp fits afterwards by the motion planner's own check, and that the pushed cube's path and the
+fingers avoid every other cube."""
+import math
+
+import numpy as np
+import pytest
+
+from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest, Unreachable
+from cube_sorter_robot.motion.push import (FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_TIP_ABOVE_BOTTOM_M,
+                                           plan_push)
+
+HALF = 0.02
+BOXES = (BoxObstacle((0.33, -0.33), -1.5708), BoxObstacle((0.33, 0.33), 1.5708))
+#: The dense patch of test_system.py's dense-patch test (its layer 0): three cubes 49-54 mm apart.
+PATCH = [((0.4299, -0.0682, HALF), -0.405), ((0.4750, -0.0984, HALF), 0.242), ((0.4792, -0.0497, HALF), 0.100)]
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return MotionPlanner()
+
+
+@pytest.fixture(scope="module")
+def q_up(planner):
+    return planner.kinematics.ik_tcp(np.array([[1, 0, 0, 0.4], [0, -1, 0, 0], [0, 0, -1, 0.3], [0, 0, 0, 1.0]]))[0]
+
+
+def _obstacles(cubes):
+    return Obstacles(np.array([c for c, _ in cubes]), np.array([y for _, y in cubes]), 0.04, BOXES)
+
+
+def _pick(planner, center, yaw, q, obstacles):
+    """The coordinator's pick of the cube: either face axis; raises Unreachable when neither fits."""
+    first = None
+    for finger_yaw in (yaw, yaw + 0.5 * math.pi):
+        try:
+            return planner.plan_pick_and_place(PickRequest(center, finger_yaw, (0.33, -0.33, 0.025), -1.5708, 0.15),
+                                               q, obstacles)
+        except Unreachable as exc:
+            first = first or exc
+    raise first
+
+
+def _footprints_overlap(a, yaw_a, b, yaw_b):
+    """Whether two 40 mm squares (centres a, b; yaws) overlap in xy (separating axes)."""
+    axes = [np.array((math.cos(y + k * 0.5 * math.pi), math.sin(y + k * 0.5 * math.pi))) for y in (yaw_a, yaw_b)
+            for k in (0, 1)]
+    d = np.asarray(b[:2]) - np.asarray(a[:2])
+    for n in axes:
+        ra = sum(HALF * abs(n @ np.array((math.cos(yaw_a + k * 0.5 * math.pi), math.sin(yaw_a + k * 0.5 * math.pi))))
+                 for k in (0, 1))
+        rb = sum(HALF * abs(n @ np.array((math.cos(yaw_b + k * 0.5 * math.pi), math.sin(yaw_b + k * 0.5 * math.pi))))
+                 for k in (0, 1))
+        if abs(n @ d) > ra + rb:
+            return False
+    return True
+
+
+def test_no_grasp_fits_the_patch_and_a_push_makes_one_fit(planner, q_up):
+    obstacles = _obstacles(PATCH)
+    for center, yaw in PATCH:
+        with pytest.raises(Unreachable) as exc:
+            _pick(planner, center, yaw, q_up, obstacles)
+        assert exc.value.blocked_by_cube and ("finger" in exc.value.part or exc.value.part == "palm")
+    (center, yaw) = PATCH[1]
+    plan = plan_push(planner, center, yaw, q_up, obstacles)
+    moved = np.array(plan.cube_to_m) - np.array(center)
+    assert plan.distance_m == pytest.approx(np.linalg.norm(moved)) and 0.0 < plan.distance_m <= PUSH_MAX_M
+    # along a face normal, sideways out of the patch: farther from one neighbour, touching none
+    assert min(abs(math.remainder(plan.direction_rad - yaw - k * 0.5 * math.pi, 2 * math.pi)) for k in range(4)) < 1e-9
+    assert any(np.linalg.norm(np.array(plan.cube_to_m[:2]) - other[:2]) > np.linalg.norm(np.array(center[:2]) - other[:2])
+               for other, _ in (PATCH[0], PATCH[2]))
+    assert not any(_footprints_overlap(plan.cube_to_m, yaw, other, y) for other, y in (PATCH[0], PATCH[2]))
+    # where it ends (and 3 mm short of it) the motion planner's own check finds a grasp
+    for shortfall in (0.0, 0.003):
+        end = tuple(np.array(center) + moved * (1.0 - shortfall / plan.distance_m))
+        after = _obstacles([PATCH[0], (end, yaw), PATCH[2]])
+        assert _pick(planner, end, yaw, q_up, after)
+
+
+def test_the_push_motion_is_closed_fingers_beside_the_cube_sliding_level(planner, q_up):
+    center, yaw = PATCH[1]
+    plan = plan_push(planner, center, yaw, q_up, _obstacles(PATCH))
+    labels = [s.label for s in plan.segments]
+    assert labels == ["close to push", "approach", "descend", "push", "back", "rise"]
+    assert plan.segments[0].kind == "gripper" and plan.segments[0].opening_m == PUSH_OPENING_M
+    kin = planner.kinematics
+    push = plan.segments[3]
+    start = kin.fk_tcp(plan.segments[2].q_end)
+    tcps = np.array([kin.fk_tcp(p.positions_rad)[:3, 3] for p in push.points])
+    z = center[2] - HALF + PUSH_TIP_ABOVE_BOTTOM_M + FINGER_TIP_Z_M
+    assert np.allclose(tcps[:, 2], z, atol=1e-4) and abs(start[2, 3] - z) < 1e-4          # level, low on the face
+    assert start[2, 2] < -0.999                                                              # pointing down
+    d = np.array((math.cos(plan.direction_rad), math.sin(plan.direction_rad)))
+    travel = (tcps[-1, :2] - start[:3, 3][:2]) @ d
+    assert travel == pytest.approx(plan.distance_m + 0.005, abs=1e-4)                       # standoff + push
+    # the fingers start behind the cube, not over it
+    assert (start[:3, 3][:2] - np.array(center[:2])) @ d < -HALF
+    # slow: the push takes longer than the rise although it is shorter
+    assert push.duration_s > plan.segments[5].duration_s
+
+
+def test_the_pushed_cube_never_slides_into_another(planner, q_up):
+    """A cube set in the way of the push found above: the push chosen now does not end on it."""
+    center, yaw = PATCH[1]
+    free = plan_push(planner, center, yaw, q_up, _obstacles(PATCH))
+    d = np.array((math.cos(free.direction_rad), math.sin(free.direction_rad), 0.0))
+    # its face 2 mm beyond where the pushed cube's face would end
+    blocker = (tuple(np.array(free.cube_to_m) + d * 0.042), yaw)
+    scene = PATCH + [blocker]
+    try:
+        plan = plan_push(planner, center, yaw, q_up, _obstacles(scene))
+    except Unreachable:
+        return
+    assert not _footprints_overlap(plan.cube_to_m, yaw, blocker[0], yaw) or plan.direction_rad != free.direction_rad
+    for c, y in scene:
+        if c is not center:
+            assert not _footprints_overlap(plan.cube_to_m, yaw, c, y)
+    assert abs(math.remainder(plan.direction_rad - free.direction_rad, 2 * math.pi)) > 1e-6 \
+        or plan.distance_m < free.distance_m
+
+
+def test_a_cube_higher_than_the_top_of_a_two_high_stack_is_not_pushed(planner, q_up):
+    tower = [((0.45, 0.0, HALF + 0.04 * k), 0.0) for k in range(3)]
+    with pytest.raises(Unreachable, match="layer 2"):
+        plan_push(planner, tower[2][0], 0.0, q_up, _obstacles(tower))
+
+
+def test_no_push_when_every_side_is_walled_in(planner, q_up):
+    """A cube with neighbours 45 mm away on all four sides: no finger goes down beside it."""
+    c = (0.45, 0.0, HALF)
+    ring = [(c, 0.0)] + [((0.45 + 0.045 * math.cos(a), 0.045 * math.sin(a), HALF), 0.0)
+                         for a in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)]
+    with pytest.raises(Unreachable, match="no push fits"):
+        plan_push(planner, c, 0.0, q_up, _obstacles(ring))
