@@ -18,6 +18,10 @@ States (``State``), every transition one row of ``TRANSITIONS``:
                *blocked*: sent to the planner (``PublishBlocked``), which plans around it, and
                tried again after the next cube placed (at most ``MAX_BLOCKS`` times); blocked
                only where it would be put down, it is parked on a free spot of the table.
+               A cube no grasp fits for want of room beside it (``pushing.should_push``) is first
+               pushed by the closed fingers (``motion.push.plan_push``, at most ``MAX_PUSHES``
+               times), then a fresh photo; when no push fits with the cubes of a photo taken
+               before a cube was placed, it waits for the next photo instead of being blocked.
     DONE       every cube sorted or reported
     ERROR      a robot error or e-stop, a refused or timed-out motion, a photo that never came
 

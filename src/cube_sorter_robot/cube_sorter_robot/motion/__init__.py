@@ -103,7 +103,9 @@ Modules (one idea each; import from this package, the names below are re-exporte
     ``paths``       tool orientations (down, tilted), the straight and the transfer poses,
                     the joint path along them (IK solution by IK solution);
     ``timing``      :func:`time_parameterize`;
-    ``planner``     :class:`MotionPlanner`, which puts these together.
+    ``planner``     :class:`MotionPlanner`, which puts these together;
+    ``push``        ``plan_push``: the closed fingers slide a cube no grasp fits until one does
+                    (imported from ``cube_sorter_robot.motion.push``).
     Names with a leading underscore are shared between these modules and are not for callers
     (``_obb_separated`` is re-exported for the tests).
 """
