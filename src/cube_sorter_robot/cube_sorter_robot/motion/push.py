@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cube_sorter_robot.motion.collision import (FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
-                                                GRIPPER_CLEARANCE_M, _gripper_parts, _obb_separated,
+                                                _gripper_parts, _obb_separated,
                                                 check_move)
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
