@@ -219,8 +219,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                     if key in dead:
                         continue
                     tried += 1
-                    result = _push_motion(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
-                                          distance, tcp_z, clear_z, others, pushed_here, slow, half)
+                    result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
+                                        distance, tcp_z, clear_z, others, pushed_here, slow, half)
                     if isinstance(result, _Failure):
                         last = result.message
                         if result.phase in ("descend", "approach", "reach"):
@@ -235,50 +235,58 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                       "push")
 
 
-def _push_motion(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
-                 others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float):
-    """The segments of one push, or the _Failure that stops it."""
-    kin = motion.kinematics
+def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
+               others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float):
+    """The segments of one push from beside the cube, or the _Failure that stops it."""
     R = _rot_down(azimuth + turn)
-    reach = half + depth_half            # the finger face on the cube face
-    contact = cube - d * reach + t * offset
+    contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
     contact[2] = tcp_z
     start = contact - d * PUSH_STANDOFF_M
     end = contact + d * distance
     back = end - d * PUSH_BACKOFF_M
-    T = {name: make_T(R, p) for name, p in (("start", start), ("end", end), ("back", back))}
-    T["top"] = make_T(R, (start[0], start[1], clear_z))
-    T["high"] = make_T(R, (back[0], back[1], clear_z))
-    step = motion.config.cartesian_step_m
-    paths = {"up": line_poses(kin, T["start"], T["top"], "descend", step),
-             "push": line_poses(kin, T["start"], T["end"], "push", 0.004),
-             "back": line_poses(kin, T["end"], T["back"], "back", 0.004),
-             "rise": line_poses(kin, T["back"], T["high"], "rise", step)}
-    solutions = kin.ik_tcp(T["start"], q0)
-    if not solutions:
-        return _Failure("reach", f"push: no IK solution for the fingers beside the cube at {_xyz(start)}",
-                        out_of_reach=True)
     pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
-    T_tcp_cube = np.linalg.inv(T["start"]) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M)
-    failure = None
+    T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M)
+    legs = [("push", start, end, others, (T_tcp_cube, half), True),
+            # the back-off starts touching the pushed cube and leaves it: checked against the others
+            ("back", end, back, others, None, True),
+            ("rise", back, (back[0], back[1], clear_z), others.plus(pushed_after), None, False)]
+    return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
+
+
+def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: JointLimits):
+    """close, approach (joint space, to above ``first``), descend (straight down to ``first``,
+    checked against ``around``), then ``legs``: (label, from, to, boxes, carried, slow?) straight
+    lines in order, on the IK branch of the descent's end. The segments, or a _Failure."""
+    kin = motion.kinematics
+    step = motion.config.cartesian_step_m
+    T_first = make_T(R, first)
+    up_path = line_poses(kin, T_first, make_T(R, (first[0], first[1], clear_z)), "descend", step)
+    paths = [line_poses(kin, make_T(R, a), make_T(R, b), label, 0.004 if is_slow else step)
+             for label, a, b, _, _, is_slow in legs]
+    solutions = kin.ik_tcp(T_first, q0)
+    if not solutions:
+        return _Failure("reach", f"push: no IK solution for the fingers at {_xyz(first)}", out_of_reach=True)
     lim = motion.limits
-    for q_start in solutions:
+    failure = None
+    for q_first in solutions:
         try:
-            up = follow(q_start, paths["up"])
-            push = follow(q_start, paths["push"])
-            back = follow(push[-1], paths["back"])
-            rise = follow(back[-1], paths["rise"])
+            up = follow(q_first, up_path)
+            joint_paths = []
+            q = q_first
+            for path in paths:
+                joint_paths.append(follow(q, path))
+                q = joint_paths[-1][-1]
         except _PathFailure as error:
             failure = error.failure
             continue
         up_points = tuple(time_parameterize(up, lim))
-        moves = [("approach", q0, tuple(rest_to_rest(q0, up[-1], lim)), others.plus(pushed_here), None),
-                 ("descend", up[-1], tuple(reversed_timing(up[0], up_points)), others.plus(pushed_here), None),
-                 ("push", q_start, tuple(time_parameterize(push, slow)), others, (T_tcp_cube, half)),
-                 ("back", push[-1], tuple(time_parameterize(back, slow)), others, None),
-                 ("rise", back[-1], tuple(time_parameterize(rise, lim)), others.plus(pushed_after), None)]
+        moves = [("approach", q0, up[-1], tuple(rest_to_rest(q0, up[-1], lim)), around, None),
+                 ("descend", up[-1], q_first, tuple(reversed_timing(up[0], up_points)), around, None)]
+        for (label, _, _, boxes, carried, is_slow), qs in zip(legs, joint_paths):
+            moves.append((label, qs[0], qs[-1], tuple(time_parameterize(qs, slow if is_slow else lim)), boxes,
+                          carried))
         failure = None
-        for label, qa, points, boxes, carried in moves:
+        for label, qa, _, points, boxes, carried in moves:
             if points:
                 failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, PUSH_OPENING_M,
                                      carried, motion.obstacles.table_z_m)
@@ -286,9 +294,7 @@ def _push_motion(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_
                 break
         if failure is not None:
             continue
-        ends = {"approach": up[-1], "descend": q_start, "push": push[-1], "back": back[-1], "rise": rise[-1]}
         segments = [Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3, q_end=q0)]
-        for label, qa, points, _, _ in moves:
-            segments.append(motion._move(label, points, qa, ends[label], "push"))
+        segments += [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _, _ in moves]
         return segments
     return failure
