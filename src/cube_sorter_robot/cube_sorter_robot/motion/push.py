@@ -77,6 +77,13 @@ PUSH_MAX_STACKED_M = 0.012
 PUSH_MAX_LAYER = 1
 #: Sideways offsets [m] of the fingers along the face, tried in this order.
 PUSH_LATERAL_OFFSETS_M = (0.0, 0.006, -0.006, 0.010, -0.010)
+#: A chain push: the pushed cube closes the gap to a neighbour ahead and pushes it on, when that
+#: one stands alone on the table, turned like it (within CHAIN_YAW_TOL_RAD, face to face) and
+#: at most CHAIN_GAP_MAX_M ahead, its centre at most CHAIN_LATERAL_MAX_M beside the push line (so
+#: that the faces meet over most of their width and it slides without turning).
+CHAIN_YAW_TOL_RAD = math.radians(6.0)
+CHAIN_GAP_MAX_M = 0.02
+CHAIN_LATERAL_MAX_M = 0.01
 #: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
 PUSH_SPEED_SCALE = 0.08
 #: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
@@ -92,7 +99,8 @@ class PushPlan:
 
     direction_rad: azimuth of the push [rad]; distance_m: how far the cube moves [m];
     cube_from_m, cube_to_m: its centre before and (if it slides as planned) after [m];
-    grasp_yaw_rad: a finger yaw that fits the cube there; note: the same in words.
+    grasp_yaw_rad: a finger yaw that fits the cube there (or, after a chain push, the
+    neighbour it pushed on); note: the same in words.
     """
 
     segments: list
@@ -102,6 +110,7 @@ class PushPlan:
     cube_to_m: tuple
     grasp_yaw_rad: float
     note: str
+    moved: tuple = ()          # ((from, to), ...) of every cube the push moves, the pushed one first
 
 
 def _cube_boxes(centers, yaws, half: float, name: str = "the pushed cube") -> _Boxes:
@@ -200,6 +209,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
     dead: dict = {}                   # (direction, offset, pusher) -> the descent's failure
     last = "no direction leaves room for a grasp"
     tried = 0
+    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
+                for azimuth in directions]
     for distance in distances:
         ends = []
         for k, azimuth in enumerate(directions):
@@ -210,8 +221,14 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                 short = cube + d * (distance - PUSH_SHORTFALL_M)
                 fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
             if fit is not None:
-                ends.append((-clearance(end), k, azimuth, d, end, fit))
-        for _, k, azimuth, d, end, fit in sorted(ends, key=lambda e: (e[0], e[1])):
+                ends.append((-clearance(end), k, azimuth, d, end, fit, None))
+            chain = partners[k]
+            if chain is not None:
+                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half,
+                                  cfg.grasp_height_offset_m)
+                if fit is not None:
+                    ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
+        for _, k, azimuth, d, end, fit, chain in sorted(ends, key=lambda e: (e[0], e[1])):
             t = np.array((-d[1], d[0], 0.0))
             for offset in PUSH_LATERAL_OFFSETS_M:
                 for turn, depth_half in pusher:
@@ -220,24 +237,82 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                         continue
                     tried += 1
                     result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
-                                        distance, tcp_z, clear_z, others, pushed_here, slow, half)
+                                        distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
+                                        others_obst)
                     if isinstance(result, _Failure):
                         last = result.message
                         if result.phase in ("descend", "approach", "reach"):
                             dead[key] = result
                         continue
+                    moved = [(tuple(cube.tolist()), tuple(end.tolist()))]
+                    what = ""
+                    if chain is not None:
+                        partner, _, gap = chain
+                        moved.append((tuple(partner.tolist()), tuple((partner + d * (distance - gap)).tolist())))
+                        what = (f", closing the {gap * 1000:.0f} mm gap to the cube at {_xyz(partner)} and pushing "
+                                f"it on {(distance - gap) * 1000:.0f} mm")
                     note = (f"pushed {distance * 1000:.0f} mm along azimuth {math.degrees(azimuth):.0f} deg"
-                            f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}; "
-                            f"a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
+                            f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
+                            f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
                     return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
-                                    tuple(end.tolist()), float(fit), note)
+                                    tuple(end.tolist()), float(fit), note, tuple(moved))
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
 
 
+def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: float):
+    """The neighbour a push along ``azimuth`` from ``cube`` would push on (CHAIN_*): (its centre,
+    its yaw, the gap [m] before they touch), or None."""
+    centers = others.cube_centers_m
+    if not len(centers):
+        return None
+    d = np.array((math.cos(azimuth), math.sin(azimuth)))
+    t = np.array((-d[1], d[0]))
+    rel = centers[:, :2] - cube[:2]
+    ahead, beside = rel @ d, rel @ t
+    for i in np.argsort(ahead):
+        if ahead[i] <= 0.0 or abs(centers[i, 2] - cube[2]) > 0.25 * size:
+            continue
+        if ahead[i] > size + CHAIN_GAP_MAX_M or abs(beside[i]) >= size:
+            if abs(beside[i]) < size and ahead[i] > 0:
+                return None           # the first cube in the way is too far: a plain push meets it
+            continue
+        turned = abs(math.remainder(float(others.cube_yaws_rad[i]) - yaw, 0.5 * math.pi))
+        on_top = np.any((np.linalg.norm(centers[:, :2] - centers[i, :2], axis=1) < 0.5 * size)
+                        & (centers[:, 2] > centers[i, 2] + 0.5 * size))
+        if turned > CHAIN_YAW_TOL_RAD or abs(beside[i]) > CHAIN_LATERAL_MAX_M or on_top:
+            return None
+        return centers[i].copy(), float(others.cube_yaws_rad[i]), float(ahead[i] - size)
+    return None
+
+
+def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, openings, half: float,
+                grasp_offset_m: float):
+    """After a chain push of ``distance`` [m]: a finger yaw at which a grasp fits the pushed cube or
+    its partner (the other where it ends, and PUSH_SHORTFALL_M short of it, as an obstacle), or None."""
+    partner, partner_yaw, gap = chain
+    if distance <= gap + PUSH_MIN_M - 1e-9:
+        return None
+    rest = without_cube(others, partner, half)
+    for shortfall in (0.0, PUSH_SHORTFALL_M):
+        a = cube + d * (distance - shortfall)
+        b = partner + d * (distance - gap - shortfall)
+        fit = None
+        for target, target_yaw, other, other_yaw in ((b, partner_yaw, a, yaw), (a, yaw, b, partner_yaw)):
+            boxes = static_boxes(rest, None).plus(_cube_boxes([other], [other_yaw], half))
+            fit = grasp_fits(target, target_yaw, boxes, openings, half, grasp_offset_m)
+            if fit is not None:
+                break
+        if fit is None:
+            return None
+    return fit
+
+
 def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
-               others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float):
-    """The segments of one push from beside the cube, or the _Failure that stops it."""
+               others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float, chain=None,
+               others_obst: Obstacles | None = None):
+    """The segments of one push from beside the cube (and, with ``chain``, of the neighbour it
+    pushes on), or the _Failure that stops it."""
     R = _rot_down(azimuth + turn)
     contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
     contact[2] = tcp_z
@@ -246,23 +321,30 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
     back = end - d * PUSH_BACKOFF_M
     pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
     T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M)
-    legs = [("push", start, end, others, (T_tcp_cube, half), True),
+    push_checks = [(others, (T_tcp_cube, half))]
+    if chain is not None:
+        partner, partner_yaw, gap = chain
+        rest = static_boxes(without_cube(others_obst, partner, half), None)
+        T_tcp_partner = np.linalg.inv(make_T(R, contact + d * gap)) @ make_T(rot_z(partner_yaw), partner)
+        push_checks = [(rest, (T_tcp_cube, half)), (rest, (T_tcp_partner, half))]
+        others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
+    legs = [("push", start, end, push_checks, True),
             # the back-off starts touching the pushed cube and leaves it: checked against the others
-            ("back", end, back, others, None, True),
-            ("rise", back, (back[0], back[1], clear_z), others.plus(pushed_after), None, False)]
+            ("back", end, back, [(others, None)], True),
+            ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
     return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
 
 
 def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: JointLimits):
     """close, approach (joint space, to above ``first``), descend (straight down to ``first``,
-    checked against ``around``), then ``legs``: (label, from, to, boxes, carried, slow?) straight
+    checked against ``around``), then ``legs``: (label, from, to, [(boxes, carried), ...], slow?) straight
     lines in order, on the IK branch of the descent's end. The segments, or a _Failure."""
     kin = motion.kinematics
     step = motion.config.cartesian_step_m
     T_first = make_T(R, first)
     up_path = line_poses(kin, T_first, make_T(R, (first[0], first[1], clear_z)), "descend", step)
     paths = [line_poses(kin, make_T(R, a), make_T(R, b), label, 0.004 if is_slow else step)
-             for label, a, b, _, _, is_slow in legs]
+             for label, a, b, _, is_slow in legs]
     solutions = kin.ik_tcp(T_first, q0)
     if not solutions:
         return _Failure("reach", f"push: no IK solution for the fingers at {_xyz(first)}", out_of_reach=True)
@@ -280,21 +362,22 @@ def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: J
             failure = error.failure
             continue
         up_points = tuple(time_parameterize(up, lim))
-        moves = [("approach", q0, up[-1], tuple(rest_to_rest(q0, up[-1], lim)), around, None),
-                 ("descend", up[-1], q_first, tuple(reversed_timing(up[0], up_points)), around, None)]
-        for (label, _, _, boxes, carried, is_slow), qs in zip(legs, joint_paths):
-            moves.append((label, qs[0], qs[-1], tuple(time_parameterize(qs, slow if is_slow else lim)), boxes,
-                          carried))
+        moves = [("approach", q0, up[-1], tuple(rest_to_rest(q0, up[-1], lim)), [(around, None)]),
+                 ("descend", up[-1], q_first, tuple(reversed_timing(up[0], up_points)), [(around, None)])]
+        for (label, _, _, checks, is_slow), qs in zip(legs, joint_paths):
+            moves.append((label, qs[0], qs[-1], tuple(time_parameterize(qs, slow if is_slow else lim)), checks))
         failure = None
-        for label, qa, _, points, boxes, carried in moves:
-            if points:
+        for label, qa, _, points, checks in moves:
+            for boxes, carried in checks if points else ():
                 failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, PUSH_OPENING_M,
                                      carried, motion.obstacles.table_z_m)
+                if failure is not None:
+                    break
             if failure is not None:
                 break
         if failure is not None:
             continue
         segments = [Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3, q_end=q0)]
-        segments += [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _, _ in moves]
+        segments += [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _ in moves]
         return segments
     return failure
