@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest, Unreachable
-from cube_sorter_robot.motion.push import (FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_TIP_ABOVE_BOTTOM_M,
-                                           plan_push)
+from cube_sorter_robot.motion.push import (FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_PATH_CLEARANCE_M,
+                                           PUSH_TIP_ABOVE_BOTTOM_M, plan_push)
 
 HALF = 0.02
 BOXES = (BoxObstacle((0.33, -0.33), -1.5708), BoxObstacle((0.33, 0.33), 1.5708))
@@ -42,8 +42,9 @@ def _pick(planner, center, yaw, q, obstacles):
     raise first
 
 
-def _footprints_overlap(a, yaw_a, b, yaw_b):
-    """Whether two 40 mm squares (centres a, b; yaws) overlap in xy (separating axes)."""
+def _footprints_overlap(a, yaw_a, b, yaw_b, graze_m=0.0):
+    """Whether two 40 mm squares (centres a, b; yaws) overlap in xy (separating axes) by more than
+    ``graze_m`` [m]."""
     axes = [np.array((math.cos(y + k * 0.5 * math.pi), math.sin(y + k * 0.5 * math.pi))) for y in (yaw_a, yaw_b)
             for k in (0, 1)]
     d = np.asarray(b[:2]) - np.asarray(a[:2])
@@ -52,7 +53,7 @@ def _footprints_overlap(a, yaw_a, b, yaw_b):
                  for k in (0, 1))
         rb = sum(HALF * abs(n @ np.array((math.cos(yaw_b + k * 0.5 * math.pi), math.sin(yaw_b + k * 0.5 * math.pi))))
                  for k in (0, 1))
-        if abs(n @ d) > ra + rb:
+        if abs(n @ d) > ra + rb - graze_m:
             return False
     return True
 
@@ -106,14 +107,14 @@ def test_the_pushed_cube_never_slides_into_another(planner, q_up):
     center, yaw = PATCH[1]
     free = plan_push(planner, center, yaw, q_up, _obstacles(PATCH))
     d = np.array((math.cos(free.direction_rad), math.sin(free.direction_rad), 0.0))
-    # its face 2 mm beyond where the pushed cube's face would end
-    blocker = (tuple(np.array(free.cube_to_m) + d * 0.042), yaw)
+    # 2 mm beyond where the pushed cube's face would end, turned 30 deg (no face-to-face chain push)
+    blocker = (tuple(np.array(free.cube_to_m) + d * 0.048), yaw + math.radians(30.0))
     scene = PATCH + [blocker]
     try:
         plan = plan_push(planner, center, yaw, q_up, _obstacles(scene))
     except Unreachable:
         return
-    assert not _footprints_overlap(plan.cube_to_m, yaw, blocker[0], yaw) or plan.direction_rad != free.direction_rad
+    assert len(plan.moved) == 1
     for c, y in scene:
         if c is not center:
             assert not _footprints_overlap(plan.cube_to_m, yaw, c, y)
@@ -134,3 +135,30 @@ def test_no_push_when_every_side_is_walled_in(planner, q_up):
                          for a in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)]
     with pytest.raises(Unreachable, match="no push fits"):
         plan_push(planner, c, 0.0, q_up, _obstacles(ring))
+
+
+def test_a_chain_push_pushes_a_lone_neighbour_face_to_face_on(planner, q_up):
+    """The triangle left at the end of --random 18 --seed 32 --layers 8: no grasp fits any cube and
+    no finger goes down between them, but the two turned alike stand face to face 4.5 mm apart:
+    one, pushed from its free side, closes the gap and pushes the other on."""
+    tri = [((0.5133, -0.1100, HALF), -1.8), ((0.5566, -0.1201, HALF), -1.8), ((0.5281, -0.1626, HALF), 0.707)]
+    obstacles = _obstacles(tri)
+    for center, yaw in tri:
+        with pytest.raises(Unreachable):
+            _pick(planner, center, yaw, q_up, obstacles)
+    plan = plan_push(planner, tri[1][0], tri[1][1], q_up, obstacles)
+    assert len(plan.moved) == 2 and "closing the" in plan.note
+    (a0, a1), (b0, b1) = plan.moved
+    assert np.allclose(a0, tri[1][0]) and np.allclose(b0, tri[0][0])
+    d = np.array((math.cos(plan.direction_rad), math.sin(plan.direction_rad), 0.0))
+    # both along the push, the partner by the push less the gap between them
+    assert np.allclose(np.array(a1) - a0, d * plan.distance_m)
+    gap = (np.array(b0) - np.array(a0)) @ d - 2 * HALF
+    assert np.allclose(np.array(b1) - b0, d * (plan.distance_m - gap))
+    # afterwards the motion planner finds a grasp for the one the plan names; nothing overlaps the third
+    after = _obstacles([(a1, tri[1][1]), (b1, tri[0][1]), tri[2]])
+    for c, y in ((a1, tri[1][1]), (b1, tri[0][1])):      # (a corner may graze by PUSH_PATH_CLEARANCE_M)
+        assert not _footprints_overlap(c, y, tri[2][0], tri[2][1], graze_m=-PUSH_PATH_CLEARANCE_M + 1e-6)
+    target = (a1, tri[1][1]) if np.allclose(plan.grasp_center_m, a1) else (b1, tri[0][1])
+    assert np.allclose(plan.grasp_center_m, target[0])
+    assert _pick(planner, target[0], target[1], q_up, after)

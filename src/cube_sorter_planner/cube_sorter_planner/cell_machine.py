@@ -95,6 +95,7 @@ class _Job:
     started: tuple[float, float] = (0.0, 0.0)            # (node, wall) s when it started
     watch: TrajectoryWatch | None = None
     gripper_cmd_s: float = 0.0
+    pushed: object = None                                # a push job: its motion.push.PushPlan
 
 
 @dataclass
@@ -176,6 +177,7 @@ class CellMachine:
         self._photo_t0 = (0.0, 0.0)
         self._cube_t0 = (0.0, 0.0)
         self._placed_since_photo = False          # a cube was placed or parked since the last photo
+        self._grasp_first_xy = None               # after a push: where the cube stands that a grasp fits now
         self._throttle: dict = {}
         self._out: list = []
 
@@ -480,6 +482,10 @@ class CellMachine:
         self._go(Trigger.BOXES_FIXED if self.state is State.BOXES else Trigger.PICK_LIST, layer)
         self.recorder.assignment = {int(c): int(b) for c, b in pl.assignment}
         picks = [p for p in pl.picks if not self.ledger.excluded(p.marker_id, p.center_m)]
+        if self._grasp_first_xy is not None:      # the cube the push made room for goes first
+            gx, gy = self._grasp_first_xy
+            picks.sort(key=lambda p: math.hypot(p.center_m[0] - gx, p.center_m[1] - gy) > 0.02)
+            self._grasp_first_xy = None
         if picks:
             self.queue = picks
             self._go(Trigger.ORDERED, "order: " + ", ".join(str(p.marker_id) for p in picks))
@@ -653,6 +659,7 @@ class CellMachine:
         self._log("warning", f"cube id {rec.marker_id}: no grasp fits ({exc}); {plan.note}")
         self._go(Trigger.CUBE_PUSHING, f"cube id {rec.marker_id} pushed towards ({x:.3f}, {y:.3f})")
         self._run(plan.segments, JobEnd.PUSHED, cube=rec, spot_m=plan.cube_to_m, detail=plan.note)
+        self.job.pushed = plan
         return True
 
     # segments ---------------------------------------------------------------------------------
@@ -771,7 +778,10 @@ class CellMachine:
             self._go(Trigger.CUBE_PARKED, f"cube id {rec.marker_id} parked")
         elif job.end is JobEnd.PUSHED:
             rec, (x, y, z) = job.cube, job.spot_m
+            for was, now in job.pushed.moved[1:]:        # a neighbour it pushed on
+                self.ledger.moved(was, now)
             rec.first_xy_m, rec.first_z_m = (x, y), z
+            self._grasp_first_xy = job.pushed.grasp_center_m[:2]
             rec.pushes += 1
             rec.push = job.detail
             rec.mark(Outcome.PENDING, Reason.PUSHED, job.detail)

@@ -140,6 +140,15 @@ class CubeLedger:
         self.blocked = []
         return True
 
+    def moved(self, from_xyz_m, to_xyz_m) -> None:
+        """A cube was pushed from ``from_xyz_m`` to (about) ``to_xyz_m``: the record of the one that
+        stood there (any id) is where it went now."""
+        for c in self.cubes:
+            if abs(from_xyz_m[2] - c.first_z_m) < SAME_CUBE_M and math.hypot(
+                    from_xyz_m[0] - c.first_xy_m[0], from_xyz_m[1] - c.first_xy_m[1]) < SAME_CUBE_M:
+                c.first_xy_m, c.first_z_m = (float(to_xyz_m[0]), float(to_xyz_m[1])), float(to_xyz_m[2])
+                return
+
     def planned_around(self) -> list[tuple[float, float, float]]:
         """Where the planner must plan around (coordinator/blocked_cubes): the cubes blocked for
         now, and for good the ones skipped or failed where they stand, so that one cube without

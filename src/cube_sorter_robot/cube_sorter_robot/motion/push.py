@@ -37,7 +37,8 @@ What is pushed, how far (the physics behind the numbers)
 Checks (the collision model of ``cube_sorter_robot.motion``): the approach, the descent and the
 rise against every cube (the pushed one where it stands before, and after the push) and box, the
 back-off (it starts touching the pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead of the fingers (the model's
-carried cube), so that its path does not touch another cube or a box; afterwards a grasp must
+carried cube, grown by ``PUSH_PATH_CLEARANCE_M``), so that its path keeps off every other cube and
+box (a chain push: both cubes); afterwards a grasp must
 fit the cube where it ends, and ``PUSH_SHORTFALL_M`` short of it (:func:`grasp_fits`: the fingers
 at ``open_width_m`` or ``narrow_open_width_m`` and the palm, swept down to the grasp on either face
 axis, and the fingers closed on the cube, touch no other cube or box). The least push distance that passes wins; among equal ones the direction whose end
@@ -50,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cube_sorter_robot.motion.collision import (FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
+from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
                                                 _gripper_parts, _obb_separated,
                                                 check_move)
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
@@ -60,8 +61,9 @@ from cube_sorter_robot.motion.types import OBSTACLE_CUBE, Segment, Unreachable, 
 from cube_sorter_robot.trajectory import JointLimits, rest_to_rest
 from cube_sorter_robot.transforms import make_T, rot_z
 
-#: The finger opening while pushing [m]: closed, the two fingers side by side.
-PUSH_OPENING_M = 0.0
+#: The finger opening while pushing [m]: closed, the two fingers side by side (the pads 2 mm apart:
+#: pressed on each other they chatter, and the gripper never reads as settled).
+PUSH_OPENING_M = 0.002
 #: The fingertips this far above the pushed cube's bottom face [m] (below half its height).
 PUSH_TIP_ABOVE_BOTTOM_M = 0.006
 #: The fingers start this far from the face [m] before the push.
@@ -77,6 +79,11 @@ PUSH_MAX_STACKED_M = 0.012
 PUSH_MAX_LAYER = 1
 #: Sideways offsets [m] of the fingers along the face, tried in this order.
 PUSH_LATERAL_OFFSETS_M = (0.0, 0.006, -0.006, 0.010, -0.010)
+#: The pushed cube's path keeps this far [m] from every other cube and box (the collision model
+#: checks a carried cube CARRIED_CUBE_SHRINK_M smaller; a pushed one is checked this much larger
+#: than itself). Negative: it may graze a corner by up to 0.5 mm (in simulation a graze like that,
+#: in the chain push of test_push.py's triangle, nudged the other cube by 0.6 mm).
+PUSH_PATH_CLEARANCE_M = -0.0005
 #: A chain push: the pushed cube closes the gap to a neighbour ahead and pushes it on, when that
 #: one stands alone on the table, turned like it (within CHAIN_YAW_TOL_RAD, face to face) and
 #: at most CHAIN_GAP_MAX_M ahead, its centre at most CHAIN_LATERAL_MAX_M beside the push line (so
@@ -111,6 +118,7 @@ class PushPlan:
     grasp_yaw_rad: float
     note: str
     moved: tuple = ()          # ((from, to), ...) of every cube the push moves, the pushed one first
+    grasp_center_m: tuple = ()  # the centre, afterwards, of the cube the grasp fits (grasp_yaw_rad)
 
 
 def _cube_boxes(centers, yaws, half: float, name: str = "the pushed cube") -> _Boxes:
@@ -221,14 +229,14 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                 short = cube + d * (distance - PUSH_SHORTFALL_M)
                 fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
             if fit is not None:
-                ends.append((-clearance(end), k, azimuth, d, end, fit, None))
+                ends.append((-clearance(end), k, azimuth, d, end, (fit, end), None))
             chain = partners[k]
             if chain is not None:
                 fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half,
                                   cfg.grasp_height_offset_m)
                 if fit is not None:
                     ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
-        for _, k, azimuth, d, end, fit, chain in sorted(ends, key=lambda e: (e[0], e[1])):
+        for _, k, azimuth, d, end, (fit, target), chain in sorted(ends, key=lambda e: (e[0], e[1])):
             t = np.array((-d[1], d[0], 0.0))
             for offset in PUSH_LATERAL_OFFSETS_M:
                 for turn, depth_half in pusher:
@@ -255,7 +263,7 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                             f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
                             f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
                     return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
-                                    tuple(end.tolist()), float(fit), note, tuple(moved))
+                                    tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
 
@@ -288,24 +296,25 @@ def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: fl
 
 def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, openings, half: float,
                 grasp_offset_m: float):
-    """After a chain push of ``distance`` [m]: a finger yaw at which a grasp fits the pushed cube or
-    its partner (the other where it ends, and PUSH_SHORTFALL_M short of it, as an obstacle), or None."""
+    """After a chain push of ``distance`` [m]: (a finger yaw, the centre) of the partner or the pushed
+    cube where a grasp fits it (the other as an obstacle; also PUSH_SHORTFALL_M short of the ends),
+    or None."""
     partner, partner_yaw, gap = chain
     if distance <= gap + PUSH_MIN_M - 1e-9:
         return None
-    rest = without_cube(others, partner, half)
-    for shortfall in (0.0, PUSH_SHORTFALL_M):
-        a = cube + d * (distance - shortfall)
-        b = partner + d * (distance - gap - shortfall)
-        fit = None
-        for target, target_yaw, other, other_yaw in ((b, partner_yaw, a, yaw), (a, yaw, b, partner_yaw)):
-            boxes = static_boxes(rest, None).plus(_cube_boxes([other], [other_yaw], half))
-            fit = grasp_fits(target, target_yaw, boxes, openings, half, grasp_offset_m)
-            if fit is not None:
-                break
-        if fit is None:
-            return None
-    return fit
+    rest = static_boxes(without_cube(others, partner, half), None)
+    for which in (0, 1):
+        fits = []
+        for shortfall in (0.0, PUSH_SHORTFALL_M):
+            a = cube + d * (distance - shortfall)
+            b = partner + d * (distance - gap - shortfall)
+            target, target_yaw, other, other_yaw = (b, partner_yaw, a, yaw) if which == 0 else (a, yaw, b, partner_yaw)
+            fits.append(grasp_fits(target, target_yaw, rest.plus(_cube_boxes([other], [other_yaw], half)), openings,
+                                   half, grasp_offset_m))
+        if all(f is not None for f in fits):
+            end = partner + d * (distance - gap) if which == 0 else cube + d * distance
+            return fits[0], end
+    return None
 
 
 def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
@@ -320,18 +329,25 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
     end = contact + d * distance
     back = end - d * PUSH_BACKOFF_M
     pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
-    T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M)
-    push_checks = [(others, (T_tcp_cube, half))]
+    # the pushed cube grown sideways by PUSH_PATH_CLEARANCE_M: a cube that much larger, raised so that
+    # its bottom stays where the model's carried cube has it (CARRIED_CUBE_SHRINK_M above the support)
+    grown = half + CARRIED_CUBE_SHRINK_M + PUSH_PATH_CLEARANCE_M
+    lift = np.array((0.0, 0.0, PUSH_PATH_CLEARANCE_M + CARRIED_CUBE_SHRINK_M))
+    T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M + lift)
+    pushes = [("push", start, end, [(others, (T_tcp_cube, grown))], True)]
     if chain is not None:
+        # until the two touch the pushed cube alone, then both ("push on")
         partner, partner_yaw, gap = chain
         rest = static_boxes(without_cube(others_obst, partner, half), None)
-        T_tcp_partner = np.linalg.inv(make_T(R, contact + d * gap)) @ make_T(rot_z(partner_yaw), partner)
-        push_checks = [(rest, (T_tcp_cube, half)), (rest, (T_tcp_partner, half))]
+        touch = contact + d * gap
+        T_tcp_partner = np.linalg.inv(make_T(R, touch)) @ make_T(rot_z(partner_yaw), partner + lift)
+        pushes = [("push", start, touch, [(rest, (T_tcp_cube, grown))], True),
+                  ("push on", touch, end, [(rest, (T_tcp_cube, grown)), (rest, (T_tcp_partner, grown))], True)]
         others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
-    legs = [("push", start, end, push_checks, True),
-            # the back-off starts touching the pushed cube and leaves it: checked against the others
-            ("back", end, back, [(others, None)], True),
-            ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
+    legs = pushes + [
+        # the back-off starts touching the pushed cube and leaves it: checked against the others
+        ("back", end, back, [(others, None)], True),
+        ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
     return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
 
 
