@@ -84,8 +84,8 @@ def test_the_push_motion_is_closed_fingers_beside_the_cube_sliding_level(planner
     center, yaw = PATCH[1]
     plan = plan_push(planner, center, yaw, q_up, _obstacles(PATCH))
     labels = [s.label for s in plan.segments]
-    assert labels == ["close to push", "approach", "descend", "push", "back", "rise"]
-    assert plan.segments[0].kind == "gripper" and plan.segments[0].opening_m == PUSH_OPENING_M
+    assert labels == ["approach", "close to push", "descend", "push", "back", "rise"]
+    assert plan.segments[1].kind == "gripper" and plan.segments[1].opening_m == PUSH_OPENING_M
     kin = planner.kinematics
     push = plan.segments[3]
     start = kin.fk_tcp(plan.segments[2].q_end)

@@ -7,8 +7,8 @@ the next photo says where the cube went. The cube moves only by contact and fric
 physics simulates the push like any other motion).
 
 The motion, one segment each (tool pointing down, fingers closed to ``PUSH_OPENING_M``)
-    close      the fingers closed (they stay so: the pusher is the closed finger pair);
     approach   joint-space move to above the start, at ``clear_z`` (above every cube near by);
+    close      the fingers closed (they stay so: the pusher is the closed finger pair);
     descend    straight down beside the cube, the fingertips ``PUSH_TIP_ABOVE_BOTTOM_M`` above
                its bottom face, ``PUSH_STANDOFF_M`` from its face;
     push       straight and horizontal along the face normal, slowly (``PUSH_SPEED_SCALE``):
@@ -57,6 +57,7 @@ from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_TH
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
 from cube_sorter_robot.motion.timing import reversed_timing, time_parameterize
+from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.types import OBSTACLE_CUBE, Segment, Unreachable, _Failure, _xyz
 from cube_sorter_robot.trajectory import JointLimits, rest_to_rest
 from cube_sorter_robot.transforms import make_T, rot_z
@@ -259,7 +260,7 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                         moved.append((tuple(partner.tolist()), tuple((partner + d * (distance - gap)).tolist())))
                         what = (f", closing the {gap * 1000:.0f} mm gap to the cube at {_xyz(partner)} and pushing "
                                 f"it on {(distance - gap) * 1000:.0f} mm")
-                    note = (f"pushed {distance * 1000:.0f} mm along azimuth {math.degrees(azimuth):.0f} deg"
+                    note = (f"pushed {distance * 1000:.0f} mm along azimuth {math.degrees(math.remainder(azimuth, 2 * math.pi)):.0f} deg"
                             f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
                             f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
                     return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
@@ -384,8 +385,10 @@ def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: J
             moves.append((label, qs[0], qs[-1], tuple(time_parameterize(qs, slow if is_slow else lim)), checks))
         failure = None
         for label, qa, _, points, checks in moves:
+            # the approach with the fingers as they may be (they close above the cube)
+            opening = GRIPPER_OPENING_MAX_M if label == "approach" else PUSH_OPENING_M
             for boxes, carried in checks if points else ():
-                failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, PUSH_OPENING_M,
+                failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, opening,
                                      carried, motion.obstacles.table_z_m)
                 if failure is not None:
                     break
@@ -393,7 +396,8 @@ def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: J
                 break
         if failure is not None:
             continue
-        segments = [Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3, q_end=q0)]
-        segments += [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _ in moves]
+        segments = [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _ in moves]
+        segments.insert(1, Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3,
+                                   q_end=up[-1]))
         return segments
     return failure
