@@ -648,10 +648,14 @@ class CellMachine:
 
     def _push(self, pick: PickView, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
         """No finger fits beside the cube: the closed fingers push it where a grasp fits
-        (motion.push); the next photo says where it went."""
+        (motion.push); the next photo says where it went. Not tried again among the same cubes."""
+        seen = np.round(self.motion.obstacles.cube_centers_m, 3).tobytes()
+        if rec.no_push_among == seen:
+            return False
         try:
             plan = plan_push(self.motion, pick.center_m, pick.yaw_rad, self.q_start())
         except (Unreachable, ValueError) as why:
+            rec.no_push_among = seen
             self._log("warning", f"cube id {rec.marker_id}: no push either: {why}")
             return False
         self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)

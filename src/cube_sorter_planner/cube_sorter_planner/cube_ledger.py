@@ -60,6 +60,7 @@ class CubeRecord:
     parks: int = 0                    # times it was set down on the table for later
     pushes: int = 0                   # times the closed fingers pushed it to make room for a grasp
     push: str = ""                    # the last push, in words
+    no_push_among: bytes = b""         # the cubes (rounded centres) among which no push was found
     box: int = -1
     grasp: str = ""                   # how its last planned grasp was made (the axis; tilt or narrow opening)
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]
