@@ -25,24 +25,37 @@ What is pushed, how far (the physics behind the numbers)
       the push's 0.8 m g). Higher cubes are not pushed: the push's friction force on the cube
       below, at a height of 2 cubes or more above the next interface, tips the column
       (0.8 m g x 2 s > 3 m g x s/2): towers are unstacked first.
-    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above the bottom up: the
-      contact's centre is lower than s/(2 mu) = 25 mm (cube 40 mm, mu 0.8), the height above
-      which a push tips a cube over its front edge instead of sliding it.
+    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above its bottom up: the
+      contact spans 6 to 40 mm, its middle about 23 mm high, near s/(2 mu), the height above which
+      a push tips a cube over instead of sliding it (20 mm on the table, mu 1.0; 25 mm on a cube,
+      mu 0.8). In simulation (MuJoCo, scripted pushes of this module's motions) none tipped: table
+      cubes pushed 16 and 8 mm moved 15.9 and 7.7 mm; the top of a 2-high stack pushed 8 mm
+      moved 5 mm (the next photo sees the rest: a second push, or the shortfall below).
     - Only along a face normal (the finger face flat on the cube face), centred on the face or
       offset sideways by ``PUSH_LATERAL_OFFSETS_M`` (an offset push turns the cube a little;
       the photo after it sees by how much).
     - The closed finger pair (28 mm along TCP x, 22 mm along TCP y) is tried both ways round:
       TCP x along the push (deeper, narrower) and TCP y along it.
+    - A chain push (``CHAIN_*``): a table cube pushed towards a lone table neighbour turned alike
+      (face to face, within 6 deg) at most 20 mm ahead closes the gap and pushes it on; the pushed
+      cube alone until they touch ("push"), then both ("push on"). Simulated: pushed 32 mm with a
+      4.5 mm gap, the neighbour moved 27.2 mm (27.5 planned). A grasp must then fit either.
+    - Not tried: pressing the fingertips on the top face and dragging the cube by friction. In
+      simulation it did not move the cube (0.3 to 0.5 mm of 8 with the tips 1 to 6 mm into the
+      face): the metal fingers' friction (1.0) is no more than the cube's on the table (1.0) or on
+      a cube (0.8) once the press adds to the load on both.
 
-Checks (the collision model of ``cube_sorter_robot.motion``): the approach, the descent and the
-rise against every cube (the pushed one where it stands before, and after the push) and box, the
-back-off (it starts touching the pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead of the fingers (the model's
-carried cube, grown by ``PUSH_PATH_CLEARANCE_M``), so that its path keeps off every other cube and
-box (a chain push: both cubes); afterwards a grasp must
-fit the cube where it ends, and ``PUSH_SHORTFALL_M`` short of it (:func:`grasp_fits`: the fingers
-at ``open_width_m`` or ``narrow_open_width_m`` and the palm, swept down to the grasp on either face
-axis, and the fingers closed on the cube, touch no other cube or box). The least push distance that passes wins; among equal ones the direction whose end
-is farthest from the other cubes.
+Checks (the collision model of ``cube_sorter_robot.motion``): the approach (the fingers as wide as
+they may be; they close above the cube), the descent and the rise against every cube (the pushed
+one where it stands before, and after the push) and box; the back-off (it starts touching the
+pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead
+of the fingers (the model's carried cube, but as large as the cube plus ``PUSH_PATH_CLEARANCE_M``),
+so that its path keeps off every other cube and box (a chain push: both cubes). Afterwards a grasp
+must fit the cube where it ends, and ``PUSH_SHORTFALL_M`` short of it (:func:`grasp_fits`: the
+fingers at ``open_width_m`` or ``narrow_open_width_m`` and the palm, swept down to the grasp on
+either face axis, and the fingers closed on the cube, touch no other cube or box). The least push
+distance that passes wins; among equal ones the direction whose end is farthest from the other
+cubes.
 """
 from __future__ import annotations
 
