@@ -698,3 +698,37 @@ def test_a_carry_height_below_the_release_over_a_second_level_slot_is_raised_not
     cell = Cell(kinematics, [(low,), ()])
     assert cell.run() == 0
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_sees_it(kinematics):
+    """Three cubes 49-54 mm apart (test_push.py's patch): the first pick has no finger room on
+    either axis, so the machine runs a push (closed fingers, a slow "push" move), takes a fresh
+    photo, and sorts the cube from where that photo shows it; the report counts the push."""
+    from cube_sorter_robot.motion import Obstacles
+    from cube_sorter_robot.motion.push import plan_push
+
+    patch = [((0.4750, -0.0984, 0.5 * SIZE), 0.242), ((0.4299, -0.0682, 0.5 * SIZE), -0.405),
+             ((0.4792, -0.0497, 0.5 * SIZE), 0.100)]
+
+    def pick(center, yaw):
+        return ev.PickView(marker_id=10, layer=0, center_m=center, yaw_rad=yaw, finger_yaw_rad=yaw, box_id=0,
+                           place_center_m=(0.33, -0.33, 0.005 + 0.5 * SIZE), place_finger_yaw_rad=yaw, transfer_z_m=0.12)
+
+    motion = MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
+    (c0, y0) = patch[0]
+    # where the push should take it (the cell here has no physics: the next photo shows it there)
+    seen = Obstacles([c for c, _ in patch], [y for _, y in patch], SIZE)
+    to = plan_push(motion, c0, y0, kinematics.q_default_seed, seen).cube_to_m
+    cell = Cell(kinematics, [(pick(c0, y0),), (pick(to, y0),), ()], motion=motion)
+    cell.extra_seen = tuple(SeenCube(c, y, 0) for c, y in patch[1:])
+    assert cell.run() == 0
+    labels = [c.trajectory_id.rsplit("-", 1)[1] for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert "push" in labels and labels.index("push") < labels.index("lift")
+    grippers = [c.opening_m for c in cell.commands if isinstance(c, ev.SendGripper)]
+    assert min(grippers) < 0.01                              # closed to push
+    states = cell.states()
+    assert "PHOTO" in states[states.index("SORT_CUBE") + 1:]  # a fresh photo after the push
+    [rec] = cell.recorder.cubes
+    assert rec.outcome is Outcome.SORTED and rec.pushes == 1 and "pushed" in rec.push
+    report = cell.recorder.report()
+    assert report["counts"]["pushed"] == 1 and report["cubes"][0]["pushes"] == 1
