@@ -25,12 +25,14 @@ What is pushed, how far (the physics behind the numbers)
       the push's 0.8 m g). Higher cubes are not pushed: the push's friction force on the cube
       below, at a height of 2 cubes or more above the next interface, tips the column
       (0.8 m g x 2 s > 3 m g x s/2): towers are unstacked first.
-    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above its bottom up: the
-      contact spans 6 to 40 mm, its middle about 23 mm high, near s/(2 mu), the height above which
-      a push tips a cube over instead of sliding it (20 mm on the table, mu 1.0; 25 mm on a cube,
-      mu 0.8). In simulation (MuJoCo, scripted pushes of this module's motions) none tipped: table
-      cubes pushed 16 and 8 mm moved 15.9 and 7.7 mm; the top of a 2-high stack pushed 8 mm
-      moved 5 mm (the next photo sees the rest: a second push, or the shortfall below).
+    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above its bottom up (or
+      from ``PUSH_TIP_HIGH_M``, when the palm would hit a 2-high neighbour otherwise): the contact
+      spans 6 (14) to 40 mm, its middle about 23 (27) mm high, near s/(2 mu), the height above
+      which a push tips a cube over instead of sliding it (20 mm on the table, mu 1.0; 25 mm on a
+      cube, mu 0.8). In simulation (MuJoCo, scripted pushes of this module's motions) none tipped
+      (none tilted by more than 1 deg, even with the tips 16 mm up): table cubes pushed 16 and
+      8 mm moved 15.9 and 7.7 mm; the top of a 2-high stack pushed 8 mm moved 5 mm (the next
+      photo sees the rest: a second push, or the shortfall below).
     - Only along a face normal (the finger face flat on the cube face), centred on the face or
       offset sideways by ``PUSH_LATERAL_OFFSETS_M`` (an offset push turns the cube a little;
       the photo after it sees by how much).
@@ -78,8 +80,11 @@ from cube_sorter_robot.transforms import make_T, rot_z
 #: The finger opening while pushing [m]: closed, the two fingers side by side (the pads 2 mm apart:
 #: pressed on each other they chatter, and the gripper never reads as settled).
 PUSH_OPENING_M = 0.002
-#: The fingertips this far above the pushed cube's bottom face [m] (below half its height).
+#: The fingertips this far above the pushed cube's bottom face [m] (below half its height), or,
+#: where the palm would hit a taller neighbour so, PUSH_TIP_HIGH_M (the palm then clears a 2-high
+#: neighbour of a table cube).
 PUSH_TIP_ABOVE_BOTTOM_M = 0.006
+PUSH_TIP_HIGH_M = 0.014
 #: The fingers start this far from the face [m] before the push.
 PUSH_STANDOFF_M = 0.005
 #: After the push the fingers move back this far [m] before they rise.
@@ -217,7 +222,7 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
     box_top = max((b.base_z_m + b.wall_height_m for b in obstacles.boxes), default=0.0)
     clear_z = max(float(np.max(tops)), cube[2] + half) + cfg.approach_clearance_m + FINGER_TIP_Z_M
     clear_z = max(clear_z, box_top + cfg.approach_clearance_m + FINGER_TIP_Z_M)
-    tcp_z = cube[2] - half + PUSH_TIP_ABOVE_BOTTOM_M + FINGER_TIP_Z_M
+    tcp_zs = [cube[2] - half + tip + FINGER_TIP_Z_M for tip in (PUSH_TIP_ABOVE_BOTTOM_M, PUSH_TIP_HIGH_M)]
     # the closed pair: TCP x along the push (half depth 14 mm), or TCP y (11 mm)
     pusher = ((0.0, FINGER_THICKNESS_M + PUSH_OPENING_M * 0.5), (0.5 * math.pi, 0.5 * FINGER_WIDTH_M))
 
@@ -252,32 +257,34 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                     ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
         for _, k, azimuth, d, end, (fit, target), chain in sorted(ends, key=lambda e: (e[0], e[1])):
             t = np.array((-d[1], d[0], 0.0))
-            for offset in PUSH_LATERAL_OFFSETS_M:
-                for turn, depth_half in pusher:
-                    key = (k, offset, turn)
-                    if key in dead:
-                        continue
-                    tried += 1
-                    result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
-                                        distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
-                                        others_obst)
-                    if isinstance(result, _Failure):
-                        last = result.message
-                        if result.phase in ("descend", "approach", "reach"):
-                            dead[key] = result
-                        continue
-                    moved = [(tuple(cube.tolist()), tuple(end.tolist()))]
-                    what = ""
-                    if chain is not None:
-                        partner, _, gap = chain
-                        moved.append((tuple(partner.tolist()), tuple((partner + d * (distance - gap)).tolist())))
-                        what = (f", closing the {gap * 1000:.0f} mm gap to the cube at {_xyz(partner)} and pushing "
-                                f"it on {(distance - gap) * 1000:.0f} mm")
-                    note = (f"pushed {distance * 1000:.0f} mm along azimuth {math.degrees(math.remainder(azimuth, 2 * math.pi)):.0f} deg"
-                            f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
-                            f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
-                    return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
-                                    tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
+            variants = [(z, o, p) for z in tcp_zs for o in PUSH_LATERAL_OFFSETS_M for p in pusher]
+            for tcp_z, offset, (turn, depth_half) in variants:
+                key = (k, offset, turn, tcp_z)
+                if key in dead:
+                    continue
+                tried += 1
+                result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
+                                    distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
+                                    others_obst)
+                if isinstance(result, _Failure):
+                    last = result.message
+                    if result.phase in ("descend", "approach", "reach"):
+                        dead[key] = result
+                    continue
+                moved = [(tuple(cube.tolist()), tuple(end.tolist()))]
+                what = ""
+                if chain is not None:
+                    partner, _, gap = chain
+                    moved.append((tuple(partner.tolist()), tuple((partner + d * (distance - gap)).tolist())))
+                    what = (f", closing the {gap * 1000:.0f} mm gap to the cube at {_xyz(partner)} and pushing "
+                            f"it on {(distance - gap) * 1000:.0f} mm")
+                heading = math.degrees(math.remainder(azimuth, 2 * math.pi))
+                high = "" if tcp_z == tcp_zs[0] else f", fingertips {PUSH_TIP_HIGH_M * 1000:.0f} mm up"
+                note = (f"pushed {distance * 1000:.0f} mm along azimuth {heading:.0f} deg{high}"
+                        f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
+                        f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
+                return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
+                                tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
 
