@@ -18,6 +18,10 @@ States (``State``), every transition one row of ``TRANSITIONS``:
                *blocked*: sent to the planner (``PublishBlocked``), which plans around it, and
                tried again after the next cube placed (at most ``MAX_BLOCKS`` times); blocked
                only where it would be put down, it is parked on a free spot of the table.
+               A cube no grasp fits for want of room beside it (``pushing.should_push``) is first
+               pushed by the closed fingers (``motion.push.plan_push``, at most ``MAX_PUSHES``
+               times), then a fresh photo; when no push fits with the cubes of a photo taken
+               before a cube was placed, it waits for the next photo instead of being blocked.
     DONE       every cube sorted or reported
     ERROR      a robot error or e-stop, a refused or timed-out motion, a photo that never came
 
@@ -36,6 +40,7 @@ from typing import Callable
 import numpy as np
 
 from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, plan_any_grasp
+from cube_sorter_robot.motion.push import plan_push
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
@@ -43,6 +48,7 @@ from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, Marke
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
                           State, Trigger, TriggerAnswer, TriggerPhoto)
 from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
+from .pushing import should_push
 from .run_report import RunRecorder
 from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_obstacles, release_height_m
 
@@ -74,6 +80,7 @@ class JobEnd(enum.Enum):
     AT_PHOTO_POSE = "at photo pose"
     PLACED = "placed"
     PARKED = "parked"
+    PUSHED = "pushed"
     ABANDONED = "abandoned"
 
 
@@ -88,6 +95,7 @@ class _Job:
     started: tuple[float, float] = (0.0, 0.0)            # (node, wall) s when it started
     watch: TrajectoryWatch | None = None
     gripper_cmd_s: float = 0.0
+    pushed: object = None                                # a push job: its motion.push.PushPlan
 
 
 @dataclass
@@ -168,6 +176,8 @@ class CellMachine:
         self._traj_count = 0
         self._photo_t0 = (0.0, 0.0)
         self._cube_t0 = (0.0, 0.0)
+        self._placed_since_photo = False          # a cube was placed or parked since the last photo
+        self._grasp_first_xy = None               # after a push: where the cube stands that a grasp fits now
         self._throttle: dict = {}
         self._out: list = []
 
@@ -458,6 +468,7 @@ class CellMachine:
                 self._fail(f"{what} ({self.photo_retakes} times retaken)")
                 return
         self.photo_retakes = 0
+        self._placed_since_photo = False
         real = [u for u in pl.unsolvable if not u.is_virtual]
         self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
         self.recorder.sorted_seen = pl.sorted_count
@@ -471,6 +482,10 @@ class CellMachine:
         self._go(Trigger.BOXES_FIXED if self.state is State.BOXES else Trigger.PICK_LIST, layer)
         self.recorder.assignment = {int(c): int(b) for c, b in pl.assignment}
         picks = [p for p in pl.picks if not self.ledger.excluded(p.marker_id, p.center_m)]
+        if self._grasp_first_xy is not None:      # the cube the push made room for goes first
+            gx, gy = self._grasp_first_xy
+            picks.sort(key=lambda p: math.hypot(p.center_m[0] - gx, p.center_m[1] - gy) > 0.02)
+            self._grasp_first_xy = None
         if picks:
             self.queue = picks
             self._go(Trigger.ORDERED, "order: " + ", ".join(str(p.marker_id) for p in picks))
@@ -569,6 +584,15 @@ class CellMachine:
             rec.attempts -= 1
             if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, wall0):
                 return
+            if should_push(exc, rec) and self._push(pick, rec, exc, wall0):
+                return
+            if should_push(exc, rec) and self._placed_since_photo:
+                # the photo's cubes are stale (one has gone since): push it after the next photo
+                rec.mark(Outcome.PENDING, Reason.BLOCKED, f"to push after the next photo: {exc}")
+                self.current = None
+                self._go(Trigger.CUBE_BLOCKED, f"cube id {rec.marker_id}: no push with the cubes of the last "
+                                               "photo; tried again after the next one")
+                return
             self.ledger.block(rec, pick.center_m, str(exc))
             self._publish_planned_around()
             self._log("warning", f"cube id {rec.marker_id} blocked for now ({rec.blocks}/{MAX_BLOCKS}): {exc}")
@@ -607,6 +631,26 @@ class CellMachine:
             self._run(segments, JobEnd.PARKED, cube=rec, spot_m=(x, y, half), detail=str(exc))
             return True
         return False
+
+    def _push(self, pick: PickView, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
+        """No finger fits beside the cube: the closed fingers push it where a grasp fits
+        (motion.push); the next photo says where it went. Not tried again among the same cubes."""
+        seen = np.round(self.motion.obstacles.cube_centers_m, 3).tobytes()
+        if rec.no_push_among == seen:
+            return False
+        try:
+            plan = plan_push(self.motion, pick.center_m, pick.yaw_rad, self.q_start())
+        except (Unreachable, ValueError) as why:
+            rec.no_push_among = seen
+            self._log("warning", f"cube id {rec.marker_id}: no push either: {why}")
+            return False
+        self.recorder.add_phase("plan", 0.0, self.clock()[1] - wall0)
+        x, y, _ = plan.cube_to_m
+        self._log("warning", f"cube id {rec.marker_id}: no grasp fits ({exc}); {plan.note}")
+        self._go(Trigger.CUBE_PUSHING, f"cube id {rec.marker_id} pushed towards ({x:.3f}, {y:.3f})")
+        self._run(plan.segments, JobEnd.PUSHED, cube=rec, spot_m=plan.cube_to_m, detail=plan.note)
+        self.job.pushed = plan
+        return True
 
     # segments ---------------------------------------------------------------------------------
     def _run(self, segments, end: JobEnd, cube: CubeRecord | None = None, spot_m=None, detail: str = "") -> None:
@@ -705,6 +749,7 @@ class CellMachine:
             if rec.outcome is Outcome.PENDING:
                 rec.mark(Outcome.SORTED)
             self._unblock()
+            self._placed_since_photo = True
             sim0, wall0 = self._cube_t0
             sim_s, wall_s = self.clock()
             self.recorder.cube_done(rec, sim_s - sim0, wall_s - wall0)
@@ -717,9 +762,23 @@ class CellMachine:
             rec.first_xy_m, rec.first_z_m = (x, y), z
             rec.mark(Outcome.PENDING, Reason.PARKED, f"at ({x:.3f}, {y:.3f}): {job.detail}")
             rec.parks += 1
+            self._placed_since_photo = True
             self.current = None
             self._unblock()
             self._go(Trigger.CUBE_PARKED, f"cube id {rec.marker_id} parked")
+        elif job.end is JobEnd.PUSHED:
+            rec, (x, y, z) = job.cube, job.spot_m
+            for was, now in job.pushed.moved[1:]:        # a neighbour it pushed on
+                self.ledger.moved(was, now)
+            rec.first_xy_m, rec.first_z_m = (x, y), z
+            self._grasp_first_xy = job.pushed.grasp_center_m[:2]
+            rec.pushes += 1
+            rec.push = job.detail
+            rec.mark(Outcome.PENDING, Reason.PUSHED, job.detail)
+            self.current = None
+            self.queue = []  # the cube moved: a fresh photo says where
+            self._unblock()
+            self._go(Trigger.CUBE_PUSHED, f"cube id {rec.marker_id} pushed: a fresh photo")
         else:  # ABANDONED
             self.current = None
             self.queue = []  # the scene changed under us: take a fresh photo

@@ -4,7 +4,7 @@ The camera sees markers, not cubes: from one photo to the next a cube is recogni
 marker id and where it was first seen (a stack holds cubes of one id at one xy, so position and
 height tell them apart). The ledger keeps one ``CubeRecord`` per physical cube with its
 ``Outcome`` and a ``Reason``, and the rules that move a record from one outcome to another:
-attempts, blocks, parks and the cubes fed back to the planner to plan around.
+attempts, blocks, parks, pushes and the cubes fed back to the planner to plan around.
 """
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ SAME_CUBE_M = 0.02
 MAX_ATTEMPTS = 2
 #: A cube blocked by others this many times (with cubes placed in between) is skipped for good.
 MAX_BLOCKS = 10
+#: Pushes of one cube (no grasp fits it: its neighbours leave no room for a finger) at most.
+MAX_PUSHES = 2
 
 
 class Outcome(enum.Enum):
@@ -37,6 +39,7 @@ class Reason(enum.Enum):
     IMPOSSIBLE_REQUEST = "impossible request"
     BLOCKED = "blocked by other cubes"
     PARKED = "parked"
+    PUSHED = "pushed"
     EMPTY_GRASP = "the grasp closed on nothing"
     STILL_IN_PLACE = "still in place"
     NEVER_PICKABLE = "never pickable"
@@ -55,6 +58,9 @@ class CubeRecord:
     detail: str = ""                  # the reason in words, for people
     blocks: int = 0                   # times its motion was found blocked by other cubes
     parks: int = 0                    # times it was set down on the table for later
+    pushes: int = 0                   # times the closed fingers pushed it to make room for a grasp
+    push: str = ""                    # the last push, in words
+    no_push_among: bytes = b""         # the cubes (rounded centres) among which no push was found
     box: int = -1
     grasp: str = ""                   # how its last planned grasp was made (the axis; tilt or narrow opening)
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]
@@ -134,6 +140,15 @@ class CubeLedger:
                 rec.mark(Outcome.PENDING)
         self.blocked = []
         return True
+
+    def moved(self, from_xyz_m, to_xyz_m) -> None:
+        """A cube was pushed from ``from_xyz_m`` to (about) ``to_xyz_m``: the record of the one that
+        stood there (any id) is where it went now."""
+        for c in self.cubes:
+            if abs(from_xyz_m[2] - c.first_z_m) < SAME_CUBE_M and math.hypot(
+                    from_xyz_m[0] - c.first_xy_m[0], from_xyz_m[1] - c.first_xy_m[1]) < SAME_CUBE_M:
+                c.first_xy_m, c.first_z_m = (float(to_xyz_m[0]), float(to_xyz_m[1])), float(to_xyz_m[2])
+                return
 
     def planned_around(self) -> list[tuple[float, float, float]]:
         """Where the planner must plan around (coordinator/blocked_cubes): the cubes blocked for

@@ -110,6 +110,8 @@ Modules (one idea each; import from this package, the names below are re-exporte
     ``planner``     :class:`MotionPlanner`, which puts these together;
     ``grasps``      :func:`plan_any_grasp`: the first grasp of a cube that fits (either axis
                     of its faces, narrower openings, tilts), through the planner.
+    ``push``        ``plan_push``: the closed fingers slide a cube no grasp fits until one does
+                    (imported from ``cube_sorter_robot.motion.push``).
     Names with a leading underscore are shared between these modules and are not for callers
     (``_obb_separated`` is re-exported for the tests).
 """

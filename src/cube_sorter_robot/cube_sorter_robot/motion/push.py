@@ -1,0 +1,423 @@
+"""A push: the closed fingers slide one cube along the table (or along the top of the cube
+below it) until a grasp fits it. No ROS.
+
+When no grasp fits a cube (its neighbours stand 5 to 20 mm away on both face axes: no finger
+goes down beside it), the coordinator asks :func:`plan_push` for a push and runs its segments;
+the next photo says where the cube went. The cube moves only by contact and friction (the
+physics simulates the push like any other motion).
+
+The motion, one segment each (tool pointing down, fingers closed to ``PUSH_OPENING_M``)
+    approach   joint-space move to above the start, at ``clear_z`` (above every cube near by);
+    close      the fingers closed (they stay so: the pusher is the closed finger pair);
+    descend    straight down beside the cube, the fingertips ``PUSH_TIP_ABOVE_BOTTOM_M`` above
+               its bottom face, ``PUSH_STANDOFF_M`` from its face;
+    push       straight and horizontal along the face normal, slowly (``PUSH_SPEED_SCALE``):
+               the standoff, then the push distance;
+    back       straight back ``PUSH_BACKOFF_M`` (the fingers leave the face);
+    rise       straight up to ``clear_z``.
+    The Cartesian segments keep one IK branch (``paths.follow``); every IK solution of the
+    pose at the bottom of the descent is tried, the nearest to the arm first.
+
+What is pushed, how far (the physics behind the numbers)
+    - A cube on the table (layer 0) up to ``PUSH_MAX_M``; the top of a 2-high stack (layer 1)
+      up to ``PUSH_MAX_STACKED_M``, so that its centre stays 8 mm inside the face of the cube
+      below (it rests on it; that cube stays: its friction on the table, 0.8 x 2 m g, is twice
+      the push's 0.8 m g). Higher cubes are not pushed: the push's friction force on the cube
+      below, at a height of 2 cubes or more above the next interface, tips the column
+      (0.8 m g x 2 s > 3 m g x s/2): towers are unstacked first.
+    - The fingertips touch the face from ``PUSH_TIP_ABOVE_BOTTOM_M`` above its bottom up (or
+      from ``PUSH_TIP_HIGH_M``, when the palm would hit a 2-high neighbour otherwise): the contact
+      spans 6 (14) to 40 mm, its middle about 23 (27) mm high, near s/(2 mu), the height above
+      which a push tips a cube over instead of sliding it (20 mm on the table, mu 1.0; 25 mm on a
+      cube, mu 0.8). In simulation (MuJoCo, scripted pushes of this module's motions) none tipped
+      (none tilted by more than 1 deg, even with the tips 16 mm up): table cubes pushed 16 and
+      8 mm moved 15.9 and 7.7 mm; the top of a 2-high stack pushed 8 mm moved 5 mm (the next
+      photo sees the rest: a second push, or the shortfall below).
+    - Only along a face normal (the finger face flat on the cube face), centred on the face or
+      offset sideways by ``PUSH_LATERAL_OFFSETS_M`` (an offset push turns the cube a little;
+      the photo after it sees by how much).
+    - The closed finger pair (28 mm along TCP x, 22 mm along TCP y) is tried both ways round:
+      TCP x along the push (deeper, narrower) and TCP y along it.
+    - A chain push (``CHAIN_*``): a table cube pushed towards a lone table neighbour turned alike
+      (face to face, within 6 deg) at most 20 mm ahead closes the gap and pushes it on; the pushed
+      cube alone until they touch ("push"), then both ("push on"). Simulated: pushed 32 mm with a
+      4.5 mm gap, the neighbour moved 27.2 mm (27.5 planned). A grasp must then fit either.
+    - Not tried: pressing the fingertips on the top face and dragging the cube by friction. In
+      simulation it did not move the cube (0.3 to 0.5 mm of 8 with the tips 1 to 6 mm into the
+      face): the metal fingers' friction (1.0) is no more than the cube's on the table (1.0) or on
+      a cube (0.8) once the press adds to the load on both.
+
+Checks (the collision model of ``cube_sorter_robot.motion``): the approach (the fingers as wide as
+they may be; they close above the cube), the descent and the rise against every cube (the pushed
+one where it stands before, and after the push) and box; the back-off (it starts touching the
+pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead
+of the fingers (the model's carried cube, but as large as the cube plus ``PUSH_PATH_CLEARANCE_M``),
+so that its path keeps off every other cube and box (a chain push: both cubes). Afterwards a grasp
+must fit the cube where it ends, and ``PUSH_SHORTFALL_M`` short of it (:func:`grasp_fits`: the
+fingers at ``open_width_m`` or ``narrow_open_width_m`` and the palm, swept down to the grasp on
+either face axis, and the fingers closed on the cube, touch no other cube or box). The least push
+distance that passes wins; among equal ones the direction whose end is farthest from the other
+cubes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
+                                                _gripper_parts, _obb_separated,
+                                                check_move)
+from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
+from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
+from cube_sorter_robot.motion.timing import reversed_timing, time_parameterize
+from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.motion.types import OBSTACLE_CUBE, Segment, Unreachable, _Failure, _xyz
+from cube_sorter_robot.trajectory import JointLimits, rest_to_rest
+from cube_sorter_robot.transforms import make_T, rot_z
+
+#: The finger opening while pushing [m]: closed, the two fingers side by side (the pads 2 mm apart:
+#: pressed on each other they chatter, and the gripper never reads as settled).
+PUSH_OPENING_M = 0.002
+#: The fingertips this far above the pushed cube's bottom face [m] (below half its height), or,
+#: where the palm would hit a taller neighbour so, PUSH_TIP_HIGH_M (the palm then clears a 2-high
+#: neighbour of a table cube).
+PUSH_TIP_ABOVE_BOTTOM_M = 0.006
+PUSH_TIP_HIGH_M = 0.014
+#: The fingers start this far from the face [m] before the push.
+PUSH_STANDOFF_M = 0.005
+#: After the push the fingers move back this far [m] before they rise.
+PUSH_BACKOFF_M = 0.005
+#: Push distances [m]: from PUSH_MIN_M in steps of PUSH_STEP_M up to the maximum for its layer.
+PUSH_MIN_M = 0.008
+PUSH_STEP_M = 0.004
+PUSH_MAX_M = 0.036
+PUSH_MAX_STACKED_M = 0.012
+#: The highest layer pushed (0: on the table; 1: the top of a 2-high stack).
+PUSH_MAX_LAYER = 1
+#: Sideways offsets [m] of the fingers along the face, tried in this order.
+PUSH_LATERAL_OFFSETS_M = (0.0, 0.006, -0.006, 0.010, -0.010)
+#: The pushed cube's path keeps this far [m] from every other cube and box (the collision model
+#: checks a carried cube CARRIED_CUBE_SHRINK_M smaller; a pushed one is checked this much larger
+#: than itself). Negative: it may graze a corner by up to 0.5 mm (in simulation a graze like that,
+#: in the chain push of test_push.py's triangle, nudged the other cube by 0.6 mm).
+PUSH_PATH_CLEARANCE_M = -0.0005
+#: A chain push: the pushed cube closes the gap to a neighbour ahead and pushes it on, when that
+#: one stands alone on the table, turned like it (within CHAIN_YAW_TOL_RAD, face to face) and
+#: at most CHAIN_GAP_MAX_M ahead, its centre at most CHAIN_LATERAL_MAX_M beside the push line (so
+#: that the faces meet over most of their width and it slides without turning).
+CHAIN_YAW_TOL_RAD = math.radians(6.0)
+CHAIN_GAP_MAX_M = 0.02
+CHAIN_LATERAL_MAX_M = 0.01
+#: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
+PUSH_SPEED_SCALE = 0.08
+#: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
+#: arm give a little: in simulation a cube pushed 8 mm moved about 7).
+PUSH_SHORTFALL_M = 0.003
+#: Heights [m] above the grasp at which ``grasp_fits`` checks the gripper (its way down).
+GRASP_SWEEP_M = (0.0, 0.02, 0.04, 0.06, 0.09, 0.12)
+
+
+@dataclass(frozen=True)
+class PushPlan:
+    """A planned push: its segments, and where the cube should end.
+
+    direction_rad: azimuth of the push [rad]; distance_m: how far the cube moves [m];
+    cube_from_m, cube_to_m: its centre before and (if it slides as planned) after [m];
+    grasp_yaw_rad: a finger yaw that fits the cube there (or, after a chain push, the
+    neighbour it pushed on); note: the same in words.
+    """
+
+    segments: list
+    direction_rad: float
+    distance_m: float
+    cube_from_m: tuple
+    cube_to_m: tuple
+    grasp_yaw_rad: float
+    note: str
+    moved: tuple = ()          # ((from, to), ...) of every cube the push moves, the pushed one first
+    grasp_center_m: tuple = ()  # the centre, afterwards, of the cube the grasp fits (grasp_yaw_rad)
+
+
+def _cube_boxes(centers, yaws, half: float, name: str = "the pushed cube") -> _Boxes:
+    boxes = _Boxes.empty()
+    for c, yaw in zip(centers, yaws):
+        boxes.add(c, rot_z(float(yaw)), (half, half, half), f"{name} at {_xyz(c)}", OBSTACLE_CUBE)
+    return boxes
+
+
+def _hits(parts_world, boxes: _Boxes) -> bool:
+    """Whether any of the oriented boxes ``parts_world`` [(T (4, 4), half)] overlaps ``boxes``."""
+    if not boxes.names or not parts_world:
+        return False
+    n, k = len(parts_world), len(boxes.names)
+    ca = np.repeat(np.array([T[:3, 3] for T, _ in parts_world]), k, axis=0)
+    Ra = np.repeat(np.array([T[:3, :3] for T, _ in parts_world]), k, axis=0)
+    ha = np.repeat(np.array([h for _, h in parts_world], dtype=float), k, axis=0)
+    cb, Rb, hb = (np.tile(a, (n,) + (1,) * (a.ndim - 1)) for a in (boxes.centers, boxes.rotations, boxes.halves))
+    return bool(np.any(~_obb_separated(ca, Ra, ha, cb, Rb, hb)))
+
+
+def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: float,
+               grasp_offset_m: float = 0.0):
+    """A finger yaw [rad] (a face axis of the cube at ``center_m`` with yaw ``yaw_rad``, half size
+    ``size_half`` [m]) at which the gripper, open to one of ``openings_m`` [m], goes down to the
+    grasp (TCP at the centre plus ``grasp_offset_m``) and closes on the cube without touching
+    ``others``, or None when no axis and opening fits."""
+    center = np.asarray(center_m, dtype=float)
+    for finger_yaw in (yaw_rad, yaw_rad + 0.5 * math.pi):
+        R = _rot_down(finger_yaw)
+        for opening in openings_m:
+            parts = _gripper_parts(opening)
+            world = []
+            for dz in GRASP_SWEEP_M:
+                T_tcp = make_T(R, center + (0.0, 0.0, grasp_offset_m + dz))
+                world += [(T_tcp @ T, half) for T, half, _ in parts]
+            # closed on the cube (the lift starts so)
+            T_tcp = make_T(R, center + (0.0, 0.0, grasp_offset_m))
+            world += [(T_tcp @ T, half) for T, half, _ in _gripper_parts(2.0 * size_half)]
+            if not _hits(world, others):
+                return finger_yaw
+    return None
+
+
+def _slow_limits(limits: JointLimits) -> JointLimits:
+    return JointLimits(limits.q_min_rad, limits.q_max_rad, limits.v_max_rad_s * PUSH_SPEED_SCALE,
+                       limits.a_max_rad_s2 * PUSH_SPEED_SCALE)
+
+
+def push_layer(center_z_m: float, size_m: float, table_z_m: float = 0.0) -> int:
+    """The layer of a cube whose centre is at ``center_z_m`` [m] (0: on the table)."""
+    return int(round((center_z_m - table_z_m - 0.5 * size_m) / size_m))
+
+
+def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
+              obstacles: Obstacles | None = None) -> PushPlan:
+    """The push that makes a grasp fit the cube at ``cube_center_m`` (yaw ``cube_yaw_rad``) [m,
+    rad], from the arm at ``q_start`` [rad]; ``motion`` is the MotionPlanner (its kinematics,
+    limits, config and, unless ``obstacles`` is given, its obstacles). Module docstring.
+
+    Raises:
+        Unreachable: (phase ``"push"``) no push passes; the message says the last reason.
+    """
+    obstacles = motion.obstacles if obstacles is None else obstacles
+    cfg = motion.config
+    size = obstacles.cube_size_m
+    half = 0.5 * size
+    cube = np.array(cube_center_m, dtype=float)
+    q0 = np.asarray(q_start, dtype=float)
+    layer = push_layer(cube[2], size, obstacles.table_z_m)
+    if layer > PUSH_MAX_LAYER:
+        raise Unreachable(f"push of the cube at {_xyz(cube)}: it is on layer {layer}; only cubes up to layer "
+                          f"{PUSH_MAX_LAYER} are pushed (a push tips a taller column)", "push")
+    max_m = PUSH_MAX_M if layer == 0 else PUSH_MAX_STACKED_M
+    others_obst = without_cube(obstacles, cube, half)
+    others = static_boxes(others_obst, None)
+    pushed_here = _cube_boxes([cube], [cube_yaw_rad], half)
+    openings = [w for w in (cfg.open_width_m, cfg.narrow_open_width_m) if w is not None and w > size]
+    near = np.linalg.norm(obstacles.cube_centers_m[:, :2] - cube[:2], axis=1) < 0.15 \
+        if len(obstacles.cube_centers_m) else np.zeros(0, dtype=bool)
+    tops = obstacles.cube_centers_m[near, 2] + half if np.any(near) else np.array([cube[2] + half])
+    box_top = max((b.base_z_m + b.wall_height_m for b in obstacles.boxes), default=0.0)
+    clear_z = max(float(np.max(tops)), cube[2] + half) + cfg.approach_clearance_m + FINGER_TIP_Z_M
+    clear_z = max(clear_z, box_top + cfg.approach_clearance_m + FINGER_TIP_Z_M)
+    tcp_zs = [cube[2] - half + tip + FINGER_TIP_Z_M for tip in (PUSH_TIP_ABOVE_BOTTOM_M, PUSH_TIP_HIGH_M)]
+    # the closed pair: TCP x along the push (half depth 14 mm), or TCP y (11 mm)
+    pusher = ((0.0, FINGER_THICKNESS_M + PUSH_OPENING_M * 0.5), (0.5 * math.pi, 0.5 * FINGER_WIDTH_M))
+
+    def clearance(p):
+        others_xy = others_obst.cube_centers_m[:, :2]
+        return float(np.min(np.linalg.norm(others_xy - p[:2], axis=1))) if len(others_xy) else math.inf
+
+    distances = np.arange(PUSH_MIN_M, max_m + 1e-9, PUSH_STEP_M)
+    directions = [cube_yaw_rad + k * 0.5 * math.pi for k in range(4)]
+    slow = _slow_limits(motion.limits)
+    dead: dict = {}                   # (direction, offset, pusher) -> the descent's failure
+    last = "no direction leaves room for a grasp"
+    tried = 0
+    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
+                for azimuth in directions]
+    for distance in distances:
+        ends = []
+        for k, azimuth in enumerate(directions):
+            d = np.array((math.cos(azimuth), math.sin(azimuth), 0.0))
+            end = cube + d * distance
+            fit = grasp_fits(end, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            if fit is not None and distance > PUSH_SHORTFALL_M + 1e-9:
+                short = cube + d * (distance - PUSH_SHORTFALL_M)
+                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            if fit is not None:
+                ends.append((-clearance(end), k, azimuth, d, end, (fit, end), None))
+            chain = partners[k]
+            if chain is not None:
+                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half,
+                                  cfg.grasp_height_offset_m)
+                if fit is not None:
+                    ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
+        for _, k, azimuth, d, end, (fit, target), chain in sorted(ends, key=lambda e: (e[0], e[1])):
+            t = np.array((-d[1], d[0], 0.0))
+            variants = [(z, o, p) for z in tcp_zs for o in PUSH_LATERAL_OFFSETS_M for p in pusher]
+            for tcp_z, offset, (turn, depth_half) in variants:
+                key = (k, offset, turn, tcp_z)
+                if key in dead:
+                    continue
+                tried += 1
+                result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
+                                    distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
+                                    others_obst)
+                if isinstance(result, _Failure):
+                    last = result.message
+                    if result.phase in ("descend", "approach", "reach"):
+                        dead[key] = result
+                    continue
+                moved = [(tuple(cube.tolist()), tuple(end.tolist()))]
+                what = ""
+                if chain is not None:
+                    partner, _, gap = chain
+                    moved.append((tuple(partner.tolist()), tuple((partner + d * (distance - gap)).tolist())))
+                    what = (f", closing the {gap * 1000:.0f} mm gap to the cube at {_xyz(partner)} and pushing "
+                            f"it on {(distance - gap) * 1000:.0f} mm")
+                heading = math.degrees(math.remainder(azimuth, 2 * math.pi))
+                high = "" if tcp_z == tcp_zs[0] else f", fingertips {PUSH_TIP_HIGH_M * 1000:.0f} mm up"
+                note = (f"pushed {distance * 1000:.0f} mm along azimuth {heading:.0f} deg{high}"
+                        f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'}"
+                        f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
+                return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
+                                tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
+    raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
+                      "push")
+
+
+def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: float):
+    """The neighbour a push along ``azimuth`` from ``cube`` would push on (CHAIN_*): (its centre,
+    its yaw, the gap [m] before they touch), or None."""
+    centers = others.cube_centers_m
+    if not len(centers):
+        return None
+    d = np.array((math.cos(azimuth), math.sin(azimuth)))
+    t = np.array((-d[1], d[0]))
+    rel = centers[:, :2] - cube[:2]
+    ahead, beside = rel @ d, rel @ t
+    for i in np.argsort(ahead):
+        if ahead[i] <= 0.0 or abs(centers[i, 2] - cube[2]) > 0.25 * size:
+            continue
+        if ahead[i] > size + CHAIN_GAP_MAX_M or abs(beside[i]) >= size:
+            if abs(beside[i]) < size and ahead[i] > 0:
+                return None           # the first cube in the way is too far: a plain push meets it
+            continue
+        turned = abs(math.remainder(float(others.cube_yaws_rad[i]) - yaw, 0.5 * math.pi))
+        on_top = np.any((np.linalg.norm(centers[:, :2] - centers[i, :2], axis=1) < 0.5 * size)
+                        & (centers[:, 2] > centers[i, 2] + 0.5 * size))
+        if turned > CHAIN_YAW_TOL_RAD or abs(beside[i]) > CHAIN_LATERAL_MAX_M or on_top:
+            return None
+        return centers[i].copy(), float(others.cube_yaws_rad[i]), float(ahead[i] - size)
+    return None
+
+
+def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, openings, half: float,
+                grasp_offset_m: float):
+    """After a chain push of ``distance`` [m]: (a finger yaw, the centre) of the partner or the pushed
+    cube where a grasp fits it (the other as an obstacle; also PUSH_SHORTFALL_M short of the ends),
+    or None."""
+    partner, partner_yaw, gap = chain
+    if distance <= gap + PUSH_MIN_M - 1e-9:
+        return None
+    rest = static_boxes(without_cube(others, partner, half), None)
+    for which in (0, 1):
+        fits = []
+        for shortfall in (0.0, PUSH_SHORTFALL_M):
+            a = cube + d * (distance - shortfall)
+            b = partner + d * (distance - gap - shortfall)
+            target, target_yaw, other, other_yaw = (b, partner_yaw, a, yaw) if which == 0 else (a, yaw, b, partner_yaw)
+            fits.append(grasp_fits(target, target_yaw, rest.plus(_cube_boxes([other], [other_yaw], half)), openings,
+                                   half, grasp_offset_m))
+        if all(f is not None for f in fits):
+            end = partner + d * (distance - gap) if which == 0 else cube + d * distance
+            return fits[0], end
+    return None
+
+
+def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
+               others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float, chain=None,
+               others_obst: Obstacles | None = None):
+    """The segments of one push from beside the cube (and, with ``chain``, of the neighbour it
+    pushes on), or the _Failure that stops it."""
+    R = _rot_down(azimuth + turn)
+    contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
+    contact[2] = tcp_z
+    start = contact - d * PUSH_STANDOFF_M
+    end = contact + d * distance
+    back = end - d * PUSH_BACKOFF_M
+    pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
+    # the pushed cube grown sideways by PUSH_PATH_CLEARANCE_M: a cube that much larger, raised so that
+    # its bottom stays where the model's carried cube has it (CARRIED_CUBE_SHRINK_M above the support)
+    grown = half + CARRIED_CUBE_SHRINK_M + PUSH_PATH_CLEARANCE_M
+    lift = np.array((0.0, 0.0, PUSH_PATH_CLEARANCE_M + CARRIED_CUBE_SHRINK_M))
+    T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M + lift)
+    pushes = [("push", start, end, [(others, (T_tcp_cube, grown))], True)]
+    if chain is not None:
+        # until the two touch the pushed cube alone, then both ("push on")
+        partner, partner_yaw, gap = chain
+        rest = static_boxes(without_cube(others_obst, partner, half), None)
+        touch = contact + d * gap
+        T_tcp_partner = np.linalg.inv(make_T(R, touch)) @ make_T(rot_z(partner_yaw), partner + lift)
+        pushes = [("push", start, touch, [(rest, (T_tcp_cube, grown))], True),
+                  ("push on", touch, end, [(rest, (T_tcp_cube, grown)), (rest, (T_tcp_partner, grown))], True)]
+        others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
+    legs = pushes + [
+        # the back-off starts touching the pushed cube and leaves it: checked against the others
+        ("back", end, back, [(others, None)], True),
+        ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
+    return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
+
+
+def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: JointLimits):
+    """close, approach (joint space, to above ``first``), descend (straight down to ``first``,
+    checked against ``around``), then ``legs``: (label, from, to, [(boxes, carried), ...], slow?) straight
+    lines in order, on the IK branch of the descent's end. The segments, or a _Failure."""
+    kin = motion.kinematics
+    step = motion.config.cartesian_step_m
+    T_first = make_T(R, first)
+    up_path = line_poses(kin, T_first, make_T(R, (first[0], first[1], clear_z)), "descend", step)
+    paths = [line_poses(kin, make_T(R, a), make_T(R, b), label, 0.004 if is_slow else step)
+             for label, a, b, _, is_slow in legs]
+    solutions = kin.ik_tcp(T_first, q0)
+    if not solutions:
+        return _Failure("reach", f"push: no IK solution for the fingers at {_xyz(first)}", out_of_reach=True)
+    lim = motion.limits
+    failure = None
+    for q_first in solutions:
+        try:
+            up = follow(q_first, up_path)
+            joint_paths = []
+            q = q_first
+            for path in paths:
+                joint_paths.append(follow(q, path))
+                q = joint_paths[-1][-1]
+        except _PathFailure as error:
+            failure = error.failure
+            continue
+        up_points = tuple(time_parameterize(up, lim))
+        moves = [("approach", q0, up[-1], tuple(rest_to_rest(q0, up[-1], lim)), [(around, None)]),
+                 ("descend", up[-1], q_first, tuple(reversed_timing(up[0], up_points)), [(around, None)])]
+        for (label, _, _, checks, is_slow), qs in zip(legs, joint_paths):
+            moves.append((label, qs[0], qs[-1], tuple(time_parameterize(qs, slow if is_slow else lim)), checks))
+        failure = None
+        for label, qa, _, points, checks in moves:
+            # the approach with the fingers as they may be (they close above the cube)
+            opening = GRIPPER_OPENING_MAX_M if label == "approach" else PUSH_OPENING_M
+            for boxes, carried in checks if points else ():
+                failure = check_move(kin, motion.validation_limits, label, qa, points, boxes, opening,
+                                     carried, motion.obstacles.table_z_m)
+                if failure is not None:
+                    break
+            if failure is not None:
+                break
+        if failure is not None:
+            continue
+        segments = [motion._move(label, points, qa, qb, "push") for label, qa, qb, points, _ in moves]
+        segments.insert(1, Segment("gripper", "close to push", opening_m=PUSH_OPENING_M, duration_s=0.3,
+                                   q_end=up[-1]))
+        return segments
+    return failure
