@@ -181,14 +181,17 @@ def sample_move(q_start, points, limits: JointLimits) -> tuple[np.ndarray, np.nd
 
 
 def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_start, points,
-               boxes: _Boxes, opening_m: float, carried, table_z: float) -> _Failure | None:
+               boxes: _Boxes, opening_m: float, carried, table_z: float,
+               sag: bool | None = None) -> _Failure | None:
     """Collision checks of one move (docstring of ``cube_sorter_robot.motion``); the first
     failure or None.
 
     kinematics: the arm; limits: what the move is validated against (``sample_move``);
     label: the move's name for the messages; q_start [rad] and points: the move; boxes: the
     obstacles; opening_m: the gripper opening [m]; carried: None or (T_tcp_cube, half size
-    [m]) of the cube in the fingers; table_z: the table top [m].
+    [m]) of the cube in the fingers; table_z: the table top [m]; sag: whether the TCP may
+    dip at most ``APPROACH_SAG_M`` below the lower of its start and end (a joint-space move
+    towards or among obstacles; None: for the ``"approach"`` only).
     """
     times, qs = sample_move(q_start, points, limits)
     frames = arm_frames(kinematics, qs)
@@ -200,12 +203,12 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
             return _Failure(label, f"{label}: the {name} would come within "
                                    f"{ARM_TABLE_CLEARANCE_M} m of the table at "
                                    f"{_xyz(frames[name][k])}, t = {times[k]:.2f} s")
-    if label == "approach":
+    if label == "approach" if sag is None else sag:
         floor = min(T_tcp[0, 2, 3], T_tcp[-1, 2, 3]) - APPROACH_SAG_M
-        sag = T_tcp[:, 2, 3] < floor
-        if np.any(sag):
-            k = int(np.argmax(sag))
-            return _Failure(label, f"approach: the TCP would dip to {T_tcp[k, 2, 3]:.3f} m at "
+        dips = T_tcp[:, 2, 3] < floor
+        if np.any(dips):
+            k = int(np.argmax(dips))
+            return _Failure(label, f"{label}: the TCP would dip to {T_tcp[k, 2, 3]:.3f} m at "
                                    f"{_xyz(T_tcp[k, :3, 3])} (t = {times[k]:.2f} s), more than "
                                    f"{APPROACH_SAG_M} m below its start and end")
     parts = _gripper_parts(opening_m)

@@ -142,11 +142,12 @@ def place_poses(R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size, open_w
     return release, top
 
 
-def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
+def follow(q_first: np.ndarray, path: _PosePath, partial: bool = False) -> list[np.ndarray]:
     """Joint path along ``path`` from ``q_first`` [rad] (at its first pose): at every further
     pose the IK solution nearest the previous one (Euclidean in joint space, ties to the
     lexicographically smaller). Raises _PathFailure where there is none or a joint would
-    jump more than MAX_JOINT_STEP_RAD.
+    jump more than MAX_JOINT_STEP_RAD; with ``partial`` it returns the path up to the pose
+    before that instead (at least ``[q_first]``): as far as one IK branch goes.
 
     The same path as ``follow_stepwise`` (waypoint by waypoint), found with whole-path array
     operations: the branch chosen at one waypoint is continued over all the following ones
@@ -187,6 +188,8 @@ def follow(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
         pending = (exact[agree], int(index[agree])) if agree < guess.shape[0] else None
     jumps = np.abs(np.diff(np.vstack((q0[None], qs[:known])), axis=0))
     too_far = np.flatnonzero(np.max(jumps, axis=1) > MAX_JOINT_STEP_RAD) if known else []
+    if partial:
+        return [q0] + list(qs[:int(too_far[0]) if len(too_far) else known])
     if len(too_far):
         k = int(too_far[0])
         j = int(np.argmax(jumps[k]))
@@ -248,6 +251,32 @@ def line_poses(kinematics: CrsKinematics, T_from, T_to, phase: str, step_m: floa
         T[:3, 3] = T_from[:3, 3] + delta * (k / n)
         poses.append(T)
     return _PosePath(kinematics, poses, phase)
+
+
+def rise_poses(kinematics: CrsKinematics, T_from, least_m: float, to_z_m: float, phase: str,
+               step_m: float) -> _PosePath:
+    """TCP poses straight up from ``T_from`` (its rotation kept) to TCP z ``to_z_m`` [m], every
+    ``step_m`` or a little less, with a waypoint exactly ``least_m`` [m] above ``T_from`` (the
+    least rise a path cut short by ``follow(..., partial=True)`` may end at)."""
+    T_least, T_to = T_from.copy(), T_from.copy()
+    T_least[2, 3] += least_m
+    T_to[2, 3] = to_z_m
+    if to_z_m - T_least[2, 3] < 1e-9:
+        return line_poses(kinematics, T_from, T_to, phase, step_m)
+    first = line_poses(kinematics, T_from, T_least, phase, step_m).poses
+    return _PosePath(kinematics, first + line_poses(kinematics, T_least, T_to, phase,
+                                                    step_m).poses[1:], phase)
+
+
+def branch_index(kinematics: CrsKinematics, q: np.ndarray) -> int | None:
+    """Which closed-form IK branch (``CrsKinematics.ik_tcp_branches_batch`` order: waist,
+    elbow, wrist) the configuration ``q`` [rad] is on, or None where none matches it (a
+    singularity)."""
+    branches = kinematics.ik_tcp_branches_batch(kinematics.fk_tcp(q)[None])[0]
+    with np.errstate(invalid="ignore"):
+        offsets = np.abs((branches - q + math.pi) % (2.0 * math.pi) - math.pi).max(axis=1)
+    match = np.flatnonzero(offsets < 1e-6)
+    return int(match[0]) if match.size else None
 
 
 def transfer_poses(kinematics: CrsKinematics, R_grasp, R_place, T_tcp_cube, cube, place,

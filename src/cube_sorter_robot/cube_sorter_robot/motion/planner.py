@@ -18,8 +18,8 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _rot_down, follow, grasp_options, line_poses, place_options, place_poses,
-    transfer_poses)
+    _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, line_poses, place_options,
+    place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize)
 from cube_sorter_robot.motion.types import (
@@ -31,7 +31,8 @@ from cube_sorter_robot.transforms import make_T, rot_z
 
 @dataclass
 class _Plan:
-    """A candidate: joint paths of the Cartesian segments and the chosen orientations."""
+    """A candidate: joint paths of the Cartesian segments and the chosen orientations; with
+    ``joint_transfer`` the transfer is a joint-space move, ``transfer_qs`` its two ends."""
 
     order: int
     lift_qs: list[np.ndarray]
@@ -42,6 +43,8 @@ class _Plan:
     T_tcp_cube: np.ndarray
     grasp_note: str
     place_note: str
+    joint_transfer: bool = False
+    transfer_note: str = ""
     moves: dict = field(default_factory=dict)       # label -> points
     duration_s: float = 0.0
 
@@ -274,44 +277,27 @@ class MotionPlanner:
                 f"place at {_xyz(place)}: no IK solution pointing down or tilted within "
                 f"{cfg.max_tilt_rad:.2f} rad ({math.hypot(place[0], place[1]):.3f} m from the "
                 "base axis)", "place", out_of_reach=True)
-        # The grasp: the least tilt whose options give a continuous lift (tilts only where
-        # pointing down is out of reach, or its straight line up is not continuous).
-        lifts_by_option: list = []
-        for level in grasp_levels:
-            lifts_by_option = self._lift_candidates(level, cube, carry_z, q0, failures)
-            if any(lifts for *_, lifts in lifts_by_option):
-                break
-        else:
-            raise self._unreachable(failures, "no grasp configuration can lift the cube")
-        # The place: the least tilt that gives complete joint paths for some lift.
+        # The configuration for the whole pick-and-place: the least grasp tilt that lifts the
+        # cube and, with it, the least place tilt that gives complete joint paths (tilts only
+        # where pointing down is out of reach or gives no continuous path); a grasp tilt whose
+        # lifts reach no place gives way to the next.
         candidates: list[_Plan] = []
-        for level in place_levels:
-            for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
-                if not lifts:
-                    continue
-                for R_place, place_note in level:
-                    release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
-                                                     carry_z, size)
-                    if not self.kinematics.reachable_tcp(release):
-                        continue
-                    transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
-                                              cube, place, carry_z, cfg.cartesian_step_m)
-                    lower = line_poses(self.kinematics, top, release, "lower",
-                                       cfg.cartesian_step_m)
-                    for lift_qs in lifts:
-                        try:
-                            transfer_qs = follow(lift_qs[-1], transfer)
-                            lower_qs = follow(transfer_qs[-1], lower)
-                        except _PathFailure as error:
-                            failures.append(error.failure)
-                            continue
-                        candidates.append(_Plan(len(candidates), lift_qs, transfer_qs, lower_qs,
-                                                R_grasp, R_place, T_tcp_cube, grasp_note,
-                                                place_note))
+        lifted = False
+        for grasp_level in grasp_levels:
+            lifts_by_option = self._lift_candidates(grasp_level, cube, carry_z, q0, failures)
+            if not any(lifts for *_, lifts in lifts_by_option):
+                continue
+            lifted = True
+            for level in place_levels:
+                candidates = self._place_candidates(level, lifts_by_option, cube, place,
+                                                    rest_bottom_z, carry_z, size, failures)
+                if candidates:
+                    break
             if candidates:
                 break
         else:
-            raise self._unreachable(failures, "no configuration carries the cube to the place")
+            raise self._unreachable(failures, "no configuration carries the cube to the place"
+                                    if lifted else "no grasp configuration can lift the cube")
         # The fastest candidate without a collision: the candidates in the order of their
         # durations, fastest first (ties to the earlier), each checked for collisions until
         # one has none. A candidate is timed only when its turn may have come: until then it
@@ -347,27 +333,102 @@ class MotionPlanner:
         return best.error(f"{best.message} ({summary}; {len(failures)} configurations tried)")
 
     # ------------------------------------------------------------------ candidates
+    def _rise(self, q_first, path: _PosePath, least_m: float, failures) -> list | None:
+        """The joint path from ``q_first`` up ``path`` (``rise_poses``, its waypoint ``least_m``
+        [m] up included): all of it, or as far as its IK branch goes when that is at least
+        ``least_m`` (the carry height lowered to what this configuration reaches); None
+        when not even that (the failure is added to ``failures``)."""
+        try:
+            return follow(q_first, path)
+        except _PathFailure as error:
+            failures.append(error.failure)
+        qs = follow(q_first, path, partial=True)
+        reached = path.poses[len(qs) - 1][2, 3] - path.poses[0][2, 3]
+        return qs if reached >= least_m - 1e-9 else None
+
     def _lift_candidates(self, options, cube, carry_z, q0, failures):
         """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
         one lift path per IK solution of the grasp pose (in the kinematics' order: nearest
-        to ``q0`` first) whose straight line up to the carry height is continuous."""
-        offset = self.config.grasp_height_offset_m
+        to ``q0`` first) whose straight line up is continuous to the carry height or, where
+        its branch ends below that, at least ``approach_clearance_m`` (``_rise``)."""
+        cfg = self.config
+        offset = cfg.grasp_height_offset_m
         result = []
         for R_grasp, note in options:
             T_grasp = make_T(R_grasp, cube + np.array((0.0, 0.0, offset)))
             finger_yaw = math.atan2(R_grasp[1, 0], R_grasp[0, 0])
             T_tcp_cube = np.linalg.inv(T_grasp) @ make_T(rot_z(finger_yaw), cube)
-            T_top = T_grasp.copy()
-            T_top[2, 3] += carry_z - cube[2]
-            line = line_poses(self.kinematics, T_grasp, T_top, "lift", self.config.cartesian_step_m)
+            line = rise_poses(self.kinematics, T_grasp, cfg.approach_clearance_m,
+                              T_grasp[2, 3] + carry_z - cube[2], "lift", cfg.cartesian_step_m)
             lifts = []
             for q_grasp in self.kinematics.ik_tcp(T_grasp, q0):
-                try:
-                    lifts.append(follow(q_grasp, line))
-                except _PathFailure as error:
-                    failures.append(error.failure)
+                lift = self._rise(q_grasp, line, cfg.approach_clearance_m, failures)
+                if lift is not None:
+                    lifts.append(lift)
             result.append((R_grasp, note, T_tcp_cube, lifts))
         return result
+
+    def _place_candidates(self, level, lifts_by_option, cube, place, rest_bottom_z, carry_z,
+                          size, failures) -> list[_Plan]:
+        """The complete candidates of one place tilt level for the lifts found: per lift and
+        place orientation the transfer at the carry height and the lower that follows it
+        on the lift's branch; where that breaks off (the carry height out of reach on the
+        way or above the place, a joint limit), or the lift ended below the carry height, a
+        joint-space transfer to a lower on the same IK branch (``_lower_on_branch``)."""
+        cfg = self.config
+        candidates: list[_Plan] = []
+        for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
+            for R_place, place_note in level:
+                if not lifts:
+                    break
+                release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
+                                                 carry_z, size)
+                if not self.kinematics.reachable_tcp(release):
+                    continue
+                transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
+                                          cube, place, carry_z, cfg.cartesian_step_m)
+                lower = line_poses(self.kinematics, top, release, "lower", cfg.cartesian_step_m)
+                rise = None     # the lower's line from the release up, when it is needed
+                for lift_qs in lifts:
+                    fields = (R_grasp, R_place, T_tcp_cube, grasp_note, place_note)
+                    T_lifted = self.kinematics.fk_tcp(lift_qs[-1])
+                    if (T_lifted @ T_tcp_cube)[2, 3] >= carry_z - 1e-6:    # the whole lift
+                        try:
+                            transfer_qs = follow(lift_qs[-1], transfer)
+                            lower_qs = follow(transfer_qs[-1], lower)
+                            candidates.append(_Plan(len(candidates), lift_qs, transfer_qs,
+                                                    lower_qs, *fields))
+                            continue
+                        except _PathFailure as error:
+                            failures.append(error.failure)
+                    if rise is None:
+                        rise = rise_poses(self.kinematics, release, cfg.approach_clearance_m,
+                                          top[2, 3], "lower", cfg.cartesian_step_m)
+                    lower_qs = self._lower_on_branch(lift_qs[-1], rise, failures)
+                    if lower_qs is None:
+                        continue
+                    note = (f"a joint-space transfer (no straight transfer at the carry height "
+                            f"{carry_z:.3f} m on this configuration's IK branch; the TCP from "
+                            f"z {T_lifted[2, 3]:.3f} to "
+                            f"{self.kinematics.fk_tcp(lower_qs[0])[2, 3]:.3f} m)")
+                    candidates.append(_Plan(len(candidates), lift_qs, [lift_qs[-1], lower_qs[0]],
+                                            lower_qs, *fields, joint_transfer=True,
+                                            transfer_note=note))
+        return candidates
+
+    def _lower_on_branch(self, q_lifted, rise, failures) -> list | None:
+        """The lower's joint path on the IK branch of ``q_lifted`` (the lift's end): from the
+        release (that branch's solution nearest ``q_lifted``) up ``rise`` as ``_rise``
+        allows, reversed (top first); None when the branch does not reach so far."""
+        branch = branch_index(self.kinematics, q_lifted)
+        if branch is None:
+            return None
+        q_release = self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
+                                                     q_lifted)
+        if q_release is None:
+            return None
+        qs = self._rise(q_release, rise, self.config.approach_clearance_m, failures)
+        return None if qs is None else qs[::-1]
 
     def _place_poses(self, R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size):
         """``paths.place_poses`` with this planner's opening and release height."""
@@ -406,8 +467,9 @@ class MotionPlanner:
         the candidate). ``shared`` keeps the approach and lift timings per lift path."""
         lim = self.limits
         approach, lift = self._time_pick(plan, q0, shared)
-        plan.moves = {"approach": approach, "lift": lift,
-                      "transfer": tuple(time_parameterize(plan.transfer_qs, lim)),
+        transfer = (rest_to_rest(plan.transfer_qs[0], plan.transfer_qs[-1], lim)
+                    if plan.joint_transfer else time_parameterize(plan.transfer_qs, lim))
+        plan.moves = {"approach": approach, "lift": lift, "transfer": tuple(transfer),
                       "lower": tuple(time_parameterize(plan.lower_qs, lim))}
 
         def end(points):
@@ -454,7 +516,8 @@ class MotionPlanner:
                 failure = pick_checks[key]
             else:
                 failure = self._check_move(label, starts[label], points, boxes, opening, carry,
-                                           table_z)
+                                           table_z, sag=label == "approach" or (
+                                               label == "transfer" and plan.joint_transfer))
                 if key is not None:
                     pick_checks[key] = failure
             if failure is not None:
@@ -462,10 +525,10 @@ class MotionPlanner:
         return None
 
     def _check_move(self, label, q_start, points, boxes: _Boxes, opening_m: float,
-                    carried, table_z: float) -> _Failure | None:
+                    carried, table_z: float, sag: bool = False) -> _Failure | None:
         """``collision.check_move`` with this planner's arm and validation limits."""
         return check_move(self.kinematics, self.validation_limits, label, q_start, points, boxes,
-                          opening_m, carried, table_z)
+                          opening_m, carried, table_z, sag)
 
     # ------------------------------------------------------------------ segments
     def _segments(self, plan: _Plan, q0, request: PickRequest) -> list[Segment]:
@@ -478,7 +541,8 @@ class MotionPlanner:
                   "transfer": plan.lift_qs[-1], "lower": plan.transfer_qs[-1],
                   "retreat": plan.lower_qs[-1]}
         notes = {"descend": plan.grasp_note, "lift": plan.grasp_note,
-                 "transfer": "; ".join(n for n in (plan.grasp_note, plan.place_note) if n),
+                 "transfer": "; ".join(n for n in (plan.grasp_note, plan.place_note,
+                                                   plan.transfer_note) if n),
                  "lower": plan.place_note, "retreat": plan.place_note}
 
         def move(label):
