@@ -48,7 +48,8 @@ def _paths(kin, rng, count):
 
 def test_follow_is_the_stepwise_follow():
     """From every IK solution of the first pose, the vectorised follow gives the stepwise
-    joint path (to rounding), or the same failure (phase, message, out of reach)."""
+    joint path (to rounding), or the same failure (phase, message, out of reach); with
+    ``partial`` the same path up to where the branch ends."""
     kin = CrsKinematics()
     rng = np.random.default_rng(3)
     kinds = {"ok": 0, "fail": 0, "out_of_reach": 0}
@@ -64,6 +65,11 @@ def test_follow_is_the_stepwise_follow():
             else:
                 assert a[1] == b[1]
                 kinds["out_of_reach"] += a[1][2]
+            # partial: as far as the branch goes (all of it when it goes all the way)
+            c = np.array(follow_stepwise(q_first, path, partial=True))
+            d = np.array(follow(q_first, path, partial=True))
+            assert c.shape == d.shape and np.max(np.abs(c - d)) < 1e-9
+            assert (len(c) == len(path.poses)) == (a[0] == "ok") and len(c) >= 1
     # both outcomes, and both kinds of failure, occurred
     assert kinds["ok"] >= 100 and kinds["fail"] - kinds["out_of_reach"] >= 10
     assert kinds["out_of_reach"] >= 10

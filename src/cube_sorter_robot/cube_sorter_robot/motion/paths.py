@@ -219,13 +219,16 @@ def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.n
         return np.minimum(np.maximum(branch + two_pi * k, kinematics.q_min), kinematics.q_max)
 
 
-def follow_stepwise(q_first: np.ndarray, path: _PosePath) -> list[np.ndarray]:
+def follow_stepwise(q_first: np.ndarray, path: _PosePath,
+                    partial: bool = False) -> list[np.ndarray]:
     """``follow`` waypoint by waypoint with the scalar IK (``_PosePath.nearest``): the
     reference the vectorised ``follow`` is tested against."""
     qs = [np.asarray(q_first, dtype=float)]
     for index in range(1, len(path.poses)):
         q = path.nearest(index, qs[-1])
         where = _xyz(path.poses[index][:3, 3])
+        if partial and (q is None or np.max(np.abs(q - qs[-1])) > MAX_JOINT_STEP_RAD):
+            return qs
         if q is None:
             raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
                                            f"{where} (out of reach on the way)", out_of_reach=True)
