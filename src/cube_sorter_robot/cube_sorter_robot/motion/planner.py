@@ -280,36 +280,54 @@ class MotionPlanner:
         # The configuration for the whole pick-and-place: the least grasp tilt that lifts the
         # cube and, with it, the least place tilt that gives complete joint paths (tilts only
         # where pointing down is out of reach or gives no continuous path); a grasp tilt whose
-        # lifts reach no place gives way to the next.
-        candidates: list[_Plan] = []
+        # lifts reach no place gives way to the next. At that place tilt the candidates with
+        # a straight transfer at the carry height come first; only when none exists or every
+        # one collides, those with a joint-space transfer (``_place_candidates``). A
+        # collision is no reason to tilt.
         lifted = False
+        tried = 0
+        collisions: list[_Failure] = []
+        shared: tuple = ({}, {})        # timings and pick checks kept per lift path
         for grasp_level in grasp_levels:
             lifts_by_option = self._lift_candidates(grasp_level, cube, carry_z, q0, failures)
             if not any(lifts for *_, lifts in lifts_by_option):
                 continue
             lifted = True
             for level in place_levels:
-                candidates = self._place_candidates(level, lifts_by_option, cube, place,
-                                                    rest_bottom_z, carry_z, size, failures)
-                if candidates:
+                for joint in (False, True):
+                    candidates = self._place_candidates(level, lifts_by_option, cube, place,
+                                                        rest_bottom_z, carry_z, size, failures,
+                                                        joint)
+                    tried += len(candidates)
+                    segments = self._fastest_free(candidates, q0, static, target_cube,
+                                                  placed_cube, request, obstacles.table_z_m,
+                                                  shared, collisions)
+                    if segments is not None:
+                        return segments
+                if tried:
                     break
-            if candidates:
+            if tried:
                 break
-        else:
-            raise self._unreachable(failures, "no configuration carries the cube to the place"
-                                    if lifted else "no grasp configuration can lift the cube")
-        # The fastest candidate without a collision: the candidates in the order of their
-        # durations, fastest first (ties to the earlier), each checked for collisions until
-        # one has none. A candidate is timed only when its turn may have come: until then it
-        # waits under a lower bound of its duration (``_duration_bound``), so that the order
-        # is the one sorting every timed candidate would give.
-        shared_timings: dict = {}
+        if collisions:
+            first = collisions[0]
+            raise first.error(f"{first.message} (the fastest of {tried} configurations; every "
+                              "one collides)")
+        raise self._unreachable(failures, "no configuration carries the cube to the place"
+                                if lifted else "no grasp configuration can lift the cube")
+
+    def _fastest_free(self, candidates: list[_Plan], q0, static, target_cube, placed_cube,
+                      request, table_z, shared: tuple, collisions: list) -> list | None:
+        """The segments of the fastest candidate without a collision, or None (each
+        collision added to ``collisions``): the candidates in the order of their durations,
+        fastest first (ties to the earlier), each checked for collisions until one has
+        none. A candidate is timed only when its turn may have come: until then it waits
+        under a lower bound of its duration (``_duration_bound``), so that the order is the
+        one sorting every timed candidate would give."""
+        shared_timings, pick_checks = shared
         queue = []
         for candidate in candidates:
             bound = self._duration_bound(candidate, q0, shared_timings)
             heapq.heappush(queue, (round(bound, 9), candidate.order, False, candidate))
-        collisions = []
-        pick_checks: dict = {}
         while queue:
             _, order, timed, candidate = heapq.heappop(queue)
             if not timed:
@@ -317,12 +335,11 @@ class MotionPlanner:
                 heapq.heappush(queue, (round(candidate.duration_s, 9), order, True, candidate))
                 continue
             failure = self._check_candidate(candidate, q0, static, target_cube, placed_cube,
-                                            request, obstacles.table_z_m, pick_checks)
+                                            request, table_z, pick_checks)
             if failure is None:
                 return self._segments(candidate, q0, request)
             collisions.append(failure)
-        first = collisions[0]
-        raise first.error(f"{first.message} (the fastest of {len(candidates)} configurations; every one collides)")
+        return None
 
     @staticmethod
     def _unreachable(failures: list[_Failure], summary: str) -> Unreachable:
@@ -369,12 +386,14 @@ class MotionPlanner:
         return result
 
     def _place_candidates(self, level, lifts_by_option, cube, place, rest_bottom_z, carry_z,
-                          size, failures) -> list[_Plan]:
-        """The complete candidates of one place tilt level for the lifts found: per lift and
-        place orientation the transfer at the carry height and the lower that follows it
-        on the lift's branch; where that breaks off (the carry height out of reach on the
-        way or above the place, a joint limit), or the lift ended below the carry height, a
-        joint-space transfer to a lower on the same IK branch (``_lower_on_branch``)."""
+                          size, failures, joint: bool) -> list[_Plan]:
+        """The complete candidates of one place tilt level for the lifts found, per lift and
+        place orientation. ``joint`` False: the lifts that reach the carry height, the
+        transfer at that height and the lower following it, all on the lift's IK branch.
+        True: a joint-space transfer from the end of the lift (wherever its branch ended it)
+        to the top of a lower on the same IK branch (``_lower_on_branch``): where the carry
+        height is out of reach on the way, above the place or at the cube, or a straight
+        transfer collides."""
         cfg = self.config
         candidates: list[_Plan] = []
         for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
@@ -385,32 +404,35 @@ class MotionPlanner:
                                                  carry_z, size)
                 if not self.kinematics.reachable_tcp(release):
                     continue
-                transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
-                                          cube, place, carry_z, cfg.cartesian_step_m)
-                lower = line_poses(self.kinematics, top, release, "lower", cfg.cartesian_step_m)
-                rise = None     # the lower's line from the release up, when it is needed
-                for lift_qs in lifts:
-                    fields = (R_grasp, R_place, T_tcp_cube, grasp_note, place_note)
-                    T_lifted = self.kinematics.fk_tcp(lift_qs[-1])
-                    if (T_lifted @ T_tcp_cube)[2, 3] >= carry_z - 1e-6:    # the whole lift
+                fields = (R_grasp, R_place, T_tcp_cube, grasp_note, place_note)
+                if not joint:
+                    transfer = transfer_poses(self.kinematics, R_grasp, R_place, T_tcp_cube,
+                                              cube, place, carry_z, cfg.cartesian_step_m)
+                    lower = line_poses(self.kinematics, top, release, "lower",
+                                       cfg.cartesian_step_m)
+                    for lift_qs in lifts:
+                        if (self.kinematics.fk_tcp(lift_qs[-1]) @ T_tcp_cube)[2, 3] < carry_z - 1e-6:
+                            continue        # the lift's branch ends below the carry height
                         try:
                             transfer_qs = follow(lift_qs[-1], transfer)
                             lower_qs = follow(transfer_qs[-1], lower)
-                            candidates.append(_Plan(len(candidates), lift_qs, transfer_qs,
-                                                    lower_qs, *fields))
-                            continue
                         except _PathFailure as error:
                             failures.append(error.failure)
-                    if rise is None:
-                        rise = rise_poses(self.kinematics, release, cfg.approach_clearance_m,
-                                          top[2, 3], "lower", cfg.cartesian_step_m)
+                            continue
+                        candidates.append(_Plan(len(candidates), lift_qs, transfer_qs, lower_qs,
+                                                *fields))
+                    continue
+                rise = rise_poses(self.kinematics, release, cfg.approach_clearance_m,
+                                  top[2, 3], "lower", cfg.cartesian_step_m)
+                for lift_qs in lifts:
                     lower_qs = self._lower_on_branch(lift_qs[-1], rise, failures)
                     if lower_qs is None:
                         continue
-                    note = (f"a joint-space transfer (no straight transfer at the carry height "
-                            f"{carry_z:.3f} m on this configuration's IK branch; the TCP from "
-                            f"z {T_lifted[2, 3]:.3f} to "
-                            f"{self.kinematics.fk_tcp(lower_qs[0])[2, 3]:.3f} m)")
+                    z_from = self.kinematics.fk_tcp(lift_qs[-1])[2, 3]
+                    z_to = self.kinematics.fk_tcp(lower_qs[0])[2, 3]
+                    note = (f"a joint-space transfer, the TCP from z {z_from:.3f} to {z_to:.3f} m "
+                            f"(no straight transfer at the carry height {carry_z:.3f} m without a "
+                            "collision on this configuration's IK branch)")
                     candidates.append(_Plan(len(candidates), lift_qs, [lift_qs[-1], lower_qs[0]],
                                             lower_qs, *fields, joint_transfer=True,
                                             transfer_note=note))
