@@ -21,19 +21,32 @@ The motion of one pick-and-place (``plan_pick_and_place``), one segment each
                cube centre); the exact reverse of the joint path of ``lift``;
     close      gripper to ``cube_size - CLOSE_SQUEEZE_M`` (the pads stop on the faces and
                squeeze; the opening then reads about ``expected_grip_width_m``);
-    lift       straight up until the cube centre is at the carry height;
+    lift       straight up until the cube centre is at the carry height or, where the
+               configuration's IK branch ends below it (joint 5 at its limit: pointing down
+               the arm reaches the TCP up to about 0.50 m at 0.30 m from its axis, 0.44 m at
+               0.50 m), as far as the branch goes, at least ``approach_clearance_m``;
     transfer   at the carry height to above the place: the cube centre moves on a
                horizontal path interpolated in cylindrical coordinates about the base axis
                (radius and azimuth linear), which keeps out of the arm's inner reach limit
                and turns joint 1 almost uniformly; the tool turns (slerp) from the grasp
-               orientation to the place orientation on the way;
+               orientation to the place orientation on the way. Where the lift ended below
+               the carry height, or that path breaks off on the configuration's branch (out
+               of reach on the way or above the place, a joint limit), or every such
+               candidate collides: a joint-space move (rest to rest, the straight line in
+               joint space) from the end of the lift to the top of a lower on the same IK
+               branch, as high above the place as that branch goes (at most the carry
+               height, at least ``approach_clearance_m``); checked for collisions like the
+               straight one, and it may dip at most ``APPROACH_SAG_M`` below the lower of
+               its two ends. Its ``note`` says so;
     lower      straight down until the cube's lowest corner is ``place_release_height_m``
                above its resting height (the request's place z minus half a cube, or the
                floor of the box it lands in if that is higher);
     open       gripper to ``open_width_m``: the cube drops that little;
-    retreat    straight up to the carry height; the exact reverse of ``lower``.
+    retreat    straight up to where the lower began; the exact reverse of ``lower``.
 The carry height is ``transfer_center_z_m`` (z of the carried cube's centre), raised to
-``approach_clearance_m`` above the cube and above the place when that is higher.
+``approach_clearance_m`` above the cube and above the place when that is higher; a
+configuration that does not reach it carries the cube lower (lift and transfer above), and
+the collision checks decide whether that is clear of everything.
 
 Configuration choice (IK)
     Tool pointing straight down first, at finger yaw and yaw + pi. Every IK solution of the
@@ -42,8 +55,11 @@ Configuration choice (IK)
     at each waypoint the IK solution nearest the previous one), so a candidate keeps its
     branch (waist, elbow, wrist) through the whole pick-and-place; a joint that would jump
     more than ``MAX_JOINT_STEP_RAD`` between waypoints (a branch flip, a joint limit) ends
-    the candidate. The candidates that reach the release are timed, and checked for
-    collisions fastest first: the first without one wins (a candidate is timed only once a
+    the candidate (or, on the lift, the lift: see above). The configuration is chosen for
+    the whole pick-and-place: a grasp tilt level none of whose lifts reaches a place gives
+    way to the next. The candidates with a straight transfer come first; the candidates
+    that reach the release are timed, and checked for collisions fastest first: the first
+    without one wins (a candidate is timed only once a
     lower bound of its duration says its turn may have come; the order is the same). The
     fastest is also the one nearest (in time) to the current configuration for the
     approach; ties go to the earlier candidate in a fixed order, so the output is
