@@ -18,8 +18,8 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, line_poses, place_options,
-    place_poses, rise_poses, transfer_poses)
+    _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, line_poses,
+    place_options, place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize)
 from cube_sorter_robot.motion.types import (
@@ -547,8 +547,9 @@ class MotionPlanner:
         return None
 
     def _check_move(self, label, q_start, points, boxes: _Boxes, opening_m: float,
-                    carried, table_z: float, sag: bool = False) -> _Failure | None:
-        """``collision.check_move`` with this planner's arm and validation limits."""
+                    carried, table_z: float, sag: bool | None = None) -> _Failure | None:
+        """``collision.check_move`` with this planner's arm and validation limits (``sag``:
+        as there; None: for the ``"approach"`` only)."""
         return check_move(self.kinematics, self.validation_limits, label, q_start, points, boxes,
                           opening_m, carried, table_z, sag)
 
