@@ -39,21 +39,27 @@ def test_sort_cubes_sorts_the_small_scene(repo_root, tmp_path, ros_env):
     assert "SUCCESS" in run.stdout
 
 
+def _sorted_fully(repo_root, ros_env, scene_file, report, timeout_s: int):
+    """sort_cubes.sh on ``scene_file``: every reachable cube sorted, none lost, by ground truth.
+    Returns (the finished process, its output, the verdict, run_report.json)."""
+    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
+    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
+                          str(report), "--timeout", str(timeout_s)], env=env, capture_output=True, text=True,
+                         timeout=timeout_s + 200)
+    out = run.stdout + run.stderr
+    assert (report / "final_state.json").exists(), out[-3000:]
+    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
+    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    return run, out, verdict, json.loads((report / "run_report.json").read_text())
+
+
 @pytest.mark.slow
 def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp_path, ros_env):
     """config/scenes/tower_in_front.yaml: the tower's top cube belongs in the box behind the tower,
     where the forearm would sweep through the tower. The coordinator must not knock it down: it
     parks that cube on the table, takes the tower down, then sorts the parked cube."""
-    report = tmp_path / "report"
-    scene_file = repo_root / "config/scenes/tower_in_front.yaml"
-    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
-    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
-                          str(report), "--timeout", "400"], env=env, capture_output=True, text=True, timeout=600)
-    out = run.stdout + run.stderr
-    assert (report / "final_state.json").exists(), out[-3000:]
-    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
-    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
-    rr = json.loads((report / "run_report.json").read_text())
+    run, _, _, rr = _sorted_fully(repo_root, ros_env, repo_root / "config/scenes/tower_in_front.yaml",
+                                  tmp_path / "report", 400)
     assert rr["counts"]["parked"] >= 1, rr["counts"]
     top = [c for c in rr["cubes"] if c["marker_id"] == 10]
     assert len(top) == 1 and top[0]["outcome"] == "sorted" and top[0]["parks"] >= 1
@@ -66,19 +72,10 @@ def test_a_cube_8_mm_from_a_box_wall_is_picked_once_its_neighbour_has_gone(repo_
     along the wall; no finger fits between it and either. Every grasp is tried by the collision
     model: blocked by the neighbour (not given up because of the wall), it is tried again once
     the neighbour is sorted, and taken with the fingers closing along the wall."""
-    report = tmp_path / "report"
-    scene_file = repo_root / "config/scenes/beside_wall.yaml"
-    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
-    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
-                          str(report), "--timeout", "300"], env=env, capture_output=True, text=True, timeout=500)
-    out = run.stdout + run.stderr
-    assert (report / "final_state.json").exists(), out[-3000:]
-    scene = load_scene(scene_file)
-    verdict = judge(scene, json.loads((report / "final_state.json").read_text()))
-    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
+    run, out, verdict, rr = _sorted_fully(repo_root, ros_env, repo_root / "config/scenes/beside_wall.yaml",
+                                          tmp_path / "report", 300)
     beside = next(c for c in verdict.cubes if c.name == "cube_00")          # the one beside the wall
     assert beside.box == 0, beside
-    rr = json.loads((report / "run_report.json").read_text())
     [record] = [c for c in rr["cubes"] if abs(c["first_seen_xy"][0] - 0.3365) < 0.005
                 and abs(c["first_seen_xy"][1] - 0.1648) < 0.005]
     assert record["outcome"] == "sorted" and record["blocks"] >= 1, record
@@ -206,17 +203,9 @@ cubes:
 def test_a_dense_patch_of_short_stacks_is_pushed_apart_and_sorted(repo_root, tmp_path, ros_env):
     """Short stacks 49-54 mm apart, where no grasp fits: the closed fingers push a cube (contact
     physics only) until a grasp fits, the next photo sees where it went, and every cube is sorted."""
-    report = tmp_path / "report"
     scene_file = tmp_path / "dense_patch.yaml"
     scene_file.write_text(DENSE_PATCH)
-    env = dict(ros_env, CUBE_SORTER_KEEP_DOMAIN="1")
-    run = subprocess.run([str(repo_root / "scripts/sort_cubes.sh"), "--scene", str(scene_file), "--report",
-                          str(report), "--timeout", "300"], env=env, capture_output=True, text=True, timeout=400)
-    out = run.stdout + run.stderr
-    assert (report / "final_state.json").exists(), out[-3000:]
-    verdict = judge(load_scene(scene_file), json.loads((report / "final_state.json").read_text()))
-    assert verdict.success and verdict.lost == 0, verdict.message + "\n" + out[-3000:]
-    rr = json.loads((report / "run_report.json").read_text())
+    run, _, _, rr = _sorted_fully(repo_root, ros_env, scene_file, tmp_path / "report", 300)
     assert rr["counts"]["pushed"] >= 1, rr["counts"]
     assert any(c["pushes"] >= 1 and c["outcome"] == "sorted" and "pushed" in c["push"] for c in rr["cubes"]), rr["cubes"]
     assert run.returncode == 0

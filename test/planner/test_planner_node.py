@@ -7,7 +7,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from cube_sorter_interfaces.msg import Marker, MarkerArray, PickList
-from cube_sorter_planner.planner_node import PlannerNode, yaw_pose
+from cube_sorter_planner.planner_node import MAX_MARKERS_BYTES, PlannerNode, yaw_pose
 from cube_sorter_robot.scene import BoxSpec, box_marker_pose, load_scene
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -112,6 +112,12 @@ def test_bad_markers_are_refused_without_crashing(ros_context, executor, spin_un
     pub.publish(high)
     assert spin_until(executor, lambda: node.plans_refused == 6 and len(got) >= 6)
     assert got[-1].refused and "layer 100 does not match its height" in got[-1].message
+    # larger than any photo: dropped before it is deserialised, never planned, no pick list
+    huge = _photo(scene, [(10, 0.45, 0.0, 0.0)])
+    huge.markers = list(huge.markers) * (MAX_MARKERS_BYTES // 100)
+    pub.publish(huge)
+    assert spin_until(executor, lambda: node.markers_dropped == 1)
+    assert not spin_until(executor, lambda: len(got) > 6, timeout_s=0.5) and node.plans_refused == 6
     assert all(not pl.assignment or {a.cube_marker_id for a in pl.assignment} <= {10, 11} for pl in got)
     # a good photo still plans afterwards; 49 is a valid id of DICT_4X4_50
     pub.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (49, 0.50, 0.2, 0.0)]))
@@ -174,25 +180,3 @@ def test_cubes_the_coordinator_reports_blocked_are_planned_around(ros_context, e
     assert spin_until(executor, lambda: node.plans_published == 2)
     assert spin_until(executor, lambda: len(got[-1].picks) == 2)
 
-
-def test_a_huge_markers_message_is_dropped_before_it_is_taken_apart(ros_context, executor, spin_until, scene_file,
-                                                                     cell_file):
-    from cube_sorter_planner.planner_node import MAX_MARKERS_BYTES
-
-    scene = load_scene(scene_file)
-    node = PlannerNode(context=ros_context, parameter_overrides=[Parameter("cell_file", value=cell_file)])
-    other = rclpy.create_node("test_huge", context=ros_context)
-    executor.add_node(node)
-    executor.add_node(other)
-    markers = other.create_publisher(MarkerArray, "vision/markers", 10)
-    got = []
-    other.create_subscription(PickList, "planner/pick_list", got.append, LATCHED)
-    assert spin_until(executor, lambda: markers.get_subscription_count() > 0)
-    huge = _photo(scene, [(10, 0.45, 0.0, 0.0)])
-    huge.markers = list(huge.markers) * (MAX_MARKERS_BYTES // 100)
-    markers.publish(huge)
-    assert spin_until(executor, lambda: node.markers_dropped == 1)
-    assert not spin_until(executor, lambda: bool(got), timeout_s=0.5)   # no pick list for it
-    assert node.plans_refused == 0                                       # it was never planned
-    markers.publish(_photo(scene, [(10, 0.45, 0.0, 0.0), (11, 0.50, 0.2, 0.3)]))
-    assert spin_until(executor, lambda: bool(got) and len(got[-1].picks) == 2)
