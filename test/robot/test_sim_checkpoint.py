@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +19,7 @@ from cube_sorter_robot.mujoco_backend import CHECKPOINT_FORMAT, MujocoBackend, M
 from cube_sorter_robot.scene import load_scene
 from cube_sorter_robot.trajectory import JointLimits, Trajectory, rest_to_rest
 
-from conftest import REPO_ROOT as ROOT
-
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = ROOT / "config" / "scenes" / "small.yaml"
 
 
