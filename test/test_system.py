@@ -2,6 +2,7 @@
 on a small scene (a few cubes, one stack, two boxes); success judged from the simulator's
 ground truth (final_state.json), never from what the nodes believe."""
 import json
+import math
 import subprocess
 
 import pytest
@@ -67,19 +68,21 @@ def test_a_cube_whose_box_is_behind_a_tower_is_parked_then_sorted(repo_root, tmp
 
 
 @pytest.mark.slow
-def test_a_cube_8_mm_from_a_box_wall_is_picked_once_its_neighbour_has_gone(repo_root, tmp_path, ros_env):
+def test_a_cube_8_mm_from_a_box_wall_is_blocked_not_given_up_and_sorted(repo_root, tmp_path, ros_env):
     """config/scenes/beside_wall.yaml: a cube 8 mm outside a box wall with a neighbour 12 mm away
     along the wall; no finger fits between it and either. Every grasp is tried by the collision
-    model: blocked by the neighbour (not given up because of the wall), it is tried again once
-    the neighbour is sorted, and taken with the fingers closing along the wall."""
+    model: blocked by the neighbour (not given up because of the wall), it is pushed clear of the
+    neighbour or tried again once the neighbour is sorted, and taken with the fingers closing
+    along the wall."""
     run, out, verdict, rr = _sorted_fully(repo_root, ros_env, repo_root / "config/scenes/beside_wall.yaml",
                                           tmp_path / "report", 300)
     beside = next(c for c in verdict.cubes if c.name == "cube_00")          # the one beside the wall
     assert beside.box == 0, beside
-    [record] = [c for c in rr["cubes"] if abs(c["first_seen_xy"][0] - 0.3365) < 0.005
-                and abs(c["first_seen_xy"][1] - 0.1648) < 0.005]
+    # its record (a push moves where the record says it was first seen, by at most 36 mm a push)
+    record = min((c for c in rr["cubes"] if c["marker_id"] == 10),
+                 key=lambda c: math.dist(c["first_seen_xy"], (0.3365, 0.1648)))
     assert record["outcome"] == "sorted" and record["blocks"] >= 1, record
-    assert record["grasp"].startswith("the other finger axis"), record["grasp"]
+    assert record["grasp"].startswith("the other finger axis") or record["pushes"] >= 1, record
     assert run.returncode == 0, out[-3000:]
 
 

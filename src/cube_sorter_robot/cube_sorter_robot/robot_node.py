@@ -171,10 +171,10 @@ class RobotNode(CheckedParameters, Node):
         except TrajectoryError as exc:
             self._refuse(f"trajectory {tid}", str(exc))
             return
-        with self._lock:
+        with self._lock:   # together: a status in between would take it for finished at once
+            self.backend.execute(traj)
             self._active_id = tid
             self._error = ""
-        self.backend.execute(traj)
         self.get_logger().info(f"trajectory {tid}: {len(points)} points, {traj.duration_s:.2f} s")
         self.publish_status()
 
