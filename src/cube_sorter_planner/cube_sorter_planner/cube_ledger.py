@@ -65,10 +65,14 @@ class CubeRecord:
     grasp: str = ""                   # how its last planned grasp was made (the axis; tilt or narrow opening)
     times: dict = field(default_factory=dict)   # phase -> [sim s, wall s]
 
+    def stands_at(self, xyz_m) -> bool:
+        """Where this record says the cube is (within SAME_CUBE_M), whatever its id."""
+        return (abs(xyz_m[2] - self.first_z_m) < SAME_CUBE_M
+                and math.hypot(xyz_m[0] - self.first_xy_m[0], xyz_m[1] - self.first_xy_m[1]) < SAME_CUBE_M)
+
     def matches(self, marker_id: int, xyz_m) -> bool:
         """The same physical cube: same id, same place (a stack holds cubes of one id at one xy)."""
-        return (marker_id == self.marker_id and abs(xyz_m[2] - self.first_z_m) < SAME_CUBE_M
-                and math.hypot(xyz_m[0] - self.first_xy_m[0], xyz_m[1] - self.first_xy_m[1]) < SAME_CUBE_M)
+        return marker_id == self.marker_id and self.stands_at(xyz_m)
 
     def mark(self, outcome: Outcome, reason: Reason = Reason.NONE, detail: str = "") -> None:
         self.outcome, self.reason, self.detail = outcome, reason, detail
@@ -145,8 +149,7 @@ class CubeLedger:
         """A cube was pushed from ``from_xyz_m`` to (about) ``to_xyz_m``: the record of the one that
         stood there (any id) is where it went now."""
         for c in self.cubes:
-            if abs(from_xyz_m[2] - c.first_z_m) < SAME_CUBE_M and math.hypot(
-                    from_xyz_m[0] - c.first_xy_m[0], from_xyz_m[1] - c.first_xy_m[1]) < SAME_CUBE_M:
+            if c.stands_at(from_xyz_m):
                 c.first_xy_m, c.first_z_m = (float(to_xyz_m[0]), float(to_xyz_m[1])), float(to_xyz_m[2])
                 return
 
