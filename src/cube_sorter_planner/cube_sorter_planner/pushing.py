@@ -9,6 +9,7 @@ place that is blocked), and a push does not help them.
 from __future__ import annotations
 
 from cube_sorter_robot.motion import Unreachable
+from cube_sorter_robot.motion.grasps import gripper_in_the_way
 
 from .cube_ledger import MAX_PUSHES, CubeRecord
 
@@ -19,7 +20,7 @@ PICK_PHASES = ("approach", "descend", "grasp")
 def lacks_finger_room(exc: Exception) -> bool:
     """The pick failed because a finger or the palm would hit another cube beside it."""
     return (isinstance(exc, Unreachable) and exc.blocked_by_cube and exc.phase in PICK_PHASES
-            and (exc.part.startswith("finger") or exc.part == "palm"))
+            and gripper_in_the_way(exc))
 
 
 def should_push(exc: Exception, rec: CubeRecord) -> bool:

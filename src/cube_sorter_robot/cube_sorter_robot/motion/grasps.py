@@ -116,7 +116,8 @@ def grasp_choices(config: MotionConfig, cube_size_m: float) -> list[GraspChoice]
             for turn in (0.0, OTHER_AXIS_RAD)]
 
 
-def _gripper_in_the_way(error: Unreachable) -> bool:
+def gripper_in_the_way(error: Unreachable) -> bool:
+    """The motion failed because a finger or the palm (not an arm link, not the carried cube) hit something."""
     return "finger" in error.part or "palm" in error.part
 
 
@@ -161,7 +162,7 @@ def plan_any_grasp(planner, request: PickRequest, q_start, obstacles=None) -> Gr
                 dead_axes.add(turn)
             if "finger" not in error.part:
                 no_narrower.add((turn, choice.tilt_rad))
-            if choice.tilt_rad == 0.0 and not (error.phase in PICK_PHASES and _gripper_in_the_way(error)):
+            if choice.tilt_rad == 0.0 and not (error.phase in PICK_PHASES and gripper_in_the_way(error)):
                 no_tilt.add(turn)
             continue
         description = choice.describe()
