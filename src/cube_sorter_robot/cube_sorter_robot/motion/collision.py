@@ -109,6 +109,19 @@ def _obb_separated(ca, Ra, ha, cb, Rb, hb) -> np.ndarray:
     return separated
 
 
+def overlaps(parts_world, boxes) -> np.ndarray:
+    """Bool (len(parts_world), len(boxes.names)): whether oriented box i of ``parts_world``
+    [(T (4, 4), half sizes)] overlaps obstacle box k of ``boxes`` (an ``obstacles._Boxes``)."""
+    n, k = len(parts_world), len(boxes.names)
+    if not n or not k:
+        return np.zeros((n, k), dtype=bool)
+    ca = np.repeat(np.array([T[:3, 3] for T, _ in parts_world]), k, axis=0)
+    Ra = np.repeat(np.array([T[:3, :3] for T, _ in parts_world]), k, axis=0)
+    ha = np.repeat(np.array([h for _, h in parts_world], dtype=float), k, axis=0)
+    cb, Rb, hb = (np.tile(a, (n,) + (1,) * (a.ndim - 1)) for a in (boxes.centers, boxes.rotations, boxes.halves))
+    return ~_obb_separated(ca, Ra, ha, cb, Rb, hb).reshape(n, k)
+
+
 def _gripper_parts(opening_m: float) -> list[tuple[np.ndarray, tuple, str]]:
     """The gripper as oriented boxes in the TCP frame, each grown by GRIPPER_CLEARANCE_M:
     [(T_tcp_part (4, 4), half sizes [m], name)] for the two fingers at ``opening_m`` [m]

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cube_sorter_robot.motion.collision import ARM_LINKS, GRIPPER_CLEARANCE_M, _gripper_parts, _obb_separated
+from cube_sorter_robot.motion.collision import ARM_LINKS, GRIPPER_CLEARANCE_M, _gripper_parts, overlaps
 from cube_sorter_robot.motion.obstacles import static_boxes, without_cube
 from cube_sorter_robot.motion.paths import grasp_options, grasp_tilt_level
 from cube_sorter_robot.motion.types import MotionConfig, PickRequest, Segment, Unreachable, _xyz
@@ -210,21 +210,14 @@ def _hit_at_the_grasp(planner, request: PickRequest, obstacles) -> Unreachable |
     first = None
     for R in rotations:
         T_tcp = make_T(R, tcp)
-        hit = None
-        for T_part, half, name in parts:
-            T = T_tcp @ T_part
-            n = len(boxes.names)
-            separated = _obb_separated(np.repeat(T[None, :3, 3], n, 0), np.repeat(T[None, :3, :3], n, 0),
-                                       np.repeat(np.array(half, float)[None], n, 0), boxes.centers,
-                                       boxes.rotations, boxes.halves)
-            if not np.all(separated):
-                hits = np.flatnonzero(~separated)      # a wall rather than the floor under it
-                k = int(next((i for i in hits if "floor" not in boxes.names[i]), hits[0]))
-                hit = (name, boxes.names[k], boxes.kinds[k])
-                break
-        if hit is None:
+        hits = overlaps([(T_tcp @ T_part, half) for T_part, half, _ in parts], boxes)
+        parts_hit = np.flatnonzero(hits.any(axis=1))
+        if parts_hit.size == 0:
             return None
-        first = first or hit
+        i = int(parts_hit[0])
+        boxes_hit = np.flatnonzero(hits[i])                # a wall rather than the floor under it
+        k = int(next((j for j in boxes_hit if "floor" not in boxes.names[j]), boxes_hit[0]))
+        first = first or (parts[i][2], boxes.names[k], boxes.kinds[k])
     name, obstacle, kind = first
     return Unreachable(f"descend: the {name} would hit {obstacle} at the grasp (the TCP at {_xyz(tcp)}), "
                        "with every orientation tried", "descend", name, obstacle, kind)

@@ -67,8 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
-                                                _gripper_parts, _obb_separated,
-                                                check_move)
+                                                _gripper_parts, check_move, overlaps)
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
 from cube_sorter_robot.motion.timing import reversed_timing, time_parameterize
@@ -147,18 +146,6 @@ def _cube_boxes(centers, yaws, half: float, name: str = "the pushed cube") -> _B
     return boxes
 
 
-def _hits(parts_world, boxes: _Boxes) -> bool:
-    """Whether any of the oriented boxes ``parts_world`` [(T (4, 4), half)] overlaps ``boxes``."""
-    if not boxes.names or not parts_world:
-        return False
-    n, k = len(parts_world), len(boxes.names)
-    ca = np.repeat(np.array([T[:3, 3] for T, _ in parts_world]), k, axis=0)
-    Ra = np.repeat(np.array([T[:3, :3] for T, _ in parts_world]), k, axis=0)
-    ha = np.repeat(np.array([h for _, h in parts_world], dtype=float), k, axis=0)
-    cb, Rb, hb = (np.tile(a, (n,) + (1,) * (a.ndim - 1)) for a in (boxes.centers, boxes.rotations, boxes.halves))
-    return bool(np.any(~_obb_separated(ca, Ra, ha, cb, Rb, hb)))
-
-
 def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: float,
                grasp_offset_m: float = 0.0):
     """A finger yaw [rad] (a face axis of the cube at ``center_m`` with yaw ``yaw_rad``, half size
@@ -177,7 +164,7 @@ def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: 
             # closed on the cube (the lift starts so)
             T_tcp = make_T(R, center + (0.0, 0.0, grasp_offset_m))
             world += [(T_tcp @ T, half) for T, half, _ in _gripper_parts(2.0 * size_half)]
-            if not _hits(world, others):
+            if not overlaps(world, others).any():
                 return finger_yaw
     return None
 
