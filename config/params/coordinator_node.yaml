@@ -17,3 +17,5 @@ coordinator_node:
     recover_timeout_s: 60.0      # wall seconds to wait in ERROR for the robot to come back (robot/reset after
                                  # an e-stop, a restarted robot_node), then soft home and a fresh photo [s]
     max_photo_retakes: 3         # a photo the planner refused, or one that shows nothing, is taken again
+    join_moves: true             # a job's consecutive moves (approach and descent; lift, transfer, lower) go
+                                 # to robot_node as one trajectory: the arm stops between them, but waits for no command

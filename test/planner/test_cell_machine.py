@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from cube_sorter_planner import cell_events as ev
@@ -38,6 +39,11 @@ def _pick(center=CUBE, box=0, place=(0.33, -0.33, 0.005 + 0.5 * SIZE)) -> ev.Pic
 @pytest.fixture(scope="module")
 def kinematics():
     return CrsKinematics()
+
+
+def labels_of(c: ev.SendTrajectory) -> list[str]:
+    """The segment labels a trajectory id names: "coord-7-lift+transfer+lower" -> lift, transfer, lower."""
+    return c.trajectory_id.rsplit("-", 1)[1].split("+")
 
 
 class Cell:
@@ -81,8 +87,7 @@ class Cell:
 
     def answer(self, c) -> None:
         if isinstance(c, ev.SendTrajectory):
-            label = c.trajectory_id.rsplit("-", 1)[1]
-            if label in self.refuse_labels:
+            if set(labels_of(c)) & self.refuse_labels:
                 self.refused += 1
                 self.pending.append(self.status(error=f"trajectory {c.trajectory_id} refused: out of limits"))
                 return
@@ -252,7 +257,7 @@ def test_a_robot_error_stops_the_run_with_error(kinematics):
     original = cell.answer
 
     def fail_on_descend(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("descend"):
+        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c):
             cell.state = STATE_ERROR
             cell.pending.append(cell.status(STATE_ERROR, "joint 2 following error"))
             return
@@ -362,7 +367,7 @@ def test_robot_node_gone_is_noticed_within_two_seconds_of_wall_time(kinematics):
     original_status = cell.status
 
     def dies_on_transfer(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("transfer"):
+        if isinstance(c, ev.SendTrajectory) and "transfer" in labels_of(c):
             silent.append(cell.t[1])                       # robot_node killed: nothing more comes
             cell.status = lambda *a, **k: None
             cell.joints = lambda: None
@@ -384,7 +389,7 @@ def test_after_an_estop_and_a_reset_the_run_resumes_from_home_and_a_fresh_photo(
     stopped = []
 
     def estop_on_lift(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("lift") and not stopped:
+        if isinstance(c, ev.SendTrajectory) and "lift" in labels_of(c) and not stopped:
             stopped.append(cell.t[1])
             cell.state = STATE_ERROR                       # e-stop: the arm stops where it is
             return
@@ -414,7 +419,7 @@ def test_after_an_estop_and_a_reset_the_run_resumes_from_home_and_a_fresh_photo(
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
     after = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)][n_sent:]
     # the fingers opened where the arm stopped, it rose clear of the cubes, then went home
-    assert [a.trajectory_id.rsplit("-", 1)[1] for a in after[:2]] == ["rise", "home"]
+    assert labels_of(after[0]) == ["rise", "home"]          # one trajectory (join_moves)
     assert after[0].points[-1].positions_rad is not None
 
 
@@ -426,7 +431,7 @@ def test_a_robot_taken_for_gone_mid_motion_is_homed_from_where_its_motion_ended(
     moving = {}
 
     def stalls_on_transfer(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("transfer") and not moving:
+        if isinstance(c, ev.SendTrajectory) and "transfer" in labels_of(c) and not moving:
             moving.update(id=c.trajectory_id, q_end=c.points[-1].positions_rad.copy())
             cell.state = STATE_MOVING
             return
@@ -458,7 +463,7 @@ def test_a_robot_taken_for_gone_mid_motion_is_homed_from_where_its_motion_ended(
     cell.pending = []
     assert cell.run(start=False) == 0
     after = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)][n_sent:]
-    assert after[0].trajectory_id.rsplit("-", 1)[1] in ("rise", "home")   # (no rise when already high)
+    assert labels_of(after[0])[0] in ("rise", "home")   # (no rise when already high)
     first = after[0].points[0].positions_rad[0]           # the way home starts where the arm is
     assert abs(first - moving["q_end"][0]) < 0.1 < abs(first - stale_q[0])
 
@@ -471,7 +476,7 @@ def test_a_motion_delivered_late_after_a_fault_is_waited_out_not_the_end_of_the_
     late = {}
 
     def late_motion(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("lift") and not late:
+        if isinstance(c, ev.SendTrajectory) and "lift" in labels_of(c) and not late:
             late["stale"], late["t"] = c.trajectory_id, cell.t[1]
             cell.state = STATE_ERROR                       # a fault: the lift is not run now
             return
@@ -546,7 +551,7 @@ def test_without_a_reset_the_run_ends_after_recover_timeout(kinematics):
     cell = Cell(kinematics, [(_pick(),)], recover_timeout_s=3.0)
 
     def estop(c):
-        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("approach"):
+        if isinstance(c, ev.SendTrajectory) and "approach" in labels_of(c):
             cell.state = STATE_ERROR
             return
         Cell.answer(cell, c)
@@ -723,7 +728,7 @@ def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_se
     cell = Cell(kinematics, [(pick(c0, y0),), (pick(to, y0),), ()], motion=motion)
     cell.extra_seen = tuple(SeenCube(c, y, 0) for c, y in patch[1:])
     assert cell.run() == 0
-    labels = [c.trajectory_id.rsplit("-", 1)[1] for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    labels = [k for c in cell.commands if isinstance(c, ev.SendTrajectory) for k in labels_of(c)]
     assert "push" in labels and labels.index("push") < labels.index("lift")
     grippers = [c.opening_m for c in cell.commands if isinstance(c, ev.SendGripper)]
     assert min(grippers) < 0.01                              # closed to push
@@ -733,3 +738,48 @@ def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_se
     assert rec.outcome is Outcome.SORTED and rec.pushes == 1 and "pushed" in rec.push
     report = cell.recorder.report()
     assert report["counts"]["pushed"] == 1 and report["cubes"][0]["pushes"] == 1
+
+
+def _pick_trajectories(cell) -> list:
+    """The trajectories of the first pick: after the first photo move, up to the next photo move."""
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    first = next(i for i, c in enumerate(sent) if labels_of(c) == ["photo"])
+    after = next(i for i, c in enumerate(sent) if i > first and "photo" in labels_of(c))
+    return sent[first + 1:after]
+
+
+def test_a_picks_moves_go_joined_as_three_trajectories_with_the_same_points(kinematics):
+    joined, apart = Cell(kinematics, [(_pick(),), ()]), Cell(kinematics, [(_pick(),), ()], join_moves=False)
+    assert joined.run() == 0 and apart.run() == 0
+    few, many = _pick_trajectories(joined), _pick_trajectories(apart)
+    # the open before the descent changes nothing (open since INIT) and is left out; the close ends a join
+    assert [labels_of(c) for c in few] == [["approach", "descend"], ["lift", "transfer", "lower"], ["retreat"]]
+    assert [k for c in few for k in labels_of(c)] == [k for c in many for k in labels_of(c)]
+    # the same stops: each joined trajectory passes, at rest, through every end of its parts
+    k = 0
+    for c in few:
+        t0 = 0.0
+        for _ in labels_of(c):
+            part = many[k]
+            ends = [p for p in c.points if abs(p.time_s - (t0 + part.points[-1].time_s)) < 1e-12]
+            assert len(ends) == 1 and np.allclose(ends[0].positions_rad, part.points[-1].positions_rad)
+            assert np.allclose(ends[0].velocities_rad_s, 0.0)
+            t0, k = t0 + part.points[-1].time_s, k + 1
+        assert abs(c.points[-1].time_s - t0) < 1e-12
+    gripper = lambda cell: [round(c.opening_m, 4) for c in cell.commands if isinstance(c, ev.SendGripper)]
+    assert len(gripper(apart)) == len(gripper(joined)) + 1          # the open that changed nothing
+    assert joined.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_a_gripper_command_that_changes_the_opening_ends_the_join(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()])
+    original = cell.answer
+
+    def narrower_at_the_photo_pose(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and labels_of(c) == ["photo"]:
+            cell.opening = 0.05                            # not the open width: the open must be sent
+
+    cell.answer = narrower_at_the_photo_pose
+    assert cell.run() == 0
+    assert [labels_of(c) for c in _pick_trajectories(cell)][:2] == [["approach"], ["descend"]]

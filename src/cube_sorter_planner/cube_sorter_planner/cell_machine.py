@@ -25,6 +25,10 @@ States (``State``), every transition one row of ``TRANSITIONS``:
     DONE       every cube sorted or reported
     ERROR      a robot error or e-stop, a refused or timed-out motion, a photo that never came
 
+Segments: a job's consecutive moves go to robot_node as one trajectory (``MachineConfig.join_moves``,
+``_joined``), so the arm does not wait at each stop for the next command; a gripper command ends
+the join unless it changes nothing.
+
 Time: ``clock()`` gives (node clock [s], wall clock [s]); the node clock is sim time under the
 mujoco backend. Motion deadlines run on the node clock, photo deadlines on the wall clock.
 """
@@ -39,10 +43,10 @@ from typing import Callable
 
 import numpy as np
 
-from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, plan_any_grasp
+from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, join_moves, plan_any_grasp
 from cube_sorter_robot.motion.push import plan_push
-from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
-                                            trajectory_id)
+from cube_sorter_robot.robot_client import (GRIPPER_ACK_M, FrameRequest, MoveResult, StatusView, TrajectoryWatch,
+                                            gripper_settled, trajectory_id)
 
 from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
@@ -56,6 +60,8 @@ from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_ob
 PLACE_PHASES = ("transfer", "lower", "place", "retreat")
 #: A grasp closed narrower than the expected width less this closed on nothing [m].
 EMPTY_GRASP_MARGIN_M = 0.006
+#: A gripper command is left out of a join when joint_states' opening is this close to it [m].
+GRIPPER_AT_TARGET_M = 0.001
 #: Node-clock seconds without a gripper opening on joint_states before the run stops.
 GRIPPER_TIMEOUT_S = 10.0
 #: Wall seconds after the pick list to wait for the markers it was planned from.
@@ -117,6 +123,7 @@ class MachineConfig:
     recover_timeout_s: float = 0.0     # wall seconds to wait in ERROR for the robot to come back
                                        # (reset after an e-stop, restarted); 0: the run ends at once
     max_photo_retakes: int = 3         # a refused or empty photo is taken again this many times
+    join_moves: bool = True            # consecutive moves of a job go as one trajectory (_joined)
 
 
 @dataclass
@@ -664,6 +671,8 @@ class CellMachine:
             self._job_done(job)
             return
         seg = job.segments.pop(0)
+        if seg.kind == "move" and self.config.join_moves:
+            seg = self._joined(job, seg)
         job.segment, job.started, job.watch = seg, self.clock(), None
         if seg.kind == "gripper":
             self._emit(SendGripper(seg.opening_m))
@@ -675,6 +684,29 @@ class CellMachine:
             job.watch = TrajectoryWatch(tid, st.trajectories_refused if st else 0,
                                         job.started[0] + seg.duration_s + self.config.move_timeout_s)
             self._emit(SendTrajectory(tid, tuple(seg.points)))
+
+    def _joined(self, job: _Job, seg):
+        """``seg`` and the moves that follow it as one trajectory (motion.join_moves): the arm
+        stops between them as planned, but does not wait there for the next command. A gripper
+        command in between that changes nothing (the gripper is there already: the fingers open
+        to the width they stayed open at since the last place) is left out; any other one ends
+        the join, and so does a close (its grasp is checked before the lift is sent)."""
+        while job.segments:
+            nxt = job.segments[0]
+            if nxt.kind == "gripper" and self._gripper_is_at(nxt.opening_m):
+                job.segments.pop(0)
+            elif nxt.kind == "move":
+                seg = join_moves(seg, job.segments.pop(0))
+            else:
+                break
+        return seg
+
+    def _gripper_is_at(self, opening_m: float) -> bool:
+        """robot_node's gripper target is ``opening_m`` and joint_states' last opening is there."""
+        st = self.inputs.status
+        if st is None or not self.inputs.gripper or abs(st.gripper_target_m - opening_m) > GRIPPER_ACK_M:
+            return False
+        return abs(self.inputs.gripper[-1][1] - opening_m) < GRIPPER_AT_TARGET_M
 
     def _advance_job(self) -> bool:
         job = self.job

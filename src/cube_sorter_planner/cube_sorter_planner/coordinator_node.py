@@ -61,9 +61,9 @@ class CoordinatorNode(CheckedParameters, Node):
                                                       "as gone (0: never)", (0.0, 60.0)),
             recover_timeout_s=p("recover_timeout_s", 0.0, "wall seconds to wait in ERROR for the robot to come "
                                                           "back after a fault (0: the run ends at once)", (0.0, 3600.0)),
-            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)))
-        self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2), "
-                                                         "once the report is written")
+            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)),
+            join_moves=p("join_moves", True, "a job's consecutive moves go to robot_node as one trajectory"))
+        self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2)")
         if self.report_dir:
             check_writable_dir(self.report_dir, "report_dir")
         from cube_sorter_robot.kinematics import CrsKinematics

@@ -165,12 +165,14 @@ from cube_sorter_robot.motion.types import (
     PickRequest,
     Segment,
     Unreachable,
+    join_moves,
 )
 
 __all__ = [
     "MotionConfig",
     "Segment",
     "Unreachable",
+    "join_moves",
     "OBSTACLE_BOX",
     "OBSTACLE_CUBE",
     "PickRequest",

@@ -222,6 +222,24 @@ class Segment:
         object.__setattr__(self, "points", tuple(self.points))
 
 
+def join_moves(first: Segment, second: Segment) -> Segment:
+    """One move that runs ``first`` and then ``second``, as one trajectory: the same points, the
+    second's times after the first's last point (where the arm is at rest, as the first ends), so
+    the arm stops there exactly as before, but no command waits for a status in between.
+    ``second`` may be empty (no points: it has nothing to do). Labels and notes are joined with
+    "+" ("approach+descend")."""
+    if first.kind != "move" or second.kind != "move":
+        raise ValueError(f"join_moves joins moves, got {first.kind} {first.label!r} and {second.kind} {second.label!r}")
+    if first.points and first.points[-1].velocities_rad_s is not None \
+            and np.any(first.points[-1].velocities_rad_s != 0.0):
+        raise ValueError(f"join_moves: {first.label!r} does not end at rest")
+    shifted = tuple(TrajectoryPoint(p.time_s + first.duration_s, p.positions_rad, p.velocities_rad_s)
+                    for p in second.points)
+    note = "; ".join(n for n in (first.note, second.note) if n)
+    return Segment("move", f"{first.label}+{second.label}", first.points + shifted,
+                   duration_s=first.duration_s + second.duration_s, q_end=second.q_end, note=note)
+
+
 @dataclass(frozen=True)
 class PickRequest:
     """One cube to move. Positions [m] in base_link, yaws [rad] about base z.
