@@ -45,8 +45,12 @@ from .transforms import quat_wxyz_from_matrix, quat_wxyz_of_yaw
 #: its last point (or ``SETTLE_TIMEOUT_S`` more passed)
 SETTLE_TOLERANCE_RAD = 5e-4
 SETTLE_TIMEOUT_S = 0.5
-#: fast mode slows to ``idle_real_time_factor`` once no trajectory ran and no gripper command
-#: came for this long [s of sim time] (the gripper and the cubes settle well within it)
+#: fast mode slows to ``idle_real_time_factor`` once no trajectory runs and no gripper command
+#: came for this long [s of sim time] (the gripper closes or opens and is seen still on
+#: joint_states well within it). A trajectory's end alone does not keep the pace up: the wait for
+#: the next command then passes in sim time as it would on the real cell (before, the 0.5 s after
+#: each end ran at the fast pace, and a round trip to the coordinator cost several times its wall
+#: time in simulated time).
 IDLE_AFTER_S = 0.5
 #: the checkpoint file's format (``MujocoSim.checkpoint``)
 CHECKPOINT_FORMAT = "cube_sorter.sim_checkpoint/1"
@@ -276,8 +280,9 @@ class SimRunner:
     ``data``, ``time_s``, ``timestep_s``, ``step(n)``, ``snapshot()``, ``final_state(name)``
     (and optionally ``close()``).
 
-    Pace: ``real_time_factor`` sim seconds per wall second (0 = as fast as possible); once
-    nothing moved for ``IDLE_AFTER_S`` of sim time, ``idle_real_time_factor`` instead: with
+    Pace: ``real_time_factor`` sim seconds per wall second (0 = as fast as possible); while no
+    trajectory runs and no gripper command came for ``IDLE_AFTER_S`` of sim time,
+    ``idle_real_time_factor`` instead: with
     ``idle_always`` False (the mujoco backend) only when ``real_time_factor`` is 0, with True
     (the twin) whatever it is.
     """
@@ -336,9 +341,7 @@ class SimRunner:
             with self._lock:
                 self.sim.step(self._steps_per_slice)
                 snap = self.sim.snapshot()
-                if snap.moving:
-                    self._last_activity_s = snap.sim_time_s
-                at_rest = snap.sim_time_s - self._last_activity_s > IDLE_AFTER_S
+                at_rest = not snap.moving and snap.sim_time_s - self._last_activity_s > IDLE_AFTER_S
                 checkpoint = None
                 if self.checkpoint_path is not None:
                     if not at_rest:
