@@ -227,7 +227,9 @@ SHARED_HELPER = "declare_read_only"
 
 def _shared_helper_declarations(tree: ast.Module, path: Path) -> dict:
     """The literals of ``declare_read_only(self, "x", 1.0, ...)`` calls, also through
-    ``p = functools.partial(declare_read_only, self)`` and then ``p("x", 1.0, ...)``."""
+    ``p = functools.partial(declare_read_only, self)`` and then ``p("x", 1.0, ...)``, and the
+    names of such calls in ``for name, (default, ...) in TABLE.items(): p(name, default, ...)``."""
+    parents = {child: parent for parent in ast.walk(tree) for child in ast.iter_child_nodes(parent)}
     partials = set()
     for stmt in ast.walk(tree):
         if (isinstance(stmt, ast.Assign) and isinstance(stmt.value, ast.Call) and stmt.value.args
@@ -242,6 +244,12 @@ def _shared_helper_declarations(tree: ast.Module, path: Path) -> dict:
         if shift is None:
             continue
         name, default = _arg(call, shift, "name"), _arg(call, shift + 1, "default")
+        loop = _enclosing(parents, call, (ast.For, ast.DictComp)) if isinstance(name, ast.Name) else None
+        loop = loop.generators[0] if isinstance(loop, ast.DictComp) else loop   # {k: p(k, ...) for k, (...) in ...}
+        if (loop is not None and isinstance(loop.target, ast.Tuple) and len(loop.target.elts) == 2
+                and isinstance(loop.target.elts[0], ast.Name) and loop.target.elts[0].id == name.id):
+            out.update(_loop_declarations(tree, path, loop, name, default, f"{path.name}:{call.lineno}"))
+            continue
         assert isinstance(name, ast.Constant) and isinstance(name.value, str), \
             f"{path.name}:{call.lineno}: {SHARED_HELPER}(...) with a name that is no literal"
         out[name.value] = None if default is None else _default_value(tree, path, default)

@@ -783,3 +783,29 @@ def test_a_gripper_command_that_changes_the_opening_ends_the_join(kinematics):
     cell.answer = narrower_at_the_photo_pose
     assert cell.run() == 0
     assert [labels_of(c) for c in _pick_trajectories(cell)][:2] == [["approach"], ["descend"]]
+
+
+def test_the_retreat_goes_with_the_release_and_waits_for_the_fingers_at_the_place(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()], release_dwell_s=0.12)
+    assert cell.run() == 0
+    i = next(i for i, c in enumerate(cell.commands) if isinstance(c, ev.SendTrajectory) and labels_of(c) == ["retreat"])
+    retreat, release = cell.commands[i], cell.commands[i - 1]
+    assert isinstance(release, ev.SendGripper) and release.opening_m > SIZE   # sent together, no wait between
+    place = cell.commands[i - 2]
+    assert isinstance(place, ev.SendTrajectory) and labels_of(place)[-1] == "lower"
+    hold = retreat.points[0]
+    assert hold.time_s == 0.12 and np.allclose(hold.velocities_rad_s, 0.0)
+    assert np.allclose(hold.positions_rad, place.points[-1].positions_rad)   # held where it put the cube down
+    assert retreat.points[1].time_s > 0.12
+    labels = [s["label"] for s in cell.recorder.segments]
+    assert labels[labels.index("retreat") - 1] != "open"            # no wait for the gripper's settling
+
+
+def test_with_no_release_dwell_the_retreat_waits_for_the_gripper(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()], release_dwell_s=0.0)
+    assert cell.run() == 0
+    i = next(i for i, c in enumerate(cell.commands) if isinstance(c, ev.SendTrajectory) and labels_of(c) == ["retreat"])
+    labels = [s["label"] for s in cell.recorder.segments]
+    assert labels[labels.index("retreat") - 1] == "open"            # the gripper's settling waited for first
+    assert cell.commands[i].points[0].time_s > 0.0 and not np.allclose(cell.commands[i].points[0].positions_rad,
+                                                                       cell.commands[i].points[-1].positions_rad)

@@ -36,3 +36,18 @@ def test_an_empty_second_move_adds_nothing_and_other_segments_are_refused():
     moving = Segment("move", "x", (TrajectoryPoint(1.0, q0, np.full(6, 0.1)),), duration_s=1.0, q_end=q0)
     with pytest.raises(ValueError, match="does not end at rest"):
         join_moves(moving, a)
+
+
+def test_with_dwell_holds_the_start_first_then_runs_the_move_as_planned():
+    from cube_sorter_robot.motion import with_dwell
+    q0 = CrsKinematics().q_default_seed
+    retreat = _move("retreat", q0, q0 + 0.05, 0.4)
+    held = with_dwell(retreat, q0, 0.1)
+    assert held.label == "retreat" and abs(held.duration_s - 0.5) < 1e-12
+    traj = Trajectory.build(held.points, q0, JointLimits.a465())
+    for t in (0.0, 0.05, 0.1):
+        q, dq = traj.sample(t)
+        assert np.allclose(q, q0) and np.allclose(dq, 0.0)       # still while the fingers open
+    assert np.allclose(traj.sample(0.5)[0], q0 + 0.05)
+    with pytest.raises(ValueError, match="dwell > 0"):
+        with_dwell(retreat, q0, 0.0)

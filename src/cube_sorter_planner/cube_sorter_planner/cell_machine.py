@@ -43,7 +43,7 @@ from typing import Callable
 
 import numpy as np
 
-from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, join_moves, plan_any_grasp
+from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, join_moves, plan_any_grasp, with_dwell
 from cube_sorter_robot.motion.push import plan_push
 from cube_sorter_robot.robot_client import (GRIPPER_ACK_M, FrameRequest, MoveResult, StatusView, TrajectoryWatch,
                                             gripper_settled, trajectory_id)
@@ -124,6 +124,8 @@ class MachineConfig:
                                        # (reset after an e-stop, restarted); 0: the run ends at once
     max_photo_retakes: int = 3         # a refused or empty photo is taken again this many times
     join_moves: bool = True            # consecutive moves of a job go as one trajectory (_joined)
+    release_dwell_s: float = 0.1       # node clock: the retreat waits this long for the opening fingers
+                                       # to leave the cube put down, instead of the gripper's settling (0: wait)
 
 
 @dataclass
@@ -671,6 +673,10 @@ class CellMachine:
             self._job_done(job)
             return
         seg = job.segments.pop(0)
+        if self._releases_into_retreat(job, seg):
+            # the fingers open while the retreat waits release_dwell_s, then it rises (no wait for the gripper)
+            self._emit(SendGripper(seg.opening_m))
+            seg = with_dwell(job.segments.pop(0), self.q_start(), self.config.release_dwell_s)
         if seg.kind == "move" and self.config.join_moves:
             seg = self._joined(job, seg)
         job.segment, job.started, job.watch = seg, self.clock(), None
@@ -684,6 +690,13 @@ class CellMachine:
             job.watch = TrajectoryWatch(tid, st.trajectories_refused if st else 0,
                                         job.started[0] + seg.duration_s + self.config.move_timeout_s)
             self._emit(SendTrajectory(tid, tuple(seg.points)))
+
+    def _releases_into_retreat(self, job: _Job, seg) -> bool:
+        """``seg`` opens the fingers on a cube put down, and the retreat follows: they overlap
+        (``MachineConfig.release_dwell_s`` > 0)."""
+        nxt = job.segments[0] if job.segments else None
+        return (self.config.release_dwell_s > 0.0 and seg.kind == "gripper" and seg.label == "open"
+                and nxt is not None and nxt.kind == "move" and nxt.label == "retreat" and bool(nxt.points))
 
     def _joined(self, job: _Job, seg):
         """``seg`` and the moves that follow it as one trajectory (motion.join_moves): the arm

@@ -18,7 +18,7 @@ from cube_sorter_robot.trajectory import JOINT_NAMES
 from cube_sorter_robot.transforms import matrix_from_quat_wxyz
 
 from .cell_events import (JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked, PublishState,
-                          RobotStatusEvent, UnsolvableView)
+                          RobotStatusEvent, TriggerAnswer, UnsolvableView)
 from .workspace import CellGeometry, SeenCube
 
 def checked(feed, logger, to_event, topic: str):
@@ -139,6 +139,25 @@ def write_report(recorder, report_dir: str, logger, what: str) -> None:
             logger.info(f"{what} written to {recorder.write(report_dir)}")
         except OSError as exc:
             logger.error(f"{what} not written: {exc}")
+
+
+def trigger_answer(call) -> TriggerAnswer | None:
+    """The event of a camera/trigger ``call``: its future (None while it is in flight), or the
+    text of why it could not be made (a str: a failed answer at once); None for no call."""
+    if isinstance(call, str):
+        return TriggerAnswer(False, call)
+    if call is None or not call.done():
+        return None
+    res = call.result()
+    return TriggerAnswer(res is not None and res.success, res.message if res else "no response")
+
+
+def log_final_state(logger, result) -> None:
+    """The answer of sim/write_final_state (None: no answer) on one line."""
+    if result is not None and result.success:
+        logger.info(f"ground truth written to {result.message}")
+    else:
+        logger.error(f"final_state.json not written: {result.message if result else 'no answer'}")
 
 
 def gripper_msg(opening_m: float) -> GripperCommand:

@@ -44,6 +44,22 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_10 = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 
 
+#: The state machine's parameters (cell_machine.MachineConfig): name -> (default, description, range).
+MACHINE_PARAMETERS = {
+    "photo_timeout_s": (30.0, "wall seconds to wait for a photo's pick list", (0.5, 3600.0)),
+    "move_timeout_s": (60.0, "seconds (node clock) a move may take beyond its planned duration", (0.5, 3600.0)),
+    "max_photos": (200, "stop (DONE with a warning) after this many photos", (1, 100000)),
+    "robot_silence_s": (2.0, "wall seconds without robot/status before robot_node counts as gone (0: never)",
+                        (0.0, 60.0)),
+    "recover_timeout_s": (0.0, "wall seconds to wait in ERROR for the robot to come back after a fault (0: the "
+                               "run ends at once)", (0.0, 3600.0)),
+    "max_photo_retakes": (3, "a refused or empty photo is taken again this often", (0, 100)),
+    "join_moves": (True, "a job's consecutive moves go to robot_node as one trajectory", None),
+    "release_dwell_s": (0.1, "seconds (node clock) the retreat waits for the fingers opening on a cube put "
+                             "down, instead of the gripper's settling (0: wait for it)", (0.0, 2.0)),
+}
+
+
 class CoordinatorNode(CheckedParameters, Node):
     def __init__(self, **kwargs):
         super().__init__("coordinator_node", **kwargs)
@@ -52,17 +68,8 @@ class CoordinatorNode(CheckedParameters, Node):
         self.run_name = p("run_name", "", "name of the run in run_report.json and final_state.json; '' = the cell's")
         self.report_dir = p("report_dir", "", "directory for run_report.json, before/after images, timeline; '' = none")
         speed = p("speed_scale", 0.95, "fraction of the A465 velocity/acceleration limits used", (0.05, 1.0))
-        config = cm.MachineConfig(
-            photo_timeout_s=p("photo_timeout_s", 30.0, "wall seconds to wait for a photo's pick list", (0.5, 3600.0)),
-            move_timeout_s=p("move_timeout_s", 60.0, "seconds (node clock) a move may take beyond its planned "
-                                                     "duration", (0.5, 3600.0)),
-            max_photos=p("max_photos", 200, "stop (DONE with a warning) after this many photos", (1, 100000)),
-            robot_silence_s=p("robot_silence_s", 2.0, "wall seconds without robot/status before robot_node counts "
-                                                      "as gone (0: never)", (0.0, 60.0)),
-            recover_timeout_s=p("recover_timeout_s", 0.0, "wall seconds to wait in ERROR for the robot to come "
-                                                          "back after a fault (0: the run ends at once)", (0.0, 3600.0)),
-            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)),
-            join_moves=p("join_moves", True, "a job's consecutive moves go to robot_node as one trajectory"))
+        config = cm.MachineConfig(**{name: p(name, default, description, bounds)
+                                     for name, (default, description, bounds) in MACHINE_PARAMETERS.items()})
         self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2)")
         if self.report_dir:
             check_writable_dir(self.report_dir, "report_dir")
@@ -118,14 +125,10 @@ class CoordinatorNode(CheckedParameters, Node):
             if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
                 self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
                 self.finished = True   # (a dead robot_node's service can look ready for a while)
-            fut = self._trigger_future
-            if isinstance(fut, str):
+            answer = io.trigger_answer(self._trigger_future)   # None while the call is in flight
+            if answer is not None:
                 self._trigger_future = None
-                self._feed(ev.TriggerAnswer(False, fut))
-            elif fut is not None and fut.done():
-                self._trigger_future = None
-                res = fut.result()
-                self._feed(ev.TriggerAnswer(res is not None and res.success, res.message if res else "no response"))
+                self._feed(answer)
             self._feed(ev.Tick(camera_ready=self.trigger.service_is_ready()))
 
     def _on_debug_image(self, msg: Image) -> None:
@@ -181,10 +184,7 @@ class CoordinatorNode(CheckedParameters, Node):
         self._final_state_by = time.monotonic() + 10.0
 
         def written(f) -> None:
-            if (res := f.result()) is not None and res.success:
-                self.get_logger().info(f"ground truth written to {res.message}")
-            else:
-                self.get_logger().error(f"final_state.json not written: {res.message if res else 'no answer'}")
+            io.log_final_state(self.get_logger(), f.result())
             self.finished = True
 
         fut.add_done_callback(written)

@@ -166,6 +166,7 @@ from cube_sorter_robot.motion.types import (
     Segment,
     Unreachable,
     join_moves,
+    with_dwell,
 )
 
 __all__ = [
@@ -173,6 +174,7 @@ __all__ = [
     "Segment",
     "Unreachable",
     "join_moves",
+    "with_dwell",
     "OBSTACLE_BOX",
     "OBSTACLE_CUBE",
     "PickRequest",

@@ -222,6 +222,19 @@ class Segment:
         object.__setattr__(self, "points", tuple(self.points))
 
 
+def with_dwell(move: Segment, q_start_rad, dwell_s: float) -> Segment:
+    """``move`` held at its start ``q_start_rad`` [rad] for ``dwell_s`` [s] first (a point at
+    ``dwell_s`` where it starts, at rest), then as planned: e.g. the retreat that waits for the
+    fingers to leave a released cube's faces while the gripper opens."""
+    if move.kind != "move" or not move.points or dwell_s <= 0.0:
+        raise ValueError(f"with_dwell needs a move with points and a dwell > 0, got {move.kind} {move.label!r}, "
+                         f"{dwell_s} s")
+    hold = TrajectoryPoint(dwell_s, np.array(q_start_rad, dtype=float), np.zeros(6))
+    shifted = tuple(TrajectoryPoint(p.time_s + dwell_s, p.positions_rad, p.velocities_rad_s) for p in move.points)
+    return Segment("move", move.label, (hold,) + shifted, duration_s=move.duration_s + dwell_s, q_end=move.q_end,
+                   note=move.note)
+
+
 def join_moves(first: Segment, second: Segment) -> Segment:
     """One move that runs ``first`` and then ``second``, as one trajectory: the same points, the
     second's times after the first's last point (where the arm is at rest, as the first ends), so
