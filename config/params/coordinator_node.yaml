@@ -19,5 +19,7 @@ coordinator_node:
     max_photo_retakes: 3         # a photo the planner refused, or one that shows nothing, is taken again
     join_moves: true             # a job's consecutive moves (approach and descent; lift, transfer, lower) go
                                  # to robot_node as one trajectory: the arm stops between them, but waits for no command
+    plan_ahead: true             # the order's next pick is planned in a thread while the last one runs (used
+                                 # when nothing it depends on changed: the same photo, start and request)
     release_dwell_s: 0.1         # the retreat waits this long [s, node clock] while the fingers open on a cube
                                  # put down, then rises (0: it waits for the gripper to settle first)

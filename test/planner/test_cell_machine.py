@@ -20,7 +20,7 @@ from cube_sorter_planner.cube_ledger import Outcome, Reason
 from cube_sorter_planner.run_report import RunRecorder
 from cube_sorter_planner.workspace import BOX_POSE_MARGIN_M, BoxPlace, CellGeometry, SeenCube
 from cube_sorter_robot.kinematics import CrsKinematics
-from cube_sorter_robot.motion import OBSTACLE_CUBE, MotionConfig, MotionPlanner, Unreachable
+from cube_sorter_robot.motion import OBSTACLE_CUBE, MotionConfig, MotionPlanner, Obstacles, Unreachable
 from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING, StatusView
 
 SIZE = 0.04
@@ -674,9 +674,9 @@ def test_the_boxes_avoided_are_the_ones_seen_and_a_missed_box_keeps_its_last_pos
             cell.boxes = shown.pop(0) if len(shown) > 1 else shown[0]
         original(c)
 
-    def planned(req, q):
-        obstacles.append(cell.machine.motion.obstacles)
-        return plan(req, q)
+    def planned(req, q, given=None):          # (given: the obstacles of a plan made ahead, in its thread)
+        obstacles.append(cell.machine.motion.obstacles if given is None else given)
+        return plan(req, q, given)
 
     plan = cell.motion.plan_pick_and_place
     cell.motion.plan_pick_and_place = planned
@@ -710,7 +710,6 @@ def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_se
     """Three cubes 49-54 mm apart (test_push.py's patch): the first pick has no finger room on
     either axis, so the machine runs a push (closed fingers, a slow "push" move), takes a fresh
     photo, and sorts the cube from where that photo shows it; the report counts the push."""
-    from cube_sorter_robot.motion import Obstacles
     from cube_sorter_robot.motion.push import plan_push
 
     patch = [((0.4750, -0.0984, 0.5 * SIZE), 0.242), ((0.4299, -0.0682, 0.5 * SIZE), -0.405),
@@ -809,3 +808,33 @@ def test_with_no_release_dwell_the_retreat_waits_for_the_gripper(kinematics):
     assert labels[labels.index("retreat") - 1] == "open"            # the gripper's settling waited for first
     assert cell.commands[i].points[0].time_s > 0.0 and not np.allclose(cell.commands[i].points[0].positions_rad,
                                                                        cell.commands[i].points[-1].positions_rad)
+
+
+def test_the_next_pick_planned_ahead_is_the_one_planned_then(kinematics):
+    second = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.30, 0.36, 0.005 + 0.5 * SIZE))
+    ahead = Cell(kinematics, [(_pick(), second), ()])
+    now = Cell(kinematics, [(_pick(), second), ()], plan_ahead=False)
+    assert ahead.run() == 0 and now.run() == 0
+    assert any("motion planned ahead" in line for line in ahead.log)
+    assert not any("planned ahead" in line for line in now.log)
+    sent = [[c for c in cell.commands if isinstance(c, ev.SendTrajectory)] for cell in (ahead, now)]
+    assert [c.trajectory_id for c in sent[0]] == [c.trajectory_id for c in sent[1]]
+    for a, b in zip(*sent):
+        assert [p.time_s for p in a.points] == [p.time_s for p in b.points]
+        assert all(np.array_equal(p.positions_rad, q.positions_rad) for p, q in zip(a.points, b.points))
+
+
+def test_a_plan_made_ahead_is_not_used_after_a_new_photo_or_from_another_start(kinematics):
+    second = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.30, 0.36, 0.005 + 0.5 * SIZE))
+    cell = Cell(kinematics, [(second,), ()])
+    m = cell.machine
+    m.queue = [second]
+    m.q_ref = kinematics.q_default_seed.copy()
+    m._plan_next(m.q_ref)
+    m.motion.obstacles = Obstacles(np.array([[0.5, 0.2, 0.5 * SIZE]]), np.array([0.0]), SIZE)   # a new photo
+    assert m._planned(second, m._request(second))[1] is False
+    m._plan_next(m.q_ref + 0.01)                               # planned from where the arm will not be
+    assert m._planned(second, m._request(second))[1] is False
+    m._plan_next(m.q_ref)
+    assert m._planned(second, m._request(second))[1] is True
+    m.close()

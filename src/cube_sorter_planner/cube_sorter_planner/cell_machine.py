@@ -38,6 +38,7 @@ import enum
 import math
 import re
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -124,8 +125,19 @@ class MachineConfig:
                                        # (reset after an e-stop, restarted); 0: the run ends at once
     max_photo_retakes: int = 3         # a refused or empty photo is taken again this many times
     join_moves: bool = True            # consecutive moves of a job go as one trajectory (_joined)
+    plan_ahead: bool = True            # the next pick of the order is planned (a thread) while one runs
     release_dwell_s: float = 0.1       # node clock: the retreat waits this long for the opening fingers
                                        # to leave the cube put down, instead of the gripper's settling (0: wait)
+
+
+@dataclass(frozen=True)
+class _Ahead:
+    """A pick planned ahead: valid for ``pick`` only with the same request, start and obstacles."""
+    pick: PickView
+    request: PickRequest
+    q_start: np.ndarray
+    obstacles: object
+    future: Future
 
 
 @dataclass
@@ -189,6 +201,8 @@ class CellMachine:
         self._grasp_first_xy = None               # after a push: where the cube stands that a grasp fits now
         self._throttle: dict = {}
         self._out: list = []
+        self._ahead: _Ahead | None = None         # the next pick's plan, made while this one runs
+        self._pool = ThreadPoolExecutor(1, "plan-ahead") if config.plan_ahead else None
 
     # -- the interface ------------------------------------------------------------------------
     def start(self) -> list:
@@ -230,6 +244,7 @@ class CellMachine:
         sim_s, wall_s = self.clock()
         self.recorder.transition("INTERRUPTED", sim_s, wall_s, why)
         self._close_recorder("INTERRUPTED")
+        self.close()
 
     def _close_recorder(self, final_state: str) -> None:
         sim_s, wall_s = self.clock()
@@ -276,6 +291,7 @@ class CellMachine:
             self.recovering_since_s = self.clock()[1]
             self.job = self.photo = self.current = self.q_ref = None
             self.queue = []
+            self._drop_ahead()
             self._log("warning", f"waiting up to {self.config.recover_timeout_s:g} s for the robot to come back "
                                  f"(reset it: ros2 service call /robot/reset std_srvs/srv/Trigger)")
             return
@@ -318,6 +334,7 @@ class CellMachine:
         summary = self.recorder.summary_line()
         self._publish_state(self.state.value, summary)
         self._emit(Finish(self.exit_code, summary))
+        self.close()
 
     def _take_input(self, event) -> None:
         inp = self.inputs
@@ -567,16 +584,53 @@ class CellMachine:
         wall0 = self.clock()[1]
         req = self._request(pick)
         try:
-            segments, rec.grasp = self._plan_either_axis(req)
+            (segments, rec.grasp), ahead = self._planned(pick, req)
         except (Unreachable, ValueError) as exc:
             self._no_motion(pick, req, rec, exc, wall0)
             return
         plan_s = self.clock()[1] - wall0
         self.recorder.add_phase("plan", 0.0, plan_s)
-        self._log("info", f"cube id {rec.marker_id}: motion planned in {plan_s:.2f} s ({len(segments)} segments, "
-                          f"{sum(s.duration_s for s in segments):.1f} s of motion)")
+        self._log("info", f"cube id {rec.marker_id}: motion {'planned ahead, waited' if ahead else 'planned in'} "
+                          f"{plan_s:.2f} s ({len(segments)} segments, {sum(s.duration_s for s in segments):.1f} s "
+                          "of motion)")
         self._cube_t0 = self.clock()
         self._run(segments, JobEnd.PLACED, cube=rec)
+        self._plan_next(segments[-1].q_end)
+
+    def _plan_next(self, q_after) -> None:
+        """Plan the order's next pick in the planning thread while this one runs, from where it
+        ends, among the same obstacles: what ``_sort_cube`` would plan then, made now."""
+        self._drop_ahead()
+        if self._pool is None or not self.queue:
+            return
+        pick, obstacles, q = self.queue[0], self.motion.obstacles, np.array(q_after, dtype=float)
+        req = self._request(pick)
+        self._ahead = _Ahead(pick, req, q, obstacles,
+                             self._pool.submit(plan_any_grasp, self.motion, req, q.copy(), obstacles))
+
+    def _planned(self, pick: PickView, req: PickRequest):
+        """(segments, how), and whether they were planned ahead: the plan made while the last pick
+        ran when nothing it depends on changed since (the pick, its request, the start, the
+        obstacles of the same photo), else planned now."""
+        ahead, self._ahead = self._ahead, None
+        if (ahead is not None and ahead.pick is pick and ahead.request == req and ahead.obstacles is self.motion.obstacles
+                and np.array_equal(ahead.q_start, self.q_start())):
+            plan = ahead.future.result()         # (what the planning raised is raised here)
+            return (plan.segments, plan.description), True
+        if ahead is not None:
+            ahead.future.cancel()
+        return self._plan_either_axis(req), False
+
+    def _drop_ahead(self) -> None:
+        if self._ahead is not None:
+            self._ahead.future.cancel()
+            self._ahead = None
+
+    def close(self) -> None:
+        """Stop the planning thread (a plan under way is dropped)."""
+        self._drop_ahead()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     def _plan_either_axis(self, req: PickRequest) -> tuple[list[Segment], str]:
         """The pick and place with the first grasp that fits by the full collision model (either

@@ -49,12 +49,12 @@ MACHINE_PARAMETERS = {
     "photo_timeout_s": (30.0, "wall seconds to wait for a photo's pick list", (0.5, 3600.0)),
     "move_timeout_s": (60.0, "seconds (node clock) a move may take beyond its planned duration", (0.5, 3600.0)),
     "max_photos": (200, "stop (DONE with a warning) after this many photos", (1, 100000)),
-    "robot_silence_s": (2.0, "wall seconds without robot/status before robot_node counts as gone (0: never)",
-                        (0.0, 60.0)),
+    "robot_silence_s": (2.0, "wall seconds without robot/status: robot_node counts as gone (0: never)", (0.0, 60.0)),
     "recover_timeout_s": (0.0, "wall seconds to wait in ERROR for the robot to come back after a fault (0: the "
                                "run ends at once)", (0.0, 3600.0)),
     "max_photo_retakes": (3, "a refused or empty photo is taken again this often", (0, 100)),
     "join_moves": (True, "a job's consecutive moves go to robot_node as one trajectory", None),
+    "plan_ahead": (True, "the order's next pick is planned (in a thread) while the last one runs", None),
     "release_dwell_s": (0.1, "seconds (node clock) the retreat waits for the fingers opening on a cube put "
                              "down, instead of the gripper's settling (0: wait for it)", (0.0, 2.0)),
 }
