@@ -838,3 +838,25 @@ def test_a_plan_made_ahead_is_not_used_after_a_new_photo_or_from_another_start(k
     m._plan_next(m.q_ref)
     assert m._planned(second, m._request(second))[1] is True
     m.close()
+
+
+def test_a_pick_list_whose_markers_never_come_is_taken_again_before_any_motion(kinematics):
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()])
+    original, dropped = cell.answer, []
+
+    def lose_the_first_markers(c):
+        original(c)
+        if isinstance(c, ev.TriggerPhoto) and not dropped:
+            dropped.extend(e for e in cell.pending if isinstance(e, ev.MarkersEvent))
+            cell.pending = [e for e in cell.pending if not isinstance(e, ev.MarkersEvent)]
+
+    cell.answer = lose_the_first_markers
+    assert cell.run() == 0 and dropped
+    states = cell.states()
+    assert states[:3] == ["INIT", "PHOTO", "PHOTO"]                 # taken again, not planned without them
+    assert any("no vision/markers message with the pick list's stamp" in line for line in cell.log)
+    first_pick = next(i for i, c in enumerate(cell.commands) if isinstance(c, ev.SendTrajectory)
+                      and "approach" in labels_of(c))
+    triggers = [i for i, c in enumerate(cell.commands) if isinstance(c, ev.TriggerPhoto)]
+    assert len([i for i in triggers if i < first_pick]) >= 2
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

@@ -493,6 +493,14 @@ class CellMachine:
             if pl.refused:
                 self._fail(f"{what} ({self.photo_retakes} times retaken)")
                 return
+        if pl.stamp_ns not in self.inputs.markers and self.photo_retakes < self.config.max_photo_retakes:
+            # (seen with the first photo on a loaded machine: the markers went out before the coordinator's
+            # subscription matched) without them the motions would avoid neither the boxes nor most cubes
+            self.photo_retakes += 1
+            self._go(Trigger.PHOTO_RETAKE, f"no vision/markers message with the pick list's stamp in "
+                                           f"{MARKERS_GRACE_S:g} s: taking the photo again ({self.photo_retakes}/"
+                                           f"{self.config.max_photo_retakes})")
+            return
         self.photo_retakes = 0
         self._placed_since_photo = False
         real = [u for u in pl.unsolvable if not u.is_virtual]
