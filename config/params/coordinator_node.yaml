@@ -17,3 +17,6 @@ coordinator_node:
     recover_timeout_s: 60.0      # wall seconds to wait in ERROR for the robot to come back (robot/reset after
                                  # an e-stop, a restarted robot_node), then soft home and a fresh photo [s]
     max_photo_retakes: 3         # a photo the planner refused, or one that shows nothing, is taken again
+    photo_where_clear: true      # after a place: the photo where the arm stands, or after a short turn of joint 1,
+                                 # when from there it hides nothing the next plan needs (the arm, projected with
+                                 # the cell's camera model); otherwise, and with false, at the photo pose

@@ -6,8 +6,11 @@ command into a message; everything the run decides happens here.
 States (``State``), every transition one row of ``TRANSITIONS``:
     INIT       open the gripper, move to the soft-home pose (the crs97 backend homes at start);
                a restarted coordinator first waits for a running motion to end
-    PHOTO      the photo move (joint 1 out of the camera's view, the arm folded), then a frame
-               stamped after the arm stopped, and the pick list planned from it
+    PHOTO      a frame stamped after the arm stopped, and the pick list planned from it; taken
+               where the arm stands after a place, or after a short turn of joint 1, when from
+               there the arm hides nothing the next plan needs (``photo_spot``, the cell's camera
+               model: ``photo_where_clear``), otherwise after the photo move (joint 1 out of the
+               camera's view, the arm folded)
     BOXES      first photo only: the planner fixed the boxes and the id-to-box assignment
     LAYER      the planner's working layer; nothing graspable left -> DONE
     ORDER      the planner's order of the working layer (cubes skipped before are left out)
@@ -48,6 +51,7 @@ from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, Marke
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
                           State, Trigger, TriggerAnswer, TriggerPhoto)
 from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
+from .photo_spot import Put, choose, watched
 from .pushing import should_push
 from .run_report import RunRecorder
 from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_obstacles, release_height_m
@@ -69,6 +73,9 @@ RISE_CLEARANCE_M = 0.08
 BUSY_STEP_S = 0.5
 #: Steps taken on one event at most (a chain of transitions that need no input).
 MAX_CHAIN = 50
+#: A photo taken where the arm stood: the joints measured then may differ from the planned ones
+#: by this much [rad] at most (more: what it hides was judged elsewhere; taken again at the photo pose).
+PHOTO_JOINTS_TOLERANCE_RAD = 0.01
 #: The stamp in camera_node's answer to camera/trigger ("published frame 3 stamped 12.500000000").
 FRAME_STAMP = re.compile(r"stamped (\d+)\.(\d{9})\b")
 
@@ -117,6 +124,7 @@ class MachineConfig:
     recover_timeout_s: float = 0.0     # wall seconds to wait in ERROR for the robot to come back
                                        # (reset after an e-stop, restarted); 0: the run ends at once
     max_photo_retakes: int = 3         # a refused or empty photo is taken again this many times
+    photo_where_clear: bool = True     # after a place: the photo where the arm hides nothing needed
 
 
 @dataclass
@@ -149,7 +157,7 @@ class CellMachine:
     box markers); ``clock``: () -> (node s, wall s)."""
 
     def __init__(self, motion, home_q_rad, geometry: CellGeometry, config: MachineConfig,
-                 recorder: RunRecorder, clock: Callable[[], tuple[float, float]] | None = None):
+                 recorder: RunRecorder, clock: Callable[[], tuple[float, float]] | None = None, camera=None):
         self.motion = motion
         self.home_q_rad = np.asarray(home_q_rad, dtype=float)
         self.geometry = geometry
@@ -180,6 +188,28 @@ class CellMachine:
         self._grasp_first_xy = None               # after a push: where the cube stands that a grasp fits now
         self._throttle: dict = {}
         self._out: list = []
+        self.camera = camera                      # occlusion.CameraModel: photos where the arm hides nothing
+        self._seen: list | None = None            # the cubes of the last photo (workspace.SeenCube)
+        self._put: list[Put] = []                 # the cubes placed or parked since
+        self._last_end: JobEnd | None = None      # how the last sequence of segments ended
+        self._photo_choice = None                 # photo_spot.PhotoChoice of the photo under way (None: photo pose)
+        self._photo_pose_next = False             # the next photo at the photo pose (joints not as planned)
+
+    @classmethod
+    def of_cell(cls, cell, config: MachineConfig, recorder: RunRecorder, speed_scale: float,
+                clock: Callable[[], tuple[float, float]] | None = None) -> "CellMachine":
+        """The machine of a cell (cube_sorter_robot.cell.Cell): the A465's kinematics and motion planner at
+        ``speed_scale``, the cell's sizes, and with ``photo_where_clear`` its camera model (camera_info and
+        hand-eye files; CameraInfoError, HandEyeError name a bad one)."""
+        from cube_sorter_robot.kinematics import CrsKinematics
+        from cube_sorter_robot.motion import MotionConfig, MotionPlanner
+
+        from .occlusion import CameraModel
+
+        kin = CrsKinematics()
+        camera = CameraModel.of_files(cell.camera_info_file, cell.hand_eye_file) if config.photo_where_clear else None
+        return cls(MotionPlanner(kin, MotionConfig(speed_scale=speed_scale)), kin.q_default_seed,
+                   CellGeometry.of_cell(cell), config, recorder, clock, camera)
 
     # -- the interface ------------------------------------------------------------------------
     def start(self) -> list:
@@ -415,8 +445,34 @@ class CellMachine:
             return True
         self.photo_count += 1
         self._photo_t0 = self.clock()
-        self._run([self.motion.plan_photo(self.q_start())], JobEnd.AT_PHOTO_POSE)
+        self._photo_choice = choice = self._photo_where_clear()
+        if choice is not None and choice.segment is None:
+            self._start_photo()
+            return True
+        self._run([choice.segment if choice is not None else self.motion.plan_photo(self.q_start())],
+                  JobEnd.AT_PHOTO_POSE)
         return True
+
+    def _photo_where_clear(self):
+        """After a place or park (the arm at rest over a box or the table): where the arm stands, or
+        a short turn of joint 1, when from there it hides nothing the next plan needs; None: the
+        photo pose (the first photo, a retake, after a push or a failed grasp, nothing clear)."""
+        if not (self.config.photo_where_clear and self.camera is not None and self._seen is not None
+                and self._last_end in (JobEnd.PLACED, JobEnd.PARKED) and not self.photo_retakes
+                and not self._photo_pose_next):
+            self._photo_pose_next = False
+            return None
+        pending = {c.marker_id for c in self.ledger.left()}
+        items = watched(self.geometry, self._seen, list(self.boxes.places()), dict(self.recorder.assignment),
+                        pending, self._put)
+        choice = choose(self.motion, self.motion.kinematics, self.camera, self.q_start(), items)
+        if choice is None:
+            self._log("info", f"photo at the photo pose: the arm hides some of the {len(items)} cubes and columns "
+                              "watched from where it stands and after every turn of joint 1 tried")
+        elif choice.hidden_here:
+            self._log("info", f"photo with {choice.where}: where the arm stood, its {choice.hidden_here[0].part} "
+                              f"hid the {choice.hidden_here[0].what}")
+        return choice
 
     def _start_photo(self) -> None:
         """Trigger a frame stamped after the move; wait for the pick list planned from it."""
@@ -456,6 +512,13 @@ class CellMachine:
         sim0, wall0 = self._photo_t0
         sim_s, wall_s = self.clock()
         self.recorder.add_phase("perceive", sim_s - sim0, wall_s - wall0)
+        choice, self._photo_choice = self._photo_choice, None
+        if choice is not None and np.max(np.abs(self.inputs.q_rad - choice.q_rad)) > PHOTO_JOINTS_TOLERANCE_RAD:
+            self._photo_pose_next = True
+            self._go(Trigger.PHOTO_RETAKE, "the joints at the photo are not where the occlusion check put them "
+                                           f"({np.round(self.inputs.q_rad, 3).tolist()}): again at the photo pose")
+            return
+        self.recorder.photo(pl.stamp_ns, choice.where if choice is not None else "photo pose", sim_s)
         empty = not (pl.picks or pl.unsolvable or pl.sorted_count or self.ledger.cubes)
         if pl.refused or empty:
             what = f"the planner refused the photo: {pl.message}" if pl.refused else "the photo shows no cube"
@@ -469,6 +532,8 @@ class CellMachine:
                 return
         self.photo_retakes = 0
         self._placed_since_photo = False
+        markers = self.inputs.markers.get(pl.stamp_ns)
+        self._seen, self._put = (list(markers.cubes) if markers is not None else None), []
         real = [u for u in pl.unsolvable if not u.is_virtual]
         self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
         self.recorder.sorted_seen = pl.sorted_count
@@ -567,7 +632,7 @@ class CellMachine:
         self._log("info", f"cube id {rec.marker_id}: motion planned in {plan_s:.2f} s ({len(segments)} segments, "
                           f"{sum(s.duration_s for s in segments):.1f} s of motion)")
         self._cube_t0 = self.clock()
-        self._run(segments, JobEnd.PLACED, cube=rec)
+        self._run(segments, JobEnd.PLACED, cube=rec, spot_m=pick.place_center_m)
 
     def _plan_either_axis(self, req: PickRequest) -> tuple[list[Segment], str]:
         """The pick and place with the first grasp that fits by the full collision model (either
@@ -740,6 +805,11 @@ class CellMachine:
         job.end = JobEnd.ABANDONED
 
     def _job_done(self, job: _Job) -> None:
+        self._last_end = job.end
+        if job.cube is not None and job.end in (JobEnd.PLACED, JobEnd.PARKED):
+            rec = job.cube
+            self._put.append(Put(tuple(job.spot_m), (*rec.first_xy_m, rec.first_z_m),
+                                 rec.box if job.end is JobEnd.PLACED else -1))
         if job.end is JobEnd.HOMED:
             self._go(Trigger.HOME_REACHED, "soft home reached")
         elif job.end is JobEnd.AT_PHOTO_POSE:

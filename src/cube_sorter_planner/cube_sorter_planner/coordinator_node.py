@@ -61,21 +61,16 @@ class CoordinatorNode(CheckedParameters, Node):
                                                       "as gone (0: never)", (0.0, 60.0)),
             recover_timeout_s=p("recover_timeout_s", 0.0, "wall seconds to wait in ERROR for the robot to come "
                                                           "back after a fault (0: the run ends at once)", (0.0, 3600.0)),
-            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)))
+            max_photo_retakes=p("max_photo_retakes", 3, "a refused or empty photo is taken again this often", (0, 100)),
+            photo_where_clear=p("photo_where_clear", True, "after a place, the photo where the arm hides nothing the "
+                                                           "next plan needs (the cell's camera model), or the photo pose"))
         self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2), "
                                                          "once the report is written")
         if self.report_dir:
             check_writable_dir(self.report_dir, "report_dir")
-        from cube_sorter_robot.kinematics import CrsKinematics
-        from cube_sorter_robot.motion import MotionConfig, MotionPlanner
-
-        from .workspace import CellGeometry
-
         cell = load_cell(cell_file)
-        kin = CrsKinematics()
-        self.machine = cm.CellMachine(MotionPlanner(kin, MotionConfig(speed_scale=speed)), kin.q_default_seed,
-                                      CellGeometry.of_cell(cell), config, RunRecorder(self.run_name or cell.name),
-                                      clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
+        self.machine = cm.CellMachine.of_cell(cell, config, RunRecorder(self.run_name or cell.name), speed,
+                                              clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
         self._lock = threading.RLock()   # one step of the machine at a time
         self.finished = False            # the run is over and everything is written
         self.exit_code = 0

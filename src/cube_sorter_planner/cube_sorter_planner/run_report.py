@@ -27,6 +27,7 @@ class RunRecorder:
         self.assignment: dict[int, int] = {}
         self.retries = 0
         self.sorted_seen = 0
+        self.photos: list[dict] = []            # {"stamp_ns", "where", "sim_s"}: each photo a plan used
         self.final_state = ""
         self.start = None
         self.end = None
@@ -40,6 +41,11 @@ class RunRecorder:
         self.totals[phase][0] += sim_s
         self.totals[phase][1] += wall_s
         self.segments.append({"phase": phase, "label": label or phase, "sim_s": sim_s, "wall_s": wall_s})
+
+    def photo(self, stamp_ns: int, where: str, sim_s: float) -> None:
+        """A photo a plan was made from: its frame's stamp and where the arm was (``"photo pose"``,
+        ``"in place"``, ``"joint 1 turned +20 deg"``)."""
+        self.photos.append({"stamp_ns": int(stamp_ns), "where": where, "sim_s": sim_s})
 
     def cube_done(self, rec, sim_s: float, wall_s: float) -> None:
         self.per_cube.append({"marker_id": rec.marker_id, "box": rec.box, "attempts": rec.attempts,
@@ -97,7 +103,10 @@ class RunRecorder:
                        "grasp_retries": self.retries,
                        "blocked": sum(c.blocks for c in self.cubes),
                        "parked": sum(c.parks for c in self.cubes),
-                       "pushed": sum(c.pushes for c in self.cubes)},
+                       "pushed": sum(c.pushes for c in self.cubes),
+                       "photos": len(self.photos),
+                       "photos_at_photo_pose": sum(p["where"] == "photo pose" for p in self.photos),
+                       "photos_in_place": sum(p["where"] == "in place" for p in self.photos)},
             "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy_m), "outcome": c.outcome_name,
                        "reason": c.reason_text, "reason_kind": c.reason.name.lower(), "box": c.box,
                        "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks,
@@ -111,6 +120,7 @@ class RunRecorder:
                 "per_cube": self.per_cube,
             },
             "timeline": self.timeline,
+            "photos": self.photos,
         }
 
     def write(self, report_dir: str) -> Path:
