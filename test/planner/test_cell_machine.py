@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from cube_sorter_planner import cell_events as ev
@@ -44,12 +45,12 @@ class Cell:
     """Answers the machine as robot_node and camera_node would; ``photos`` is a list of what
     each photo shows: a tuple of picks (the pick list's order), or None for no answer at all."""
 
-    def __init__(self, kinematics, photos, motion=None, empty_grasps=0, **config):
+    def __init__(self, kinematics, photos, motion=None, empty_grasps=0, camera=None, **config):
         self.t = [0.0, 0.0]                               # node clock, wall clock
         self.motion = motion or MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
         self.recorder = RunRecorder("test")
         self.machine = CellMachine(self.motion, kinematics.q_default_seed, GEOMETRY, MachineConfig(**config),
-                                   self.recorder, clock=lambda: (self.t[0], self.t[1]))
+                                   self.recorder, clock=lambda: (self.t[0], self.t[1]), camera=camera)
         self.q = kinematics.q_default_seed.copy()
         self.q[0] += 0.3                                  # away from the soft home
         self.opening = 0.08
@@ -63,6 +64,7 @@ class Cell:
         self.refuse_labels: set[str] = set()
         self.extra_seen: tuple = ()                       # cubes in every photo's markers, not picked
         self.boxes = BOXES                                # the boxes of the next photo
+        self.unsolvable: tuple = ()                       # every pick list's unsolvable cubes
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
@@ -108,8 +110,8 @@ class Cell:
             self.pending.append(ev.MarkersEvent(stamp_ns, tuple(SeenCube(p.center_m, p.yaw_rad, p.layer)
                                                                 for p in picks) + tuple(self.extra_seen),
                                                 tuple(self.boxes)))
-            self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), (), ((10, 0),),
-                                                 0, ""))
+            self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), self.unsolvable,
+                                                 ((10, 0),), 0, ""))
         elif isinstance(c, ev.Log):
             self.log.append(f"{c.level}: {c.text}")
 
@@ -733,3 +735,78 @@ def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_se
     assert rec.outcome is Outcome.SORTED and rec.pushes == 1 and "pushed" in rec.push
     report = cell.recorder.report()
     assert report["counts"]["pushed"] == 1 and report["cubes"][0]["pushes"] == 1
+
+
+# -- photos where the arm hides nothing (photo_where_clear) ---------------------------------------
+@pytest.fixture(scope="module")
+def cell_camera():
+    """The cell's camera model (config/cell.yaml's camera_info and hand-eye files)."""
+    from cube_sorter_planner.occlusion import CameraModel
+    from cube_sorter_robot.files import config_path
+
+    return CameraModel.of_files(config_path("camera_info", "sim_default.yaml"), config_path("hand_eye", "sim_default.yaml"))
+
+
+def _labels(cell) -> list[str]:
+    return [c.trajectory_id.rsplit("-", 1)[1] for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+
+
+def test_with_nothing_hidden_the_photo_after_a_place_is_taken_where_the_arm_stands(kinematics, cell_camera):
+    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera)
+    assert cell.run() == 0
+    assert _labels(cell)[-1] == "retreat" and _labels(cell).count("photo") == 1   # the first photo only
+    assert [p["where"] for p in cell.recorder.photos] == ["photo pose", "in place"]
+    assert cell.recorder.report()["counts"]["photos_in_place"] == 1
+    # off: the photo pose after the place as before
+    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera, photo_where_clear=False)
+    assert cell.run() == 0
+    assert _labels(cell).count("photo") == 2 and [p["where"] for p in cell.recorder.photos] == ["photo pose"] * 2
+
+
+def _with_a_cube_left_for_box_0(kinematics, cell_camera):
+    """Box 0 takes another cube later (an unsolvable one of its id): the cube just put there,
+    under the gripper, must stay in view."""
+    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera)
+    cell.unsolvable = (ev.UnsolvableView(10, (0.45, 0.15, 0.5 * SIZE), 0.0, False, "neighbours"),)
+    return cell
+
+
+def test_with_something_hidden_the_photo_is_taken_after_a_short_turn(kinematics, cell_camera):
+    cell = _with_a_cube_left_for_box_0(kinematics, cell_camera)
+    assert cell.run() == 0
+    [first, second] = cell.recorder.photos
+    assert first["where"] == "photo pose" and second["where"].startswith("joint 1 turned")
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert sent[-1].trajectory_id.endswith("-photo")
+    retreat_end, photo_end = sent[-2].points[-1].positions_rad, sent[-1].points[-1].positions_rad
+    assert 0 < abs(photo_end[0] - retreat_end[0]) <= math.radians(60) + 1e-9
+    assert np.allclose(photo_end[1:], retreat_end[1:])                      # joint 1 only
+    assert any("hid the cube put at" in line and "in box 0" in line for line in cell.log)
+
+
+def test_with_something_hidden_and_no_turn_clear_the_photo_pose_is_used(kinematics, cell_camera, monkeypatch):
+    from cube_sorter_planner import photo_spot
+
+    monkeypatch.setattr(photo_spot, "MAX_TURN_RAD", 0.0)
+    cell = _with_a_cube_left_for_box_0(kinematics, cell_camera)
+    assert cell.run() == 0
+    assert [p["where"] for p in cell.recorder.photos] == ["photo pose"] * 2
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert sent[-1].trajectory_id.endswith("-photo") and abs(sent[-1].points[-1].positions_rad[0]) == pytest.approx(2.9)
+
+
+def test_joints_not_where_the_check_put_them_take_the_photo_again_at_the_photo_pose(kinematics, cell_camera):
+    cell = Cell(kinematics, [(_pick(),), (), ()], camera=cell_camera)
+    joints = cell.joints
+
+    def off_after_the_place():       # the arm is reported 0.05 rad off once the retreat is sent
+        e = joints()
+        if "retreat" in _labels(cell):
+            return ev.JointsEvent(e.stamp_s, e.q_rad + np.array([0.05, 0, 0, 0, 0, 0]), e.gripper_m)
+        return e
+
+    cell.joints = off_after_the_place
+    assert cell.run() == 0
+    assert [p["where"] for p in cell.recorder.photos] == ["photo pose", "photo pose"]
+    assert any("not where the occlusion check put them" in c.message for c in cell.commands
+               if isinstance(c, ev.PublishState))

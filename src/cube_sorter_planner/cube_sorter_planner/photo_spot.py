@@ -112,8 +112,11 @@ def watched(geometry: CellGeometry, seen: list[SeenCube], boxes: list[BoxPlace],
     return out
 
 
-def turns(step_rad: float = TURN_STEP_RAD, max_rad: float = MAX_TURN_RAD) -> list[float]:
-    """0, then +-step, +-2 step, ... up to ``max_rad`` [rad]: the joint 1 turns to try, in order."""
+def turns(step_rad: float | None = None, max_rad: float | None = None) -> list[float]:
+    """0, then +-step, +-2 step, ... up to ``max_rad`` [rad] (default TURN_STEP_RAD, MAX_TURN_RAD):
+    the joint 1 turns to try, in order."""
+    step_rad = TURN_STEP_RAD if step_rad is None else step_rad
+    max_rad = MAX_TURN_RAD if max_rad is None else max_rad
     out = [0.0]
     k = 1
     while k * step_rad <= max_rad + 1e-9:
