@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark suite: run the main job on a fixed set of seeded scenes and tabulate how it did.
 
-    benchmark.py [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME ...]
+    benchmark.py [--quick] [--out DIR] [--previous DIR] [--timeout SECONDS] [--only NAME ...] [--params DIR]
     benchmark.py --stress N [--seed S] [--out DIR] [--timeout SECONDS] [--rejudge]
 
 Builds the scenes (random_scene with fixed seeds and hand-written scenes), validates and saves
@@ -16,6 +16,11 @@ once per scene before its run.
 --stress runs the stress set instead: N scenes of the stress profile, scene i from seed S + i
 (default S = 1000), with a table of seed, size, options, sorted/reachable, lost, verdict and
 failure reason classes, and a summary (scripts/benchmark_stress.py; OUT/stress.md, stress.json).
+
+--params DIR runs sort_cubes.sh with --params DIR (node parameter files from DIR where it has
+them). The table's photo columns: where each photo was taken (at the photo pose / after a turn of
+joint 1 / in place, coordinator_node's photo_where_clear) and the cubes a plan needed that its
+photo's arm hid (scripts/photo_occlusion.py); both must be judged from the frame logs.
 
 Success is judged only from the simulator's ground truth: final_state.json, through
 cube_sorter_robot.outcome.judge. Figures the run files do not hold are reported as "n/a".
@@ -283,7 +288,23 @@ def summarize_run(scene, run_dir: Path, rc: int | None, wall_s: float | None, ti
     row["layer_errors"] = det["layer_errors"] if has_truth else None
     row["unmatched_detections"] = det["unmatched"] if has_truth else None
     row.update(speed_figures(row, report, det["detection_vs_bare_ms"], bound))
+    row.update(photo_figures(run_dir, report))
     return row
+
+
+def photo_figures(run_dir: Path, report: dict | None) -> dict:
+    """Where the photos were taken (at the photo pose, after a turn of joint 1, in place) and the
+    cubes a plan needed that its photo's arm hid (scripts/photo_occlusion.py: on the table or in
+    a box the plan filled, from the frame logs and the truth)."""
+    photos = (report or {}).get("photos")
+    if photos is None or not (run_dir / "scene.yaml").is_file():
+        return {"photos_where": None, "photos_occluded": None, "photos_missed": None}
+    where = [p["where"] for p in photos]
+    pose, place = where.count("photo pose"), where.count("in place")
+    judged = _script_module("photo_occlusion").judge_run(run_dir)
+    return {"photos_where": f"{pose}/{len(where) - pose - place}/{place}",
+            "photos_occluded": judged["occluded_table"] + judged["occluded_needed_box"],
+            "photos_missed": judged["missed"]}
 
 
 def _ratio(num, den):
@@ -402,6 +423,7 @@ COLUMNS = [  # (header, key, digits)
     ("z err mean mm", "z_err_mean_mm", 3), ("z err p95 mm", "z_err_p95_mm", 3),
     ("layer errors", "layer_errors", 0), ("unmatched", "unmatched_detections", 0),
     ("calib mm", "calib_mm", 2), ("calib deg", "calib_deg", 3), ("calib fx %", "calib_fx_pct", 3),
+    ("photos pose/turned/in place", "photos_where", 0), ("occluded", "photos_occluded", 0),
 ]
 COMPARE = [("success", "success", 0), ("sorted", "sorted", 0), ("misplaced", "misplaced", 0),
            ("lost", "lost", 0), ("cubes/sim min", "cubes_per_sim_min", 1), ("wall s", "wall_s", 0),
@@ -740,6 +762,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--previous", help="a previous output directory: its figures beside this run's")
     p.add_argument("--timeout", type=float, default=600.0, help="per scene, wall seconds (default 600)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these scenes of the set")
+    p.add_argument("--params", metavar="DIR", help="sort_cubes.sh --params DIR: node parameter files taken from DIR")
     p.add_argument("--calibrate", action="store_true",
                    help="each scene with sort_cubes.sh --calibrate: the detector works from the camera and hand-eye "
                    "files measured in the run, not the simulator's truth; the calib columns give their errors "
@@ -755,7 +778,7 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"--stress takes a number of scenes >= 1, not {args.stress}")
         if args.seed is not None and args.seed < 0:
             p.error(f"--seed takes a whole number >= 0, not {args.seed}")
-        for option in ("quick", "previous", "only", "calibrate"):
+        for option in ("quick", "previous", "only", "calibrate", "params"):
             if getattr(args, option):
                 p.error(f"--{option} does not go with --stress")
         if args.rejudge and not args.out:
@@ -790,7 +813,8 @@ def main(argv: list[str] | None = None) -> int:
         scene = load_scene(scene_file)
         run_dir = out / "runs" / scene.name
         bound = None if args.no_bound else motion_bound(scene)   # before the run: not sharing the CPU with it
-        rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout, ("--calibrate",) if args.calibrate else ())
+        extra = (("--calibrate",) if args.calibrate else ()) + (("--params", args.params) if args.params else ())
+        rc, wall, timed_out = run_scene(scene_file, run_dir, args.timeout, extra)
         row = summarize_run(scene, run_dir, rc, round(wall, 1), timed_out, bound=bound)
         rows.append(row)
         speed = (f"bound {fmt(row['bound_cubes_per_sim_min'])}, computed in {bound['compute_s']:.1f} s"
