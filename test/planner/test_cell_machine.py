@@ -65,6 +65,7 @@ class Cell:
         self.extra_seen: tuple = ()                       # cubes in every photo's markers, not picked
         self.boxes = BOXES                                # the boxes of the next photo
         self.unsolvable: tuple = ()                       # every pick list's unsolvable cubes
+        self.assignment: tuple = ((10, 0),)               # every pick list's (cube id, box id)
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
@@ -111,7 +112,7 @@ class Cell:
                                                                 for p in picks) + tuple(self.extra_seen),
                                                 tuple(self.boxes)))
             self.pending.append(ev.PickListEvent(stamp_ns, 0 if picks else -1, tuple(picks), self.unsolvable,
-                                                 ((10, 0),), 0, ""))
+                                                 self.assignment, 0, ""))
         elif isinstance(c, ev.Log):
             self.log.append(f"{c.level}: {c.text}")
 
@@ -751,14 +752,30 @@ def _labels(cell) -> list[str]:
     return [c.trajectory_id.rsplit("-", 1)[1] for c in cell.commands if isinstance(c, ev.SendTrajectory)]
 
 
+def _with_a_cube_left(kinematics, cell_camera, marker_id, **config):
+    """One cube to sort into box 0, and an unsolvable one of ``marker_id`` left on the table
+    (id 10 goes to box 0, where the arm ends its place; 11 to box 1)."""
+    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera, **config)
+    cell.assignment = ((10, 0), (11, 1))
+    cell.unsolvable = (ev.UnsolvableView(marker_id, (0.45, 0.15, 0.5 * SIZE), 0.0, False, "neighbours"),)
+    return cell
+
+
 def test_with_nothing_hidden_the_photo_after_a_place_is_taken_where_the_arm_stands(kinematics, cell_camera):
-    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera)
+    # box 0 takes no more cubes: the cube just put there under the gripper is not needed in view
+    cell = _with_a_cube_left(kinematics, cell_camera, 11)
     assert cell.run() == 0
     assert _labels(cell)[-1] == "retreat" and _labels(cell).count("photo") == 1   # the first photo only
     assert [p["where"] for p in cell.recorder.photos] == ["photo pose", "in place"]
     assert cell.recorder.report()["counts"]["photos_in_place"] == 1
     # off: the photo pose after the place as before
-    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera, photo_where_clear=False)
+    cell = _with_a_cube_left(kinematics, cell_camera, 11, photo_where_clear=False)
+    assert cell.run() == 0
+    assert _labels(cell).count("photo") == 2 and [p["where"] for p in cell.recorder.photos] == ["photo pose"] * 2
+
+
+def test_a_photo_that_may_end_the_run_is_taken_at_the_photo_pose(kinematics, cell_camera):
+    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera)       # nothing known left after the place
     assert cell.run() == 0
     assert _labels(cell).count("photo") == 2 and [p["where"] for p in cell.recorder.photos] == ["photo pose"] * 2
 
@@ -766,9 +783,7 @@ def test_with_nothing_hidden_the_photo_after_a_place_is_taken_where_the_arm_stan
 def _with_a_cube_left_for_box_0(kinematics, cell_camera):
     """Box 0 takes another cube later (an unsolvable one of its id): the cube just put there,
     under the gripper, must stay in view."""
-    cell = Cell(kinematics, [(_pick(),), ()], camera=cell_camera)
-    cell.unsolvable = (ev.UnsolvableView(10, (0.45, 0.15, 0.5 * SIZE), 0.0, False, "neighbours"),)
-    return cell
+    return _with_a_cube_left(kinematics, cell_camera, 10)
 
 
 def test_with_something_hidden_the_photo_is_taken_after_a_short_turn(kinematics, cell_camera):
@@ -796,7 +811,7 @@ def test_with_something_hidden_and_no_turn_clear_the_photo_pose_is_used(kinemati
 
 
 def test_joints_not_where_the_check_put_them_take_the_photo_again_at_the_photo_pose(kinematics, cell_camera):
-    cell = Cell(kinematics, [(_pick(),), (), ()], camera=cell_camera)
+    cell = _with_a_cube_left(kinematics, cell_camera, 11)
     joints = cell.joints
 
     def off_after_the_place():       # the arm is reported 0.05 rad off once the retreat is sent

@@ -456,13 +456,16 @@ class CellMachine:
     def _photo_where_clear(self):
         """After a place or park (the arm at rest over a box or the table): where the arm stands, or
         a short turn of joint 1, when from there it hides nothing the next plan needs; None: the
-        photo pose (the first photo, a retake, after a push or a failed grasp, nothing clear)."""
+        photo pose (the first photo, a retake, after a push or a failed grasp, nothing clear, and
+        a photo that may end the run: no cube known to be left, none come to light under one
+        picked; it sees the whole table, a cube gone astray too, and makes a clear after.png)."""
+        pending = {c.marker_id for c in self.ledger.left()}
+        may_end = not pending and all(p.picked_from_m[2] < self.geometry.cube_size_m for p in self._put)
         if not (self.config.photo_where_clear and self.camera is not None and self._seen is not None
                 and self._last_end in (JobEnd.PLACED, JobEnd.PARKED) and not self.photo_retakes
-                and not self._photo_pose_next):
+                and not self._photo_pose_next and not may_end):
             self._photo_pose_next = False
             return None
-        pending = {c.marker_id for c in self.ledger.left()}
         items = watched(self.geometry, self._seen, list(self.boxes.places()), dict(self.recorder.assignment),
                         pending, self._put)
         choice = choose(self.motion, self.motion.kinematics, self.camera, self.q_start(), items)
