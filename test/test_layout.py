@@ -10,7 +10,8 @@ PURE = ["cube_sorter_planner.cell_machine", "cube_sorter_planner.cell_events", "
         "cube_sorter_planner.workspace", "cube_sorter_planner.planning", "cube_sorter_robot.robot_client",
         "cube_sorter_robot.motion", "cube_sorter_robot.scene", "cube_sorter_robot.cell", "cube_sorter_robot.kinematics",
         "cube_sorter_robot.transforms", "cube_sorter_vision.detection", "cube_sorter_robot.twin",
-        "cube_sorter_robot.crs97_robot", "cube_sorter_planner.preflight_checks"]
+        "cube_sorter_robot.crs97_robot", "cube_sorter_planner.preflight_checks",
+        "cube_sorter_planner.occlusion", "cube_sorter_planner.photo_spot"]
 
 
 @pytest.mark.parametrize("module", PURE)
