@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -75,14 +76,24 @@ class CameraModel:
         return cls(np.asarray(info.K, float), np.asarray(info.D, float), int(info.width), int(info.height),
                    np.asarray(load_hand_eye(hand_eye_file), float))
 
+    @cached_property
+    def _T_camera_base(self) -> np.ndarray:
+        return np.linalg.inv(self.T_base_camera)
+
+    def pixels(self, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (N, 2) of base_link points (N, 3) and their depths (N,) [m] along the optical
+        axis (a pixel is meaningless where the depth is below NEAR_M)."""
+        T = self._T_camera_base
+        pc = np.asarray(points_m, float).reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
+        depth = pc[:, 2].copy()
+        pc[:, 2] = np.maximum(pc[:, 2], NEAR_M)
+        px, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.D)
+        return px.reshape(-1, 2), depth
+
     def project(self, points_m: np.ndarray) -> np.ndarray | None:
         """Pixels (N, 2) of base_link points (N, 3); None when one is behind or at the camera."""
-        T = np.linalg.inv(self.T_base_camera)
-        pc = np.asarray(points_m, float) @ T[:3, :3].T + T[:3, 3]
-        if np.any(pc[:, 2] < NEAR_M):
-            return None
-        px, _ = cv2.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.K, self.D)
-        return px.reshape(-1, 2)
+        px, depth = self.pixels(points_m)
+        return None if np.any(depth < NEAR_M) else px
 
 
 @dataclass(frozen=True)
@@ -146,41 +157,72 @@ class Hidden:
     part: str
 
 
-def hidden(camera: CameraModel, kinematics: CrsKinematics, q_rad, watched, carried_cube_m: float | None = None,
-           margin_px: float = OCCLUSION_MARGIN_PX) -> list[Hidden]:
-    """The ``watched`` items the arm at ``q_rad`` hides in the camera's image (empty: none)."""
+@dataclass(frozen=True)
+class Outlines:
+    """Watched items as the camera sees them, projected once for many arm poses: their labels,
+    convex hulls [px] and pixel bounds (lo, hi: (N, 2)). Items not in front of the camera are left
+    out (they cannot be seen anyway)."""
+
+    labels: tuple[str, ...]
+    hulls: tuple[np.ndarray, ...]
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def outlines(camera: CameraModel, watched) -> Outlines:
+    """The ``watched`` items (Watched) projected into ``camera``'s image."""
     watched = list(watched)
     if not watched:
+        return Outlines((), (), np.zeros((0, 2)), np.zeros((0, 2)))
+    px, depth = camera.pixels(np.concatenate([w.corners() for w in watched]))
+    px, depth = px.reshape(len(watched), 8, 2), depth.reshape(len(watched), 8)
+    keep = [k for k in range(len(watched)) if np.all(depth[k] >= NEAR_M)]
+    return Outlines(tuple(watched[k].label for k in keep),
+                    tuple(cv2.convexHull(px[k].astype(np.float32)).reshape(-1, 2) for k in keep),
+                    px[keep].min(axis=1) if keep else np.zeros((0, 2)), px[keep].max(axis=1) if keep else np.zeros((0, 2)))
+
+
+def hidden(camera: CameraModel, kinematics: CrsKinematics, q_rad, watched, carried_cube_m: float | None = None,
+           margin_px: float = OCCLUSION_MARGIN_PX) -> list[Hidden]:
+    """The ``watched`` items (Watched, or their ``outlines``) the arm at ``q_rad`` hides in the
+    camera's image (empty: none), each with the first part of ``ARM_PARTS`` that covers it."""
+    seen = watched if isinstance(watched, Outlines) else outlines(camera, watched)
+    if not seen.labels:
         return []
-    hulls = []
-    for name, corners in arm_boxes(kinematics, q_rad, carried_cube_m):
-        px = camera.project(corners)
-        if px is None:                                 # at or behind the camera: it may cover anything
-            return [Hidden(w.label, name) for w in watched]
-        hulls.append((name, cv2.convexHull(px.astype(np.float32)).reshape(-1, 2)))
+    parts = arm_boxes(kinematics, q_rad, carried_cube_m)
+    px, depth = camera.pixels(np.concatenate([c for _, c in parts]))
+    if np.any(depth < NEAR_M):                         # a part at or behind the camera: it may cover anything
+        name = parts[int(np.argmax(depth < NEAR_M)) // 8][0]
+        return [Hidden(label, name) for label in seen.labels]
+    px = px.reshape(len(parts), 8, 2)
+    lo, hi = px.min(axis=1), px.max(axis=1)
+    # pixel bounds first: most items are far from most parts
+    near = np.all((seen.lo[:, None, :] - margin_px < hi[None]) & (lo[None] < seen.hi[:, None, :] + margin_px), axis=2)
+    part_hulls: dict[int, np.ndarray] = {}
     out = []
-    for w in watched:
-        px = camera.project(w.corners())
-        if px is None:
-            continue                                   # not in front of the camera: it cannot be seen anyway
-        poly = cv2.convexHull(px.astype(np.float32)).reshape(-1, 2)
-        for name, hull in hulls:
-            if _convex_within(poly, hull, margin_px):
-                out.append(Hidden(w.label, name))
+    for n in np.flatnonzero(near.any(axis=1)):
+        for p in np.flatnonzero(near[n]):
+            if p not in part_hulls:
+                part_hulls[p] = cv2.convexHull(px[p].astype(np.float32)).reshape(-1, 2)
+            if _convex_within(seen.hulls[n], part_hulls[p], margin_px):
+                out.append(Hidden(seen.labels[n], parts[p][0]))
                 break
     return out
 
 
 def _convex_within(a: np.ndarray, b: np.ndarray, gap_px: float) -> bool:
-    """Whether convex polygons ``a`` and ``b`` (N, 2) come closer than ``gap_px``: no axis of
-    their edges separates them by at least that (the separating-axis test of convex polygons)."""
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
-        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-        lengths = np.linalg.norm(normals, axis=1)
-        keep = lengths > 1e-9
-        normals = normals[keep] / lengths[keep, None]
-        pa, pb = a @ normals.T, b @ normals.T
-        if np.any((pa.min(axis=0) - pb.max(axis=0) >= gap_px) | (pb.min(axis=0) - pa.max(axis=0) >= gap_px)):
-            return False
-    return True
+    """Whether convex polygons ``a`` and ``b`` (N, 2) come closer than ``gap_px``: no normal of
+    their edges separates them by at least that (the separating-axis test of convex polygons;
+    where a corner faces a corner the true gap can be a little wider: it errs towards hidden)."""
+    axes = np.concatenate([_edge_normals(a), _edge_normals(b)])
+    pa, pb = a @ axes.T, b @ axes.T
+    return not np.any((pa.min(axis=0) - pb.max(axis=0) >= gap_px) | (pb.min(axis=0) - pa.max(axis=0) >= gap_px))
+
+
+def _edge_normals(poly: np.ndarray) -> np.ndarray:
+    """Unit normals (K, 2) of a polygon's edges (degenerate edges left out)."""
+    edges = np.concatenate([poly[1:], poly[:1]]) - poly
+    normals = np.column_stack([-edges[:, 1], edges[:, 0]])
+    lengths = np.sqrt((normals * normals).sum(axis=1))
+    keep = lengths > 1e-9
+    return normals[keep] / lengths[keep, None]

@@ -24,7 +24,7 @@ import numpy as np
 
 from cube_sorter_robot.motion import Unreachable
 
-from .occlusion import CameraModel, Hidden, Watched, hidden
+from .occlusion import CameraModel, Hidden, Watched, hidden, outlines
 from .workspace import BoxPlace, CellGeometry, SeenCube
 
 #: Joint 1 turns tried [rad]: multiples of the step, up to the largest (beyond it the seed's photo
@@ -131,7 +131,8 @@ def choose(motion, kinematics, camera: CameraModel, q_now, items: list[Watched],
     hides none of ``items`` and whose turn is collision-free; None when there is none (the
     caller takes the seed's photo pose)."""
     q0 = np.asarray(q_now, dtype=float)
-    here = tuple(hidden(camera, kinematics, q0, items))
+    seen = outlines(camera, items)                      # projected once for every candidate
+    here = tuple(hidden(camera, kinematics, q0, seen))
     lo, hi = motion.limits.q_min_rad[0], motion.limits.q_max_rad[0]
     for turn in (turns() if candidates is None else candidates):
         q = q0.copy()
@@ -142,7 +143,7 @@ def choose(motion, kinematics, camera: CameraModel, q_now, items: list[Watched],
             if not here:
                 return PhotoChoice(q, 0.0, None, here)
             continue
-        if hidden(camera, kinematics, q, items):
+        if hidden(camera, kinematics, q, seen):
             continue
         try:
             segment = motion.plan_joint_move(q0, q, "photo")
