@@ -6,8 +6,9 @@
 For every photo in REPORT_DIR/run_report.json (``photos``: the stamp of each frame a pick list was
 planned from, and where the arm was: the photo pose, in place, joint 1 turned) it takes the
 simulator's truth of that frame (camera_truth.jsonl, joined by stamp) and the detector's markers
-(detections.jsonl). A cube *faces the camera* when its top face is free (no cube rests on it) and
-its centre projects into the image of the scene's true camera. A cube facing the camera with no
+(detections.jsonl). A cube *faces the camera* when its top face is free (no cube rests on it),
+its centre projects into the image of the scene's true camera, and no higher cube (a tower beside
+it) covers its top face in that image. A cube facing the camera with no
 detection of its id within MATCH_RADIUS_M is *missed*; *occluded* when its top face meets the
 arm's silhouette at the frame's true joints (cube_sorter_planner.occlusion's boxes, no margin, the
 scene's true camera), otherwise a miss of the detector's own (as at the photo pose). Occluded
@@ -40,6 +41,15 @@ def _faces_up(cube: dict, cubes: list[dict], size: float) -> bool:
                    and 0.5 * size < o["position"][2] - z < 1.5 * size for o in cubes if o is not cube)
 
 
+def _top(cube: dict, size: float):
+    """A cube's top face (a thin Watched prism) from its true pose (its yaw about base z)."""
+    from cube_sorter_planner.occlusion import Watched
+
+    w, _, _, z = cube["quaternion_wxyz"]
+    x, y, h = cube["position"]
+    return Watched((x, y), 2.0 * math.atan2(z, w), size, h + 0.5 * size - 1e-3, h + 0.5 * size, cube["name"])
+
+
 def _boxes_filled_after(timeline: list[dict], photos: list[dict]) -> list[set]:
     """Per photo, the boxes a cube was placed into before the next photo (the plan's places)."""
     out = []
@@ -60,7 +70,7 @@ def _boxes_filled_after(timeline: list[dict], photos: list[dict]) -> list[set]:
 
 
 def judge_run(run_dir: Path) -> dict:
-    from cube_sorter_planner.occlusion import CameraModel, Watched, hidden
+    from cube_sorter_planner.occlusion import CameraModel, Watched, _convex_within, hidden, outlines
     from cube_sorter_robot.files import read_json_lines
     from cube_sorter_robot.kinematics import CrsKinematics
     from cube_sorter_robot.outcome import box_containing
@@ -92,21 +102,25 @@ def judge_run(run_dir: Path) -> dict:
             continue
         out["judged"] += 1
         cubes = t["cubes"]
-        for c in cubes:
+        tops = [_top(c, size) for c in cubes]
+        bodies = outlines(true_camera, [Watched(w.xy_m, w.yaw_rad, size, w.top_z_m - size, w.top_z_m, "") for w in tops])
+        faces = outlines(true_camera, tops)
+        for i, c in enumerate(cubes):
             p = np.asarray(c["position"], float)
             pc = T_cb[:3, :3] @ p + T_cb[:3, 3]
             u, v = (K[0, 0] * pc[0] / pc[2] + K[0, 2], K[1, 1] * pc[1] / pc[2] + K[1, 2])
             if pc[2] <= 0 or not (0 <= u < cam.width_px and 0 <= v < cam.height_px) or not _faces_up(c, cubes, size):
                 continue
+            if any(o["position"][2] > p[2] + 0.5 * size and _convex_within(faces.hulls[i], bodies.hulls[j], 0.0)
+                   for j, o in enumerate(cubes)):
+                continue                                   # behind a tower: no arm needed to hide it
             out["facing"] += 1
             if any(d.get("kind") == "cube" and d["id"] == c["marker_id"]
                    and math.hypot(d["position"][0] - p[0], d["position"][1] - p[1]) <= MATCH_RADIUS_M
                    for d in f.get("detections", [])):
                 continue
             box = box_containing(boxes, c["position"], size, float(scene.box_wall_height_m))
-            w, x, y, z = c["quaternion_wxyz"]
-            top = Watched((p[0], p[1]), 2.0 * math.atan2(z, w), size, p[2] + 0.5 * size - 1e-3, p[2] + 0.5 * size, "")
-            if not hidden(true_camera, kinematics, t["joints"], [top], margin_px=0.0):
+            if not hidden(true_camera, kinematics, t["joints"], [tops[i]], margin_px=0.0):
                 kind = "missed"
             else:
                 kind = "occluded_" + ("table" if box is None else "needed_box" if box in needed else "other_box")

@@ -74,3 +74,19 @@ def test_a_cube_hidden_in_a_box_the_plan_fills_counts(tmp_path):
     (run / "run_report.json").write_text(json.dumps(report))
     rc, r = _judge(run)
     assert rc == 0 and r["occluded_other_box"] == 1 and r["occluded_needed_box"] == 0
+
+
+def test_a_cube_a_tower_beside_it_covers_is_not_counted(tmp_path):
+    run = _run_dir(tmp_path, PHOTO_POSE, detected=True)
+    truth = json.loads((run / "camera_truth.jsonl").read_text())
+    # a 6-high tower (n20_ids4_l6 of the benchmark) and, behind it as the camera looks, a cube on the table
+    truth["cubes"] += [{"name": f"tower_{k}", "marker_id": 13, "position": [0.386, 0.0, 0.02 + 0.04 * k],
+                        "quaternion_wxyz": [0.44, 0.0, 0.0, 0.897]} for k in range(6)]
+    truth["cubes"].append({"name": "behind", "marker_id": 10, "position": [0.361, 0.034, 0.02],
+                           "quaternion_wxyz": [0.44, 0.0, 0.0, 0.897]})
+    (run / "camera_truth.jsonl").write_text(json.dumps(truth) + "\n")
+    frame = json.loads((run / "detections.jsonl").read_text())
+    frame["detections"].append({"id": 13, "kind": "cube", "layer": 5, "position": [0.386, 0.0, 0.22]})
+    (run / "detections.jsonl").write_text(json.dumps(frame) + "\n")
+    rc, r = _judge(run)
+    assert rc == 0 and r["facing"] == 3 and r["missed"] == 0       # the lone cube, the cube in box 0, the tower's top
