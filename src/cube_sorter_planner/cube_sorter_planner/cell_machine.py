@@ -471,7 +471,7 @@ class CellMachine:
         choice = choose(self.motion, self.motion.kinematics, self.camera, self.q_start(), items)
         if choice is None:
             self._log("info", f"photo at the photo pose: the arm hides some of the {len(items)} cubes and columns "
-                              "watched from where it stands and after every turn of joint 1 tried")
+                              "watched where it stands, and every turn of joint 1 tried hides some or collides")
         elif choice.hidden_here:
             self._log("info", f"photo with {choice.where}: where the arm stood, its {choice.hidden_here[0].part} "
                               f"hid the {choice.hidden_here[0].what}")
@@ -521,7 +521,6 @@ class CellMachine:
             self._go(Trigger.PHOTO_RETAKE, "the joints at the photo are not where the occlusion check put them "
                                            f"({np.round(self.inputs.q_rad, 3).tolist()}): again at the photo pose")
             return
-        self.recorder.photo(pl.stamp_ns, choice.where if choice is not None else "photo pose", sim_s)
         empty = not (pl.picks or pl.unsolvable or pl.sorted_count or self.ledger.cubes)
         if pl.refused or empty:
             what = f"the planner refused the photo: {pl.message}" if pl.refused else "the photo shows no cube"
@@ -535,6 +534,7 @@ class CellMachine:
                 return
         self.photo_retakes = 0
         self._placed_since_photo = False
+        self.recorder.photo(pl.stamp_ns, choice.where if choice is not None else "photo pose", sim_s)
         markers = self.inputs.markers.get(pl.stamp_ns)
         self._seen, self._put = (list(markers.cubes) if markers is not None else None), []
         real = [u for u in pl.unsolvable if not u.is_virtual]
