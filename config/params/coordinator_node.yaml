@@ -23,3 +23,6 @@ coordinator_node:
                                  # when nothing it depends on changed: the same photo, start and request)
     release_dwell_s: 0.1         # the retreat waits this long [s, node clock] while the fingers open on a cube
                                  # put down, then rises (0: it waits for the gripper to settle first)
+    photo_where_clear: true      # after a place: the photo where the arm stands, or after a short turn of joint 1,
+                                 # when from there it hides nothing the next plan needs (the arm, projected with
+                                 # the cell's camera model); otherwise, and with false, at the photo pose

@@ -55,6 +55,8 @@ MACHINE_PARAMETERS = {
     "max_photo_retakes": (3, "a refused or empty photo is taken again this often", (0, 100)),
     "join_moves": (True, "a job's consecutive moves go to robot_node as one trajectory", None),
     "plan_ahead": (True, "the order's next pick is planned (in a thread) while the last one runs", None),
+    "photo_where_clear": (True, "after a place, the photo where the arm hides nothing the next plan needs (the cell's "
+                                "camera model), or the photo pose", None),
     "release_dwell_s": (0.1, "seconds (node clock) the retreat waits for the fingers opening on a cube put "
                              "down, instead of the gripper's settling (0: wait for it)", (0.0, 2.0)),
 }
@@ -73,16 +75,9 @@ class CoordinatorNode(CheckedParameters, Node):
         self.exit_when_done = p("exit_when_done", False, "end the process after DONE (exit 0) or ERROR (exit 2)")
         if self.report_dir:
             check_writable_dir(self.report_dir, "report_dir")
-        from cube_sorter_robot.kinematics import CrsKinematics
-        from cube_sorter_robot.motion import MotionConfig, MotionPlanner
-
-        from .workspace import CellGeometry
-
         cell = load_cell(cell_file)
-        kin = CrsKinematics()
-        self.machine = cm.CellMachine(MotionPlanner(kin, MotionConfig(speed_scale=speed)), kin.q_default_seed,
-                                      CellGeometry.of_cell(cell), config, RunRecorder(self.run_name or cell.name),
-                                      clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
+        self.machine = cm.CellMachine.of_cell(cell, config, RunRecorder(self.run_name or cell.name), speed,
+                                              clock=lambda: (self.get_clock().now().nanoseconds * 1e-9, time.monotonic()))
         self._lock = threading.RLock()   # one step of the machine at a time
         self.finished = False            # the run is over and everything is written
         self.exit_code = 0
