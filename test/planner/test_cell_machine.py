@@ -951,3 +951,28 @@ def test_joints_not_where_the_check_put_them_take_the_photo_again_at_the_photo_p
     assert [p["where"] for p in cell.recorder.photos] == ["photo pose", "photo pose"]
     assert any("not where the occlusion check put them" in c.message for c in cell.commands
                if isinstance(c, ev.PublishState))
+
+
+def test_after_an_empty_grasp_the_arm_rises_from_where_it_stopped_not_from_the_planned_grasp(kinematics):
+    # the descent met a cube out of place and stopped short: joint_states say the arm is higher
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], empty_grasps=1)
+    original, stopped = cell.answer, {}
+
+    def stopped_short(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stopped:
+            planned = c.points[-1].positions_rad
+            T = kinematics.fk_tcp(planned)
+            T[:3, 3] += (0.008, 0.0, 0.03)                 # 30 mm above the grasp, 8 mm aside: on the cube
+            cell.q = kinematics.ik_tcp(T)[0] if len(kinematics.ik_tcp(T)) else planned
+            stopped.update(planned=planned.copy(), where=cell.q.copy())
+
+    cell.answer = stopped_short
+    assert cell.run() == 0
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    up = next(c for c in sent if labels_of(c) == ["lift"])
+    here = kinematics.fk_tcp(stopped["where"])[:3, 3]
+    tcp = np.array([kinematics.fk_tcp(p.positions_rad)[:3, 3] for p in up.points])
+    assert np.allclose(tcp[:, :2], here[:2], atol=1e-3)                       # straight up from there
+    assert tcp[0, 2] > here[2] and np.all(np.diff(tcp[:, 2]) > 0)
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

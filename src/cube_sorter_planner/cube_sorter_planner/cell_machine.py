@@ -908,10 +908,16 @@ class CellMachine:
             self._publish_planned_around()
         else:
             rec.mark(Outcome.PENDING, Reason.EMPTY_GRASP, "retried after the next photo")
-        # abandon this cube: open the fingers, lift straight up, take a fresh photo
-        lift = [s for s in job.segments if s.label == "lift"][:1]
+        # abandon this cube: open the fingers, straight up from where the arm IS, take a fresh photo (a
+        # descent that met a cube out of place, knocked there by the pick before, stopped short of the
+        # grasp: the planned lift from the grasp was refused, and the run ended in ERROR, stress seed 1027)
+        where = self.inputs.q_rad if self.inputs.q_rad is not None else self.q_start()
+        try:
+            up = [self.motion.plan_rise(where, self._clear_z_m(), "lift")]
+        except Unreachable:
+            up = [s for s in job.segments if s.label == "lift"][:1]
         job.segments = [replace(seg, kind="gripper", label="open", points=(), duration_s=0.3,
-                                opening_m=self.motion.config.open_width_m)] + lift
+                                opening_m=self.motion.config.open_width_m)] + up
         job.end = JobEnd.ABANDONED
 
     def _job_done(self, job: _Job) -> None:
