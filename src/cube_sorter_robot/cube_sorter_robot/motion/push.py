@@ -109,6 +109,11 @@ PUSH_PATH_CLEARANCE_M = -0.0005
 CHAIN_YAW_TOL_RAD = math.radians(6.0)
 CHAIN_GAP_MAX_M = 0.02
 CHAIN_LATERAL_MAX_M = 0.01
+#: A chain push moves the pushed cube up to this far [m] (PUSH_MAX_M and less: as a plain push);
+#: the partner it pushes on moves this less the gap. Far enough to push a cube of a two-row patch
+#: out of its row (module docstring, "Two-row patches"): its row neighbours' faces 20 mm, a finger
+#: 11 mm and the clearance 3 mm beside its centre, the shortfall too, with a 20 mm gap to close.
+CHAIN_MAX_M = 0.060
 #: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
 PUSH_SPEED_SCALE = 0.08
 #: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
@@ -217,30 +222,35 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
         others_xy = others_obst.cube_centers_m[:, :2]
         return float(np.min(np.linalg.norm(others_xy - p[:2], axis=1))) if len(others_xy) else math.inf
 
-    distances = np.arange(PUSH_MIN_M, max_m + 1e-9, PUSH_STEP_M)
     directions = [cube_yaw_rad + k * 0.5 * math.pi for k in range(4)]
+    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
+                for azimuth in directions]
+    chain_max = CHAIN_MAX_M if any(p is not None for p in partners) else max_m
+    distances = np.arange(PUSH_MIN_M, max(max_m, chain_max) + 1e-9, PUSH_STEP_M)
     slow = _slow_limits(motion.limits)
     dead: dict = {}                   # (direction, offset, pusher) -> the descent's failure
     last = "no direction leaves room for a grasp"
     tried = 0
-    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
-                for azimuth in directions]
+    offset_z = cfg.grasp_height_offset_m
     for distance in distances:
         ends = []
         for k, azimuth in enumerate(directions):
             d = np.array((math.cos(azimuth), math.sin(azimuth), 0.0))
             end = cube + d * distance
-            fit = grasp_fits(end, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            fit = None
+            if distance <= max_m + 1e-9:
+                fit = grasp_fits(end, cube_yaw_rad, others, openings, half, offset_z)
             if fit is not None and distance > PUSH_SHORTFALL_M + 1e-9:
                 short = cube + d * (distance - PUSH_SHORTFALL_M)
-                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
-            if fit is not None:
+                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, offset_z)
+            if fit is not None and reachable(motion.kinematics, end, cube_yaw_rad, offset_z):
                 ends.append((-clearance(end), k, azimuth, d, end, (fit, end), None))
             chain = partners[k]
             if chain is not None:
-                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half,
-                                  cfg.grasp_height_offset_m)
-                if fit is not None:
+                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half, offset_z)
+                partner, partner_yaw, gap = chain
+                if fit is not None and reachable(motion.kinematics, end, cube_yaw_rad, offset_z) \
+                        and reachable(motion.kinematics, partner + d * (distance - gap), partner_yaw, offset_z):
                     ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
         for _, k, azimuth, d, end, (fit, target), chain in sorted(ends, key=lambda e: (e[0], e[1])):
             t = np.array((-d[1], d[0], 0.0))
@@ -274,6 +284,14 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                                 tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
+
+
+def reachable(kinematics, center_m, yaw_rad: float, grasp_offset_m: float = 0.0) -> bool:
+    """Whether the arm reaches a grasp of the cube at ``center_m`` (yaw ``yaw_rad``) [m, rad] with
+    the tool pointing down, the fingers across one of its face axes either way round (a push never
+    moves a cube where no such grasp is within the joint limits)."""
+    tcp = np.asarray(center_m, dtype=float) + (0.0, 0.0, grasp_offset_m)
+    return any(kinematics.ik_tcp(make_T(_rot_down(yaw_rad + k * 0.5 * math.pi), tcp)) for k in range(4))
 
 
 def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: float):
@@ -356,7 +374,28 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
         # the back-off starts touching the pushed cube and leaves it: checked against the others
         ("back", end, back, [(others, None)], True),
         ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
-    return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
+    around = others.plus(pushed_here)
+    blocked = _descent_blocked(R, start, around)
+    if blocked is not None:
+        return blocked
+    return _contact_motion(motion, q0, R, start, clear_z, around, legs, slow)
+
+
+def _descent_blocked(R, bottom, around: _Boxes) -> _Failure | None:
+    """The closed gripper (orientation ``R``) where the descent ends (``bottom``) and on the way
+    down to it (``GRASP_SWEEP_M`` above), against ``around``: the _Failure of the first part that
+    overlaps an obstacle there, or None. Poses the straight descent passes through, so a pose
+    that overlaps dooms the motion; checked before any IK or timing (a gap a finger does not fit
+    is most of the candidates in a dense patch)."""
+    parts = _gripper_parts(PUSH_OPENING_M)
+    for dz in GRASP_SWEEP_M:
+        T_tcp = make_T(R, np.asarray(bottom, dtype=float) + (0.0, 0.0, dz))
+        hit = overlaps([(T_tcp @ T, half) for T, half, _ in parts], around)
+        if hit.any():
+            m, k = (int(i[0]) for i in np.nonzero(hit))
+            return _Failure("descend", f"descend: the {parts[m][2]} would hit {around.names[k]} with the TCP at "
+                                       f"{_xyz(T_tcp[:3, 3])}", parts[m][2], around.names[k], around.kinds[k])
+    return None
 
 
 def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: JointLimits):
