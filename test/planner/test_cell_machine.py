@@ -733,3 +733,37 @@ def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_se
     assert rec.outcome is Outcome.SORTED and rec.pushes == 1 and "pushed" in rec.push
     report = cell.recorder.report()
     assert report["counts"]["pushed"] == 1 and report["cubes"][0]["pushes"] == 1
+
+
+def test_after_a_chain_push_the_pushed_cube_waits_for_a_photo_not_for_a_second_push(kinematics):
+    """A 2x2 patch (10-12 mm gaps): a corner cube is pushed across the rows and pushes its neighbour
+    there out of the patch; the next photo shows both moved, the neighbour is sorted first. The
+    pushed cube's pick, planned among that photo's cubes, still meets the neighbour just sorted: the
+    machine sees a grasp fits without it and waits for the next photo instead of pushing again."""
+    from cube_sorter_robot.motion import Obstacles
+    from cube_sorter_robot.motion.push import plan_push
+
+    c, s = math.cos(0.35), math.sin(0.35)
+    patch = [((0.45 + c * a - s * b, 0.05 + s * a + c * b, 0.5 * SIZE), 0.35) for a in (-0.025, 0.025)
+             for b in (-0.026, 0.026)]
+
+    def pick(center):
+        return ev.PickView(marker_id=10, layer=0, center_m=tuple(center), yaw_rad=0.35, finger_yaw_rad=0.35, box_id=0,
+                           place_center_m=(0.33, -0.33, 0.005 + 0.5 * SIZE), place_finger_yaw_rad=0.35,
+                           transfer_z_m=0.12)
+
+    motion = MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
+    seen = Obstacles([p for p, _ in patch], [y for _, y in patch], SIZE)
+    plan = plan_push(motion, patch[0][0], 0.35, kinematics.q_default_seed, seen)
+    (c0, c1), (n0, n1) = plan.moved
+    others = [p for p, _ in patch if not (math.dist(p, c0) < 1e-9 or math.dist(p, n0) < 1e-9)]
+    cell = Cell(kinematics, [(pick(c0), pick(n0)), (pick(c1), pick(n1)), (pick(c1),), ()], motion=motion)
+    cell.extra_seen = tuple(SeenCube(p, 0.35, 0) for p in others)      # the other column, never picked here
+    assert cell.run() == 0
+    labels = [c.trajectory_id.rsplit("-", 1)[1] for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert labels.count("push") == 1
+    recs = {r.first_xy_m: r for r in cell.recorder.cubes}
+    assert [r.outcome for r in recs.values()] == [Outcome.SORTED, Outcome.SORTED]
+    pushed = next(r for r in recs.values() if r.pushes)
+    assert pushed.pushes == 1 and math.dist(pushed.first_xy_m, c1[:2]) < 1e-6
+    assert any("a grasp fits once the cubes placed since the photo are gone" in line for line in cell.log)

@@ -27,3 +27,15 @@ def test_pushes_per_cube_are_bounded():
     assert should_push(exc, rec)
     rec.pushes = MAX_PUSHES
     assert not should_push(exc, rec)
+
+
+def test_the_cubes_taken_away_since_the_photo_are_left_out_and_only_they():
+    import numpy as np
+
+    from cube_sorter_planner.pushing import without_cubes
+    from cube_sorter_robot.motion import Obstacles
+    seen = Obstacles(np.array([(0.40, 0.0, 0.02), (0.40, 0.0, 0.06), (0.445, 0.0, 0.02), (0.50, 0.0, 0.02)]),
+                     np.zeros(4), 0.04)
+    # the top of the stack and the cube at 0.50 were placed (picked 2 mm and 5 mm from where the photo saw them)
+    left = without_cubes(seen, [(0.402, 0.0, 0.06), (0.505, 0.0, 0.02)], 0.02)
+    assert np.allclose(left.cube_centers_m, [(0.40, 0.0, 0.02), (0.445, 0.0, 0.02)])

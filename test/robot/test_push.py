@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest, Unreachable
-from cube_sorter_robot.motion.push import (FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_PATH_CLEARANCE_M,
+from cube_sorter_robot.motion.push import (CHAIN_MAX_M, FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_PATH_CLEARANCE_M,
                                            PUSH_TIP_ABOVE_BOTTOM_M, plan_push)
 
 HALF = 0.02
@@ -162,3 +162,80 @@ def test_a_chain_push_pushes_a_lone_neighbour_face_to_face_on(planner, q_up):
     target = (a1, tri[1][1]) if np.allclose(plan.grasp_center_m, a1) else (b1, tri[0][1])
     assert np.allclose(plan.grasp_center_m, target[0])
     assert _pick(planner, target[0], target[1], q_up, after)
+
+
+def _two_rows(cx, cy, yaw, pitch_a=0.050, pitch_b=0.052, layers=((0, 0), (0, 0))):
+    """A 2x2 patch of a dense patch's kind: centres ``pitch_a`` apart along the patch's x (row 0, row 1),
+    ``pitch_b`` along its y, turned alike within 0.01 rad; ``layers[i][j]``: the highest layer of the
+    stack in row i, column j (0: one table cube). [(centre, yaw)], the bottom cubes first."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    out, tops = [], []
+    for i, la in enumerate((-0.5 * pitch_a, 0.5 * pitch_a)):
+        for j, lb in enumerate((-0.5 * pitch_b, 0.5 * pitch_b)):
+            x, y = cx + c * la - s * lb, cy + s * la + c * lb
+            for k in range(layers[i][j] + 1):
+                (out if k == 0 else tops).append(((x, y, HALF + 0.04 * k), yaw + 0.01 * (i - j)))
+    return out + tops
+
+
+def test_a_two_row_patch_is_opened_by_a_chain_push_across_the_rows(planner, q_up):
+    """2x2 single cubes 10 and 12 mm apart: every cube has two adjacent free faces, so no grasp fits
+    any and every plain push goes into the patch. A corner cube pushed from its outer face towards
+    the other row closes the gap and pushes its neighbour there out of that row, farther than a plain
+    push goes, until a grasp fits that one; once it is picked, a grasp fits the pushed cube too."""
+    patch = _two_rows(0.45, 0.05, 0.35)
+    obstacles = _obstacles(patch)
+    for center, yaw in patch:
+        with pytest.raises(Unreachable):
+            _pick(planner, center, yaw, q_up, obstacles)
+    center, yaw = patch[0]
+    plan = plan_push(planner, center, yaw, q_up, obstacles)
+    assert len(plan.moved) == 2 and "closing the" in plan.note
+    assert PUSH_MAX_M < plan.distance_m <= CHAIN_MAX_M              # no plain push frees it
+    (a0, a1), (b0, b1) = plan.moved
+    partner = next((c, y) for c, y in patch if np.allclose(c, b0))
+    d = np.array((math.cos(plan.direction_rad), math.sin(plan.direction_rad), 0.0))
+    gap = (np.array(b0) - np.array(a0)) @ d - 2 * HALF
+    assert 0.0 < gap < 0.02 and np.allclose(np.array(b1) - b0, d * (plan.distance_m - gap))
+    # across the rows (the partner is the cube of the other row, not the one beside it in its row)
+    assert abs(math.remainder(plan.direction_rad - 0.35, math.pi)) < 1e-9
+    rest = [(c, y) for c, y in patch if c is not center and c is not partner[0]]
+    for c, y in rest:
+        assert not _footprints_overlap(a1, yaw, c, y) and not _footprints_overlap(b1, partner[1], c, y)
+    assert np.allclose(plan.grasp_center_m, b1)
+    # the motion planner's own check: a grasp fits the partner where it ends (and 3 mm short of it) ...
+    for shortfall in (0.0, 0.003):
+        a, b = np.array(a1) - d * shortfall, np.array(b1) - d * shortfall
+        assert _pick(planner, tuple(b), partner[1], q_up, _obstacles(rest + [(tuple(a), yaw), (tuple(b), partner[1])]))
+    # ... and once it is gone, one fits the cube that pushed it
+    assert _pick(planner, a1, yaw, q_up, _obstacles(rest + [(a1, yaw)]))
+
+
+def test_a_chain_push_leaves_every_cube_it_moves_in_reach(planner, q_up):
+    """The same patch near the far edge of the reach (its outer row 0.605 m from the base): the
+    push across the rows from the inner row would take the outer cube out of reach (0.64 m); the one
+    chosen leaves both cubes where a grasp reaches them."""
+    patch = _two_rows(0.58, 0.0, 0.0)
+    obstacles = _obstacles(patch)
+    for center, yaw in patch[:2]:                 # the inner row
+        plan = plan_push(planner, center, yaw, q_up, obstacles)
+        assert len(plan.moved) == 2
+        moved = {tuple(np.round(a, 6)): b for a, b in plan.moved}
+        after = [(moved.get(tuple(np.round(c, 6)), c), y) for c, y in patch]
+        assert all(math.hypot(*now[:2]) < 0.62 for _, now in plan.moved)
+        # the one the plan names is picked first, then the other
+        first = next(p for p in after if np.allclose(p[0], plan.grasp_center_m))
+        assert _pick(planner, first[0], first[1], q_up, _obstacles(after))
+        after.remove(first)
+        second = next(p for p in after if any(np.allclose(p[0], now) for _, now in plan.moved))
+        assert _pick(planner, second[0], second[1], q_up, _obstacles(after))
+
+
+def test_a_chain_push_does_not_push_a_stack(planner, q_up):
+    """The other row's stacks 2 high: the partner would carry a cube on it (a push tips it): no
+    chain push; the cubes of the near row have no other push either."""
+    patch = _two_rows(0.45, 0.05, 0.35, layers=((0, 0), (1, 1)))
+    obstacles = _obstacles(patch)
+    for center, yaw in patch[:2]:
+        with pytest.raises(Unreachable, match="no push fits"):
+            plan_push(planner, center, yaw, q_up, obstacles)

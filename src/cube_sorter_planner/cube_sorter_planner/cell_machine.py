@@ -40,15 +40,15 @@ from typing import Callable
 import numpy as np
 
 from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, plan_any_grasp
-from cube_sorter_robot.motion.push import plan_push
+from cube_sorter_robot.motion.push import grasp_fits_where_it_stands, plan_push
 from cube_sorter_robot.robot_client import (FrameRequest, MoveResult, StatusView, TrajectoryWatch, gripper_settled,
                                             trajectory_id)
 
 from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
                           State, Trigger, TriggerAnswer, TriggerPhoto)
-from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, CubeLedger, CubeRecord, Outcome, Reason
-from .pushing import should_push
+from .cube_ledger import MAX_ATTEMPTS, MAX_BLOCKS, SAME_CUBE_M, CubeLedger, CubeRecord, Outcome, Reason
+from .pushing import should_push, without_cubes
 from .run_report import RunRecorder
 from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_obstacles, release_height_m
 
@@ -177,6 +177,7 @@ class CellMachine:
         self._photo_t0 = (0.0, 0.0)
         self._cube_t0 = (0.0, 0.0)
         self._placed_since_photo = False          # a cube was placed or parked since the last photo
+        self._placed_from: list = []              # where the cubes placed since the last photo were picked
         self._grasp_first_xy = None               # after a push: where the cube stands that a grasp fits now
         self._throttle: dict = {}
         self._out: list = []
@@ -469,6 +470,7 @@ class CellMachine:
                 return
         self.photo_retakes = 0
         self._placed_since_photo = False
+        self._placed_from = []
         real = [u for u in pl.unsolvable if not u.is_virtual]
         self.ledger.seen([(p.marker_id, p.center_m) for p in pl.picks] + [(u.marker_id, u.center_m) for u in real])
         self.recorder.sorted_seen = pl.sorted_count
@@ -634,12 +636,19 @@ class CellMachine:
 
     def _push(self, pick: PickView, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
         """No finger fits beside the cube: the closed fingers push it where a grasp fits
-        (motion.push); the next photo says where it went. Not tried again among the same cubes."""
-        seen = np.round(self.motion.obstacles.cube_centers_m, 3).tobytes()
+        (motion.push); the next photo says where it went. Not tried again among the same cubes.
+        The photo's cubes less those picked and placed since: where a grasp fits among them (the
+        neighbour a chain push moved out has gone), no push; the next photo shows the room."""
+        obstacles = without_cubes(self.motion.obstacles, self._placed_from, SAME_CUBE_M)
+        if self._placed_from and grasp_fits_where_it_stands(self.motion, pick.center_m, pick.yaw_rad, obstacles):
+            self._log("info", f"cube id {rec.marker_id}: a grasp fits once the cubes placed since the photo "
+                              "are gone: no push")
+            return False
+        seen = np.round(obstacles.cube_centers_m, 3).tobytes()
         if rec.no_push_among == seen:
             return False
         try:
-            plan = plan_push(self.motion, pick.center_m, pick.yaw_rad, self.q_start())
+            plan = plan_push(self.motion, pick.center_m, pick.yaw_rad, self.q_start(), obstacles)
         except (Unreachable, ValueError) as why:
             rec.no_push_among = seen
             self._log("warning", f"cube id {rec.marker_id}: no push either: {why}")
@@ -750,6 +759,7 @@ class CellMachine:
                 rec.mark(Outcome.SORTED)
             self._unblock()
             self._placed_since_photo = True
+            self._placed_from.append((*rec.first_xy_m, rec.first_z_m))
             sim0, wall0 = self._cube_t0
             sim_s, wall_s = self.clock()
             self.recorder.cube_done(rec, sim_s - sim0, wall_s - wall0)

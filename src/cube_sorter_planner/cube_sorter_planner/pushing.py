@@ -8,8 +8,11 @@ place that is blocked), and a push does not help them.
 """
 from __future__ import annotations
 
-from cube_sorter_robot.motion import Unreachable
+import numpy as np
+
+from cube_sorter_robot.motion import Obstacles, Unreachable
 from cube_sorter_robot.motion.grasps import gripper_in_the_way
+from cube_sorter_robot.motion.obstacles import without_cube
 
 from .cube_ledger import MAX_PUSHES, CubeRecord
 
@@ -26,3 +29,11 @@ def lacks_finger_room(exc: Exception) -> bool:
 def should_push(exc: Exception, rec: CubeRecord) -> bool:
     """Push this cube now: no finger fits beside it, and it was pushed fewer than MAX_PUSHES times."""
     return lacks_finger_room(exc) and rec.pushes < MAX_PUSHES
+
+
+def without_cubes(obstacles: Obstacles, places_m, within_m: float) -> Obstacles:
+    """The obstacles without any cube whose centre lies within ``within_m`` [m] of one of ``places_m``
+    ((x, y, z) each): the photo's cubes less the ones taken away since it was taken."""
+    for xyz in places_m:
+        obstacles = without_cube(obstacles, np.asarray(xyz, dtype=float), within_m)
+    return obstacles

@@ -174,6 +174,17 @@ def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: 
     return None
 
 
+def grasp_fits_where_it_stands(motion, cube_center_m, cube_yaw_rad: float, obstacles: Obstacles) -> bool:
+    """Whether :func:`grasp_fits` (the gripper's parts, not the arm: a quick check) finds room for a
+    grasp of the cube at ``cube_center_m`` (yaw ``cube_yaw_rad``) among ``obstacles`` without any push."""
+    cfg = motion.config
+    half = 0.5 * obstacles.cube_size_m
+    cube = np.asarray(cube_center_m, dtype=float)
+    others = static_boxes(without_cube(obstacles, cube, half), None)
+    openings = [w for w in (cfg.open_width_m, cfg.narrow_open_width_m) if w is not None and w > 2.0 * half]
+    return grasp_fits(cube, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m) is not None
+
+
 def _slow_limits(limits: JointLimits) -> JointLimits:
     return JointLimits(limits.q_min_rad, limits.q_max_rad, limits.v_max_rad_s * PUSH_SPEED_SCALE,
                        limits.a_max_rad_s2 * PUSH_SPEED_SCALE)
