@@ -42,12 +42,29 @@ What is pushed, how far (the physics behind the numbers)
       (face to face, within 6 deg) at most 20 mm ahead closes the gap and pushes it on; the pushed
       cube alone until they touch ("push"), then both ("push on"). Simulated: pushed 32 mm with a
       4.5 mm gap, the neighbour moved 27.2 mm (27.5 planned). A grasp must then fit either.
+    - Two-row patches (a dense patch of two rows): every cube has at most two adjacent free faces,
+      so no grasp fits any and a plain push from a free face goes into the patch. A chain push
+      across the rows opens one: a corner cube (or any cube of a row whose outer face is free)
+      pushed from its outer face closes the gap to the cube of the other row and pushes that one
+      on, out of its row, until the fingers fit beside it (its row neighbours' faces 20 mm, a
+      finger 11 mm and the clearance 3 mm from its centre: about 37 mm with the shortfall), so
+      up to ``CHAIN_MAX_M`` for the pushed cube. That one is picked first (``grasp_center_m``);
+      then the pushed cube, standing where it was, has its front and back faces free. Simulated
+      (MuJoCo, this module's motions on stress scenes 2202, 2203, 2205): pushes of 40 to 52 mm
+      with gaps of 3 to 13 mm; every cube ended within 0.3 to 0.9 mm of its planned place, turned
+      at most 1.4 deg, none tilted. Only table cubes are chained, and only onto one that carries
+      nothing (a short stack is unstacked first).
+    - Every cube a push moves ends where a tool-down grasp is within the joint limits
+      (:func:`reachable`): a push never takes a cube out of reach (near the far edge of the reach
+      it goes sideways instead of outwards).
     - Not tried: pressing the fingertips on the top face and dragging the cube by friction. In
       simulation it did not move the cube (0.3 to 0.5 mm of 8 with the tips 1 to 6 mm into the
       face): the metal fingers' friction (1.0) is no more than the cube's on the table (1.0) or on
       a cube (0.8) once the press adds to the load on both.
 
-Checks (the collision model of ``cube_sorter_robot.motion``): the approach (the fingers as wide as
+Checks (the collision model of ``cube_sorter_robot.motion``): first the closed gripper where the
+descent ends and on the way down (:func:`_descent_blocked`, before any IK: in a dense patch most
+candidates end there); the approach (the fingers as wide as
 they may be; they close above the cube), the descent and the rise against every cube (the pushed
 one where it stands before, and after the push) and box; the back-off (it starts touching the
 pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead
