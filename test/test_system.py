@@ -212,3 +212,26 @@ def test_a_dense_patch_of_short_stacks_is_pushed_apart_and_sorted(repo_root, tmp
     assert rr["counts"]["pushed"] >= 1, rr["counts"]
     assert any(c["pushes"] >= 1 and c["outcome"] == "sorted" and "pushed" in c["push"] for c in rr["cubes"]), rr["cubes"]
     assert run.returncode == 0
+
+
+#: Two rows of two single cubes, 51 mm apart along the rows and 55 mm across (gaps of 11 and 15 mm),
+#: turned 0.61-0.63 rad: every cube has two adjacent free faces, so no grasp fits any and no plain
+#: push frees one (test/robot/test_push.py's two-row patch); a chain push across the rows does.
+TWO_ROW_PATCH = DENSE_PATCH.split("cubes:")[0].replace("dense_patch", "two_row_patch") + """cubes:
+  - {marker_id: 10, x: 0.4152, y: 0.1078, yaw: 0.620}
+  - {marker_id: 11, x: 0.3833, y: 0.1526, yaw: 0.610}
+  - {marker_id: 11, x: 0.4567, y: 0.1374, yaw: 0.630}
+  - {marker_id: 10, x: 0.4248, y: 0.1822, yaw: 0.625}
+"""
+
+
+@pytest.mark.slow
+def test_a_two_row_patch_is_opened_by_chain_pushes_across_the_rows_and_sorted(repo_root, tmp_path, ros_env):
+    """A 2x2 patch of single cubes: a cube of one row pushes its neighbour in the other row out of
+    it (contact physics only), the next photo sees both, and every cube is sorted, none lost."""
+    scene_file = tmp_path / "two_row_patch.yaml"
+    scene_file.write_text(TWO_ROW_PATCH)
+    run, _, verdict, rr = _sorted_fully(repo_root, ros_env, scene_file, tmp_path / "report", 300)
+    assert len(verdict.cubes) == 4
+    assert any(c["pushes"] >= 1 and "closing the" in c["push"] for c in rr["cubes"]), rr["cubes"]
+    assert run.returncode == 0

@@ -748,8 +748,8 @@ def test_after_a_chain_push_the_pushed_cube_waits_for_a_photo_not_for_a_second_p
              for b in (-0.026, 0.026)]
 
     def pick(center):
-        return ev.PickView(marker_id=10, layer=0, center_m=tuple(center), yaw_rad=0.35, finger_yaw_rad=0.35, box_id=0,
-                           place_center_m=(0.33, -0.33, 0.005 + 0.5 * SIZE), place_finger_yaw_rad=0.35,
+        return ev.PickView(marker_id=10, layer=0, center_m=tuple(center), yaw_rad=0.35, finger_yaw_rad=0.35,
+                           box_id=0, place_center_m=(0.33, -0.33, 0.005 + 0.5 * SIZE), place_finger_yaw_rad=0.35,
                            transfer_z_m=0.12)
 
     motion = MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))

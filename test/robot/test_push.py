@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest, Unreachable
-from cube_sorter_robot.motion.push import (CHAIN_MAX_M, FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M, PUSH_PATH_CLEARANCE_M,
-                                           PUSH_TIP_ABOVE_BOTTOM_M, plan_push)
+from cube_sorter_robot.motion.push import (CHAIN_MAX_M, FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M,
+                                           PUSH_PATH_CLEARANCE_M, PUSH_TIP_ABOVE_BOTTOM_M, plan_push)
 
 HALF = 0.02
 BOXES = (BoxObstacle((0.33, -0.33), -1.5708), BoxObstacle((0.33, 0.33), 1.5708))
@@ -206,7 +206,8 @@ def test_a_two_row_patch_is_opened_by_a_chain_push_across_the_rows(planner, q_up
     # the motion planner's own check: a grasp fits the partner where it ends (and 3 mm short of it) ...
     for shortfall in (0.0, 0.003):
         a, b = np.array(a1) - d * shortfall, np.array(b1) - d * shortfall
-        assert _pick(planner, tuple(b), partner[1], q_up, _obstacles(rest + [(tuple(a), yaw), (tuple(b), partner[1])]))
+        after = _obstacles(rest + [(tuple(a), yaw), (tuple(b), partner[1])])
+        assert _pick(planner, tuple(b), partner[1], q_up, after)
     # ... and once it is gone, one fits the cube that pushed it
     assert _pick(planner, a1, yaw, q_up, _obstacles(rest + [(a1, yaw)]))
 

@@ -403,20 +403,22 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
         ("back", end, back, [(others, None)], True),
         ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
     around = others.plus(pushed_here)
-    blocked = _descent_blocked(R, start, around)
+    blocked = _descent_blocked(R, start, clear_z, around)
     if blocked is not None:
         return blocked
     return _contact_motion(motion, q0, R, start, clear_z, around, legs, slow)
 
 
-def _descent_blocked(R, bottom, around: _Boxes) -> _Failure | None:
+def _descent_blocked(R, bottom, top_z: float, around: _Boxes) -> _Failure | None:
     """The closed gripper (orientation ``R``) where the descent ends (``bottom``) and on the way
-    down to it (``GRASP_SWEEP_M`` above), against ``around``: the _Failure of the first part that
-    overlaps an obstacle there, or None. Poses the straight descent passes through, so a pose
-    that overlaps dooms the motion; checked before any IK or timing (a gap a finger does not fit
-    is most of the candidates in a dense patch)."""
+    down to it from ``top_z`` [m] (``GRASP_SWEEP_M`` above, up to there), against ``around``: the
+    _Failure of the first part that overlaps an obstacle there, or None. Poses the straight descent
+    passes through, so a pose that overlaps dooms the motion; checked before any IK or timing (a
+    gap a finger does not fit is most of the candidates in a dense patch)."""
     parts = _gripper_parts(PUSH_OPENING_M)
     for dz in GRASP_SWEEP_M:
+        if bottom[2] + dz > top_z:
+            break
         T_tcp = make_T(R, np.asarray(bottom, dtype=float) + (0.0, 0.0, dz))
         hit = overlaps([(T_tcp @ T, half) for T, half, _ in parts], around)
         if hit.any():
