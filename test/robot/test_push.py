@@ -240,3 +240,19 @@ def test_a_chain_push_does_not_push_a_stack(planner, q_up):
     for center, yaw in patch[:2]:
         with pytest.raises(Unreachable, match="no push fits"):
             plan_push(planner, center, yaw, q_up, obstacles)
+
+
+def test_the_photo_move_after_a_push_is_free(planner, q_up):
+    """A 6-high tower 0.2 m from the pushed cube (farther than the cubes the push's approach height
+    clears): from the top of the usual rise the photo move (what the coordinator runs next) would
+    sweep the arm into the tower; the push rises above every cube instead."""
+    tower = [((0.375, -0.2716, HALF + 0.04 * k), 0.0) for k in range(6)]
+    obstacles = _obstacles(PATCH + tower)
+    center, yaw = PATCH[1]
+    plan = plan_push(planner, center, yaw, q_up, obstacles)
+    saved, planner.obstacles = planner.obstacles, obstacles
+    try:
+        assert planner.plan_photo(plan.segments[-1].q_end).label == "photo"
+    finally:
+        planner.obstacles = saved
+    assert planner.kinematics.fk_tcp(plan.segments[-1].q_end)[2, 3] > 6 * 0.04

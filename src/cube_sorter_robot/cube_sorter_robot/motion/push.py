@@ -14,7 +14,8 @@ The motion, one segment each (tool pointing down, fingers closed to ``PUSH_OPENI
     push       straight and horizontal along the face normal, slowly (``PUSH_SPEED_SCALE``):
                the standoff, then the push distance;
     back       straight back ``PUSH_BACKOFF_M`` (the fingers leave the face);
-    rise       straight up to ``clear_z``.
+    rise       straight up to ``clear_z``, or, where the photo move (``plan_photo``, which the
+               coordinator runs next) would sweep into a cube from there, up above every cube.
     The Cartesian segments keep one IK branch (``paths.follow``); every IK solution of the
     pose at the bottom of the descent is tried, the nearest to the arm first.
 
@@ -242,6 +243,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
     box_top = max((b.base_z_m + b.wall_height_m for b in obstacles.boxes), default=0.0)
     clear_z = max(float(np.max(tops)), cube[2] + half) + cfg.approach_clearance_m + FINGER_TIP_Z_M
     clear_z = max(clear_z, box_top + cfg.approach_clearance_m + FINGER_TIP_Z_M)
+    all_tops = obstacles.cube_centers_m[:, 2] + half if len(obstacles.cube_centers_m) else np.array([0.0])
+    high_z = max(clear_z, float(np.max(all_tops)) + cfg.approach_clearance_m + FINGER_TIP_Z_M)
     tcp_zs = [cube[2] - half + tip + FINGER_TIP_Z_M for tip in (PUSH_TIP_ABOVE_BOTTOM_M, PUSH_TIP_HIGH_M)]
     # the closed pair: TCP x along the push (half depth 14 mm), or TCP y (11 mm)
     pusher = ((0.0, FINGER_THICKNESS_M + PUSH_OPENING_M * 0.5), (0.5 * math.pi, 0.5 * FINGER_WIDTH_M))
@@ -289,8 +292,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                     continue
                 tried += 1
                 result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
-                                    distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
-                                    others_obst)
+                                    distance, tcp_z, (clear_z, high_z), others, pushed_here, slow, half,
+                                    chain, others_obst, obstacles)
                 if isinstance(result, _Failure):
                     last = result.message
                     if result.phase in ("descend", "approach", "reach"):
@@ -371,11 +374,13 @@ def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, 
     return None
 
 
-def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
+def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, rise_zs,
                others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float, chain=None,
-               others_obst: Obstacles | None = None):
+               others_obst: Obstacles | None = None, all_obstacles: Obstacles | None = None):
     """The segments of one push from beside the cube (and, with ``chain``, of the neighbour it
-    pushes on), or the _Failure that stops it."""
+    pushes on), or the _Failure that stops it. ``rise_zs``: (the TCP height of the approach, one
+    above every cube) [m]: the rise goes to the first from which the photo move is free."""
+    clear_z = rise_zs[0]
     R = _rot_down(azimuth + turn)
     contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
     contact[2] = tcp_z
@@ -398,15 +403,40 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
         pushes = [("push", start, touch, [(rest, (T_tcp_cube, grown))], True),
                   ("push on", touch, end, [(rest, (T_tcp_cube, grown)), (rest, (T_tcp_partner, grown))], True)]
         others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
-    legs = pushes + [
-        # the back-off starts touching the pushed cube and leaves it: checked against the others
-        ("back", end, back, [(others, None)], True),
-        ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
     around = others.plus(pushed_here)
     blocked = _descent_blocked(R, start, clear_z, around)
     if blocked is not None:
         return blocked
-    return _contact_motion(motion, q0, R, start, clear_z, around, legs, slow)
+    result = None
+    for rise_z in sorted(set(rise_zs)):
+        legs = pushes + [
+            # the back-off starts touching the pushed cube and leaves it: checked against the others
+            ("back", end, back, [(others, None)], True),
+            ("rise", back, (back[0], back[1], rise_z), [(others.plus(pushed_after), None)], False)]
+        result = _contact_motion(motion, q0, R, start, clear_z, around, legs, slow)
+        if isinstance(result, _Failure):
+            return result
+        failure = _photo_blocked(motion, result[-1].q_end, all_obstacles)
+        if failure is None:
+            return result
+        result = failure
+    return result
+
+
+def _photo_blocked(motion, q_end, obstacles: Obstacles) -> _Failure | None:
+    """The coordinator's next motion after a push, the photo move from ``q_end`` [rad]
+    (``motion.plan_photo``), against the motion planner's obstacles (what the coordinator checks
+    it against) and ``obstacles`` (the push's): the _Failure that stops it, or None."""
+    saved = motion.obstacles
+    try:
+        for around in (saved, obstacles) if obstacles is not None and obstacles is not saved else (saved,):
+            motion.obstacles = around
+            motion.plan_photo(q_end)
+    except Unreachable as exc:
+        return _Failure("photo", f"the photo move after the push: {exc}", exc.part, exc.obstacle, exc.obstacle_kind)
+    finally:
+        motion.obstacles = saved
+    return None
 
 
 def _descent_blocked(R, bottom, top_z: float, around: _Boxes) -> _Failure | None:
