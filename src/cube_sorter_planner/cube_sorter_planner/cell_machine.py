@@ -637,10 +637,12 @@ class CellMachine:
     def _push(self, pick: PickView, rec: CubeRecord, exc: Exception, wall0: float) -> bool:
         """No finger fits beside the cube: the closed fingers push it where a grasp fits
         (motion.push); the next photo says where it went. Not tried again among the same cubes.
-        The photo's cubes less those picked and placed since: where a grasp fits among them (the
-        neighbour a chain push moved out has gone), no push; the next photo shows the room."""
+        The photo's cubes less those picked and placed since: where they are what leaves no room
+        for a grasp (the neighbour a chain push moved out has gone), no push; the next photo shows
+        the room."""
         obstacles = without_cubes(self.motion.obstacles, self._placed_from, SAME_CUBE_M)
-        if self._placed_from and grasp_fits_where_it_stands(self.motion, pick.center_m, pick.yaw_rad, obstacles):
+        if self._placed_from and grasp_fits_where_it_stands(self.motion, pick.center_m, pick.yaw_rad, obstacles) \
+                and not grasp_fits_where_it_stands(self.motion, pick.center_m, pick.yaw_rad, self.motion.obstacles):
             self._log("info", f"cube id {rec.marker_id}: a grasp fits once the cubes placed since the photo "
                               "are gone: no push")
             return False
