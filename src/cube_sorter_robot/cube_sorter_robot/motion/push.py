@@ -14,7 +14,8 @@ The motion, one segment each (tool pointing down, fingers closed to ``PUSH_OPENI
     push       straight and horizontal along the face normal, slowly (``PUSH_SPEED_SCALE``):
                the standoff, then the push distance;
     back       straight back ``PUSH_BACKOFF_M`` (the fingers leave the face);
-    rise       straight up to ``clear_z``.
+    rise       straight up to ``clear_z``, or, where the photo move (``plan_photo``, which the
+               coordinator runs next) would sweep into a cube from there, up above every cube.
     The Cartesian segments keep one IK branch (``paths.follow``); every IK solution of the
     pose at the bottom of the descent is tried, the nearest to the arm first.
 
@@ -42,12 +43,29 @@ What is pushed, how far (the physics behind the numbers)
       (face to face, within 6 deg) at most 20 mm ahead closes the gap and pushes it on; the pushed
       cube alone until they touch ("push"), then both ("push on"). Simulated: pushed 32 mm with a
       4.5 mm gap, the neighbour moved 27.2 mm (27.5 planned). A grasp must then fit either.
+    - Two-row patches (a dense patch of two rows): every cube has at most two adjacent free faces,
+      so no grasp fits any and a plain push from a free face goes into the patch. A chain push
+      across the rows opens one: a corner cube (or any cube of a row whose outer face is free)
+      pushed from its outer face closes the gap to the cube of the other row and pushes that one
+      on, out of its row, until the fingers fit beside it (its row neighbours' faces 20 mm, a
+      finger 11 mm and the clearance 3 mm from its centre: about 37 mm with the shortfall), so
+      up to ``CHAIN_MAX_M`` for the pushed cube. That one is picked first (``grasp_center_m``);
+      then the pushed cube, standing where it was, has its front and back faces free. Simulated
+      (MuJoCo, this module's motions on stress scenes 2202, 2203, 2205): pushes of 40 to 52 mm
+      with gaps of 3 to 13 mm; every cube ended within 0.3 to 0.9 mm of its planned place, turned
+      at most 1.4 deg, none tilted. Only table cubes are chained, and only onto one that carries
+      nothing (a short stack is unstacked first).
+    - Every cube a push moves ends where a tool-down grasp is within the joint limits
+      (:func:`reachable`): a push never takes a cube out of reach (near the far edge of the reach
+      it goes sideways instead of outwards).
     - Not tried: pressing the fingertips on the top face and dragging the cube by friction. In
       simulation it did not move the cube (0.3 to 0.5 mm of 8 with the tips 1 to 6 mm into the
       face): the metal fingers' friction (1.0) is no more than the cube's on the table (1.0) or on
       a cube (0.8) once the press adds to the load on both.
 
-Checks (the collision model of ``cube_sorter_robot.motion``): the approach (the fingers as wide as
+Checks (the collision model of ``cube_sorter_robot.motion``): first the closed gripper where the
+descent ends and on the way down (:func:`_descent_blocked`, before any IK: in a dense patch most
+candidates end there); the approach (the fingers as wide as
 they may be; they close above the cube), the descent and the rise against every cube (the pushed
 one where it stands before, and after the push) and box; the back-off (it starts touching the
 pushed cube and leaves it) against the others; the push itself with the pushed cube carried ahead
@@ -109,6 +127,11 @@ PUSH_PATH_CLEARANCE_M = -0.0005
 CHAIN_YAW_TOL_RAD = math.radians(6.0)
 CHAIN_GAP_MAX_M = 0.02
 CHAIN_LATERAL_MAX_M = 0.01
+#: A chain push moves the pushed cube up to this far [m] (PUSH_MAX_M and less: as a plain push);
+#: the partner it pushes on moves this less the gap. Far enough to push a cube of a two-row patch
+#: out of its row (module docstring, "Two-row patches"): its row neighbours' faces 20 mm, a finger
+#: 11 mm and the clearance 3 mm beside its centre, the shortfall too, with a 20 mm gap to close.
+CHAIN_MAX_M = 0.060
 #: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
 PUSH_SPEED_SCALE = 0.08
 #: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
@@ -169,6 +192,17 @@ def grasp_fits(center_m, yaw_rad: float, others: _Boxes, openings_m, size_half: 
     return None
 
 
+def grasp_fits_where_it_stands(motion, cube_center_m, cube_yaw_rad: float, obstacles: Obstacles) -> bool:
+    """Whether :func:`grasp_fits` (the gripper's parts, not the arm: a quick check) finds room for a
+    grasp of the cube at ``cube_center_m`` (yaw ``cube_yaw_rad``) among ``obstacles`` without any push."""
+    cfg = motion.config
+    half = 0.5 * obstacles.cube_size_m
+    cube = np.asarray(cube_center_m, dtype=float)
+    others = static_boxes(without_cube(obstacles, cube, half), None)
+    openings = [w for w in (cfg.open_width_m, cfg.narrow_open_width_m) if w is not None and w > 2.0 * half]
+    return grasp_fits(cube, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m) is not None
+
+
 def _slow_limits(limits: JointLimits) -> JointLimits:
     return JointLimits(limits.q_min_rad, limits.q_max_rad, limits.v_max_rad_s * PUSH_SPEED_SCALE,
                        limits.a_max_rad_s2 * PUSH_SPEED_SCALE)
@@ -209,6 +243,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
     box_top = max((b.base_z_m + b.wall_height_m for b in obstacles.boxes), default=0.0)
     clear_z = max(float(np.max(tops)), cube[2] + half) + cfg.approach_clearance_m + FINGER_TIP_Z_M
     clear_z = max(clear_z, box_top + cfg.approach_clearance_m + FINGER_TIP_Z_M)
+    all_tops = obstacles.cube_centers_m[:, 2] + half if len(obstacles.cube_centers_m) else np.array([0.0])
+    high_z = max(clear_z, float(np.max(all_tops)) + cfg.approach_clearance_m + FINGER_TIP_Z_M)
     tcp_zs = [cube[2] - half + tip + FINGER_TIP_Z_M for tip in (PUSH_TIP_ABOVE_BOTTOM_M, PUSH_TIP_HIGH_M)]
     # the closed pair: TCP x along the push (half depth 14 mm), or TCP y (11 mm)
     pusher = ((0.0, FINGER_THICKNESS_M + PUSH_OPENING_M * 0.5), (0.5 * math.pi, 0.5 * FINGER_WIDTH_M))
@@ -217,30 +253,35 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
         others_xy = others_obst.cube_centers_m[:, :2]
         return float(np.min(np.linalg.norm(others_xy - p[:2], axis=1))) if len(others_xy) else math.inf
 
-    distances = np.arange(PUSH_MIN_M, max_m + 1e-9, PUSH_STEP_M)
     directions = [cube_yaw_rad + k * 0.5 * math.pi for k in range(4)]
+    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
+                for azimuth in directions]
+    chain_max = CHAIN_MAX_M if any(p is not None for p in partners) else max_m
+    distances = np.arange(PUSH_MIN_M, max(max_m, chain_max) + 1e-9, PUSH_STEP_M)
     slow = _slow_limits(motion.limits)
     dead: dict = {}                   # (direction, offset, pusher) -> the descent's failure
     last = "no direction leaves room for a grasp"
     tried = 0
-    partners = [_chain_partner(others_obst, cube, cube_yaw_rad, azimuth, size) if layer == 0 else None
-                for azimuth in directions]
+    offset_z = cfg.grasp_height_offset_m
     for distance in distances:
         ends = []
         for k, azimuth in enumerate(directions):
             d = np.array((math.cos(azimuth), math.sin(azimuth), 0.0))
             end = cube + d * distance
-            fit = grasp_fits(end, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
+            fit = None
+            if distance <= max_m + 1e-9:
+                fit = grasp_fits(end, cube_yaw_rad, others, openings, half, offset_z)
             if fit is not None and distance > PUSH_SHORTFALL_M + 1e-9:
                 short = cube + d * (distance - PUSH_SHORTFALL_M)
-                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, cfg.grasp_height_offset_m)
-            if fit is not None:
+                fit = grasp_fits(short, cube_yaw_rad, others, openings, half, offset_z)
+            if fit is not None and reachable(motion.kinematics, end, cube_yaw_rad, offset_z):
                 ends.append((-clearance(end), k, azimuth, d, end, (fit, end), None))
             chain = partners[k]
             if chain is not None:
-                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half,
-                                  cfg.grasp_height_offset_m)
-                if fit is not None:
+                fit = _chain_fits(chain, others_obst, cube, cube_yaw_rad, d, distance, openings, half, offset_z)
+                partner, partner_yaw, gap = chain
+                if fit is not None and reachable(motion.kinematics, end, cube_yaw_rad, offset_z) \
+                        and reachable(motion.kinematics, partner + d * (distance - gap), partner_yaw, offset_z):
                     ends.append((-clearance(end), k + 4, azimuth, d, end, fit, chain))
         for _, k, azimuth, d, end, (fit, target), chain in sorted(ends, key=lambda e: (e[0], e[1])):
             t = np.array((-d[1], d[0], 0.0))
@@ -251,8 +292,8 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                     continue
                 tried += 1
                 result = _side_push(motion, q0, cube, cube_yaw_rad, d, t, azimuth, offset, turn, depth_half,
-                                    distance, tcp_z, clear_z, others, pushed_here, slow, half, chain,
-                                    others_obst)
+                                    distance, tcp_z, (clear_z, high_z), others, pushed_here, slow, half,
+                                    chain, others_obst, obstacles)
                 if isinstance(result, _Failure):
                     last = result.message
                     if result.phase in ("descend", "approach", "reach"):
@@ -274,6 +315,14 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                                 tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
+
+
+def reachable(kinematics, center_m, yaw_rad: float, grasp_offset_m: float = 0.0) -> bool:
+    """Whether the arm reaches a grasp of the cube at ``center_m`` (yaw ``yaw_rad``) [m, rad] with
+    the tool pointing down, the fingers across one of its face axes either way round (a push never
+    moves a cube where no such grasp is within the joint limits)."""
+    tcp = np.asarray(center_m, dtype=float) + (0.0, 0.0, grasp_offset_m)
+    return any(kinematics.ik_tcp(make_T(_rot_down(yaw_rad + k * 0.5 * math.pi), tcp)) for k in range(4))
 
 
 def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: float):
@@ -325,11 +374,13 @@ def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, 
     return None
 
 
-def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, clear_z,
+def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, rise_zs,
                others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float, chain=None,
-               others_obst: Obstacles | None = None):
+               others_obst: Obstacles | None = None, all_obstacles: Obstacles | None = None):
     """The segments of one push from beside the cube (and, with ``chain``, of the neighbour it
-    pushes on), or the _Failure that stops it."""
+    pushes on), or the _Failure that stops it. ``rise_zs``: (the TCP height of the approach, one
+    above every cube) [m]: the rise goes to the first from which the photo move is free."""
+    clear_z = rise_zs[0]
     R = _rot_down(azimuth + turn)
     contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
     contact[2] = tcp_z
@@ -352,11 +403,59 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
         pushes = [("push", start, touch, [(rest, (T_tcp_cube, grown))], True),
                   ("push on", touch, end, [(rest, (T_tcp_cube, grown)), (rest, (T_tcp_partner, grown))], True)]
         others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
-    legs = pushes + [
-        # the back-off starts touching the pushed cube and leaves it: checked against the others
-        ("back", end, back, [(others, None)], True),
-        ("rise", back, (back[0], back[1], clear_z), [(others.plus(pushed_after), None)], False)]
-    return _contact_motion(motion, q0, R, start, clear_z, others.plus(pushed_here), legs, slow)
+    around = others.plus(pushed_here)
+    blocked = _descent_blocked(R, start, clear_z, around)
+    if blocked is not None:
+        return blocked
+    result = None
+    for rise_z in sorted(set(rise_zs)):
+        legs = pushes + [
+            # the back-off starts touching the pushed cube and leaves it: checked against the others
+            ("back", end, back, [(others, None)], True),
+            ("rise", back, (back[0], back[1], rise_z), [(others.plus(pushed_after), None)], False)]
+        result = _contact_motion(motion, q0, R, start, clear_z, around, legs, slow)
+        if isinstance(result, _Failure):
+            return result
+        failure = _photo_blocked(motion, result[-1].q_end, all_obstacles)
+        if failure is None:
+            return result
+        result = failure
+    return result
+
+
+def _photo_blocked(motion, q_end, obstacles: Obstacles) -> _Failure | None:
+    """The coordinator's next motion after a push, the photo move from ``q_end`` [rad]
+    (``motion.plan_photo``), against the motion planner's obstacles (what the coordinator checks
+    it against) and ``obstacles`` (the push's): the _Failure that stops it, or None."""
+    saved = motion.obstacles
+    try:
+        for around in (saved, obstacles) if obstacles is not None and obstacles is not saved else (saved,):
+            motion.obstacles = around
+            motion.plan_photo(q_end)
+    except Unreachable as exc:
+        return _Failure("photo", f"the photo move after the push: {exc}", exc.part, exc.obstacle, exc.obstacle_kind)
+    finally:
+        motion.obstacles = saved
+    return None
+
+
+def _descent_blocked(R, bottom, top_z: float, around: _Boxes) -> _Failure | None:
+    """The closed gripper (orientation ``R``) where the descent ends (``bottom``) and on the way
+    down to it from ``top_z`` [m] (``GRASP_SWEEP_M`` above, up to there), against ``around``: the
+    _Failure of the first part that overlaps an obstacle there, or None. Poses the straight descent
+    passes through, so a pose that overlaps dooms the motion; checked before any IK or timing (a
+    gap a finger does not fit is most of the candidates in a dense patch)."""
+    parts = _gripper_parts(PUSH_OPENING_M)
+    for dz in GRASP_SWEEP_M:
+        if bottom[2] + dz > top_z:
+            break
+        T_tcp = make_T(R, np.asarray(bottom, dtype=float) + (0.0, 0.0, dz))
+        hit = overlaps([(T_tcp @ T, half) for T, half, _ in parts], around)
+        if hit.any():
+            m, k = (int(i[0]) for i in np.nonzero(hit))
+            return _Failure("descend", f"descend: the {parts[m][2]} would hit {around.names[k]} with the TCP at "
+                                       f"{_xyz(T_tcp[:3, 3])}", parts[m][2], around.names[k], around.kinds[k])
+    return None
 
 
 def _contact_motion(motion, q0, R, first, clear_z, around: _Boxes, legs, slow: JointLimits):
