@@ -1009,3 +1009,24 @@ def test_after_a_chain_push_the_pushed_cube_waits_for_a_photo_not_for_a_second_p
     pushed = next(r for r in recs.values() if r.pushes)
     assert pushed.pushes == 1 and math.dist(pushed.first_xy_m, c1[:2]) < 1e-6
     assert any("a grasp fits once the cubes placed since the photo are gone" in line for line in cell.log)
+
+
+def test_a_place_stopped_short_by_a_contact_retreats_straight_up_from_where_the_arm_is(kinematics):
+    cell = Cell(kinematics, [(_pick(),), ()])
+    original, stopped = cell.answer, {}
+
+    def lower_stopped_short(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and labels_of(c)[-1] == "lower" and not stopped:
+            T = kinematics.fk_tcp(c.points[-1].positions_rad)
+            T[:3, 3] += (0.008, 0.0, 0.03)                 # on a cube in the box that no photo showed
+            cell.q = kinematics.ik_tcp(T)[0]
+            stopped["where"] = cell.q.copy()
+
+    cell.answer = lower_stopped_short
+    assert cell.run() == 0 and stopped
+    retreat = next(c for c in cell.commands if isinstance(c, ev.SendTrajectory) and labels_of(c) == ["retreat"])
+    here = kinematics.fk_tcp(stopped["where"])[:3, 3]
+    tcp = np.array([kinematics.fk_tcp(p.positions_rad)[:3, 3] for p in retreat.points])
+    assert np.allclose(tcp[:, :2], here[:2], atol=1e-3) and np.all(np.diff(tcp[:, 2]) > 0)
+    assert any("short of the place" in line for line in cell.log)

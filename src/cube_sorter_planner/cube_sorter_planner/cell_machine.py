@@ -65,6 +65,9 @@ from .workspace import PARK_TRIES, CellGeometry, SeenBoxes, park_spots, photo_ob
 PLACE_PHASES = ("transfer", "lower", "place", "retreat")
 #: A grasp closed narrower than the expected width less this closed on nothing [m].
 EMPTY_GRASP_MARGIN_M = 0.006
+#: The arm stands more than this [rad, any joint] from where its last move should have ended:
+#: stopped short by a contact (robot_node then validates a move from where the arm is measured).
+STOPPED_SHORT_RAD = 0.01
 #: A gripper command is left out of a join when joint_states' opening is this close to it [m].
 GRIPPER_AT_TARGET_M = 0.001
 #: Node-clock seconds without a gripper opening on joint_states before the run stops.
@@ -110,6 +113,7 @@ class _Job:
     watch: TrajectoryWatch | None = None
     gripper_cmd_s: float = 0.0
     pushed: object = None                                # a push job: its motion.push.PushPlan
+    done_stamp_s: float | None = None                    # robot time the running move was first seen done
 
 
 @dataclass
@@ -814,10 +818,14 @@ class CellMachine:
             self._job_done(job)
             return
         seg = job.segments.pop(0)
-        if self._releases_into_retreat(job, seg):
+        if seg.kind == "move" and seg.label == "retreat" and self._stopped_short():
+            seg = self._retreat_from_where_it_is(seg)
+        elif self._releases_into_retreat(job, seg):
             # the fingers open while the retreat waits release_dwell_s, then it rises (no wait for the gripper)
             self._emit(SendGripper(seg.opening_m))
-            seg = with_dwell(job.segments.pop(0), self.q_start(), self.config.release_dwell_s)
+            retreat = job.segments.pop(0)
+            seg = (self._retreat_from_where_it_is(retreat) if self._stopped_short()
+                   else with_dwell(retreat, self.q_start(), self.config.release_dwell_s))
         if seg.kind == "move" and self.config.join_moves:
             seg = self._joined(job, seg)
         job.segment, job.started, job.watch = seg, self.clock(), None
@@ -831,6 +839,29 @@ class CellMachine:
             job.watch = TrajectoryWatch(tid, st.trajectories_refused if st else 0,
                                         job.started[0] + seg.duration_s + self.config.move_timeout_s)
             self._emit(SendTrajectory(tid, tuple(seg.points)))
+
+    def _stopped_short(self) -> bool:
+        """joint_states (after a place: taken after it ended, ``_advance_job``) put the arm more than
+        ``STOPPED_SHORT_RAD`` from where its last move should have ended: a contact stopped it (the
+        lower met a cube in the box where none was seen). robot_node refuses a move planned from
+        the planned end then (stress seed 1031 ended in ERROR so)."""
+        inp = self.inputs
+        if self.q_ref is None or inp.q_rad is None:
+            return False
+        return float(np.max(np.abs(inp.q_rad - self.q_ref))) > STOPPED_SHORT_RAD
+
+    def _retreat_from_where_it_is(self, retreat):
+        """The retreat straight up from where the arm stopped to the planned retreat's height
+        (``plan_rise``); the next photo shows where the cube was let go."""
+        off = float(np.max(np.abs(self.inputs.q_rad - self.q_ref)))
+        self._log("warning", f"the arm stopped {off:.3f} rad short of the place (a contact): the retreat "
+                             "goes straight up from where it is")
+        self.q_ref = np.asarray(self.inputs.q_rad, dtype=float)
+        try:
+            return self.motion.plan_rise(self.q_ref, float(self.motion.kinematics.fk_tcp(retreat.q_end)[2, 3]),
+                                         "retreat")
+        except Unreachable:
+            return retreat
 
     def _releases_into_retreat(self, job: _Job, seg) -> bool:
         """``seg`` opens the fingers on a cube put down, and the retreat follows: they overlap
@@ -892,6 +923,11 @@ class CellMachine:
             if outcome.result is MoveResult.FAULT:
                 self._fail(outcome.detail, robot_fault=True)
                 return True
+            if seg.label.split("+")[-1] == "lower":
+                # the joint states of the stop first: did the place stop short of its end (_stopped_short)?
+                job.done_stamp_s = outcome.stamp_s if job.done_stamp_s is None else job.done_stamp_s
+                if self.inputs.joints_stamp_s < job.done_stamp_s - 1e-9:
+                    return False
             self.last_finish_stamp_s = outcome.stamp_s    # robot time when the arm stopped
         self._segment_done(job, seg)
         return True
