@@ -1030,3 +1030,14 @@ def test_a_place_stopped_short_by_a_contact_retreats_straight_up_from_where_the_
     tcp = np.array([kinematics.fk_tcp(p.positions_rad)[:3, 3] for p in retreat.points])
     assert np.allclose(tcp[:, :2], here[:2], atol=1e-3) and np.all(np.diff(tcp[:, 2]) > 0)
     assert any("short of the place" in line for line in cell.log)
+
+
+def test_two_cubes_parked_between_two_photos_get_two_spots(kinematics):
+    from cube_sorter_planner.workspace import PARK_CLEARANCE_M
+    second = _pick(center=(0.40, 0.10, 0.5 * SIZE))
+    cell = Cell(kinematics, [(_pick(), second), ()], motion=BlockedAtTheBox(kinematics, n=2))
+    cell.run()
+    spots = [tuple(float(v) for v in line.split("parking it on the table at (")[1].split(")")[0].split(", "))
+             for line in cell.log if "parking it on the table at" in line]
+    assert len(spots) == 2
+    assert math.dist(*spots) >= PARK_CLEARANCE_M - 1e-9        # not the first one's spot again

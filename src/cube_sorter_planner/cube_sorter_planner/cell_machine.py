@@ -762,6 +762,8 @@ class CellMachine:
         set it down on a free spot of the table instead, to be sorted from there later."""
         obstacles = self.motion.obstacles
         cube_xy = obstacles.cube_centers_m[:, :2] if obstacles is not None else np.zeros((0, 2))
+        # and the cubes parked since the photo (a second cube parked on the first's spot, stress seed 1031)
+        cube_xy = np.vstack([cube_xy.reshape(-1, 2)] + [np.array([p.center_m[:2]]) for p in self._put if p.box_id < 0])
         boxes = [(b.x_m, b.y_m) for b in self.boxes.places()]
         half = 0.5 * self.geometry.cube_size_m
         for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
