@@ -21,7 +21,7 @@ from cube_sorter_robot.motion.paths import (
     _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, grasp_tilt_level,
     line_poses, place_options, place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
-                                             time_parameterize)
+                                             time_parameterize, time_parameterize_many)
 from cube_sorter_robot.motion.types import (
     CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz)
@@ -331,6 +331,7 @@ class MotionPlanner:
         under a lower bound of its duration (``_duration_bound``), so that the order is the
         one sorting every timed candidate would give."""
         shared_timings, pick_checks = shared
+        self._time_lifts(candidates, shared_timings)
         queue = []
         for candidate in candidates:
             bound = self._duration_bound(candidate, q0, shared_timings)
@@ -479,6 +480,17 @@ class MotionPlanner:
             shared[key] = tuple(time_parameterize(plan.lift_qs, self.limits))
         return self._approach(plan, q0, shared), shared[key]
 
+    def _time_lifts(self, candidates: list[_Plan], shared: dict) -> None:
+        """Time the lifts of the candidates not timed yet, all at once (the same points as
+        one by one, ``time_parameterize_many``), into ``shared`` as ``_time_pick`` keeps them."""
+        todo = {}
+        for plan in candidates:
+            key = ("lift", id(plan.lift_qs))
+            if key not in shared:
+                todo[key] = plan.lift_qs
+        for key, points in zip(todo, time_parameterize_many(list(todo.values()), self.limits)):
+            shared[key] = tuple(points)
+
     def _duration_bound(self, plan: _Plan, q0: np.ndarray, shared: dict) -> float:
         """A lower bound [s] of the duration ``_time_candidate`` gives: the approach and the
         lift timed (they are shared by the candidates of one lift path), the transfer and the
@@ -493,13 +505,22 @@ class MotionPlanner:
         """Time the approach, lift, transfer and lower of a candidate, and its total motion
         duration: the descent and the retreat follow the lift's and the lower's joint paths
         backwards and take as long (gripper estimates are left out: they do not depend on
-        the candidate). ``shared`` keeps the approach and lift timings per lift path."""
+        the candidate). ``shared`` keeps the approach and lift timings per lift path, and
+        the timings of the transfers and lowers by their waypoints (candidates of other
+        lifts often share a lower)."""
         lim = self.limits
         approach, lift = self._time_pick(plan, q0, shared)
-        transfer = (rest_to_rest(plan.transfer_qs[0], plan.transfer_qs[-1], lim)
-                    if plan.joint_transfer else time_parameterize(plan.transfer_qs, lim))
-        plan.moves = {"approach": approach, "lift": lift, "transfer": tuple(transfer),
-                      "lower": tuple(time_parameterize(plan.lower_qs, lim))}
+        paths = {"lower": plan.lower_qs}
+        if not plan.joint_transfer:
+            paths["transfer"] = plan.transfer_qs
+        keys = {label: ("path", np.array(qs).tobytes()) for label, qs in paths.items()}
+        todo = [label for label in paths if keys[label] not in shared]
+        for label, points in zip(todo, time_parameterize_many([paths[k] for k in todo], lim)):
+            shared[keys[label]] = tuple(points)
+        transfer = (shared[keys["transfer"]] if "transfer" in keys
+                    else tuple(rest_to_rest(plan.transfer_qs[0], plan.transfer_qs[-1], lim)))
+        plan.moves = {"approach": approach, "lift": lift, "transfer": transfer,
+                      "lower": shared[keys["lower"]]}
 
         def end(points):
             return points[-1].time_s if points else 0.0
