@@ -169,6 +169,60 @@ def follow(q_first: np.ndarray, path: _PosePath, partial: bool = False) -> list[
     once; up to the first waypoint where the two differ (another branch is nearer, a joint
     limit clips, no solution) the continued path is the stepwise one, and from there on the
     same is repeated. A path that keeps its branch takes one round."""
+    qs, failure = _follow_one(q_first, path)
+    if failure is not None and not partial:
+        raise failure
+    return qs
+
+
+def follow_many(starts, path: _PosePath) -> list[tuple[list[np.ndarray], "_PathFailure | None"]]:
+    """``follow`` of the same path from several configurations at once: per start ``(path as
+    far as its branch goes, None)`` where ``follow`` returns that whole path, or ``(the path
+    follow(..., partial=True) gives, the _PathFailure follow raises)``. The first round of
+    ``follow`` (the branch chosen at the first waypoint, continued over the rest, checked
+    against every waypoint's exact choice) runs for all starts in one set of array
+    operations, with the same numbers as start by start; a start whose path leaves its
+    branch on the way is followed alone."""
+    starts = [np.asarray(q, dtype=float) for q in starts]
+    if len(starts) < 2 or len(path.poses) < 2:
+        return [_follow_one(q, path) for q in starts]
+    kinematics = path.kinematics
+    branches = path.all_branches()[1:]                                   # (M, 8, 6)
+    count = branches.shape[0]
+    q0 = np.array(starts)                                                # (P, 6)
+    P = q0.shape[0]
+    first_bounds = tuple(np.broadcast_to(b, (P,) + b.shape[1:]) for b in path.bounds(1, 2))
+    first, index = kinematics.nearest_solutions(np.broadcast_to(branches[0:1], (P,) + branches.shape[1:]),
+                                                q0, first_bounds)
+    results: list = [None] * P
+    if count > 1:
+        k_low, k_high, fits = path.bounds(2)
+        chosen = np.maximum(index, 0)
+        guess = _continue_branch(kinematics, np.swapaxes(branches[1:, chosen], 0, 1), first,
+                                 np.swapaxes(k_low[:, chosen], 0, 1), np.swapaxes(k_high[:, chosen], 0, 1))
+        refs = np.concatenate((first[:, None], guess[:, :-1]), axis=1)   # (P, M - 1, 6)
+        rows = (P, count - 1)
+        exact, _ = kinematics.nearest_solutions(
+            np.broadcast_to(branches[1:], rows + branches.shape[1:]).reshape((-1,) + branches.shape[1:]),
+            refs.reshape(-1, 6),
+            tuple(np.broadcast_to(b, rows + b.shape[1:]).reshape((-1,) + b.shape[1:])
+                  for b in (k_low, k_high, fits)))
+        agree = np.all(exact.reshape(guess.shape) == guess, axis=(1, 2))
+    else:
+        guess = np.empty((P, 0, 6))
+        agree = np.ones(P, dtype=bool)
+    for p in range(P):
+        if index[p] < 0 or not agree[p]:
+            results[p] = _follow_one(starts[p], path)
+            continue
+        qs = np.concatenate((first[p:p + 1], guess[p]))
+        results[p] = _finish(starts[p], qs, count, path)
+    return results
+
+
+def _follow_one(q_first: np.ndarray, path: _PosePath) -> tuple[list[np.ndarray], "_PathFailure | None"]:
+    """``follow`` from one start: (the path as far as its branch goes, None when that is all
+    of it, otherwise the _PathFailure ``follow`` raises)."""
     kinematics = path.kinematics
     branches = path.all_branches()[1:]                                   # (M, 8, 6)
     count = branches.shape[0]
@@ -192,29 +246,35 @@ def follow(q_first: np.ndarray, path: _PosePath, partial: bool = False) -> list[
         bounds = path.bounds(known + 1)
         guess = _continue_branch(kinematics, branches[known:, branch], qs[known - 1],
                                  bounds[0][:, branch], bounds[1][:, branch])
-        refs = np.vstack((qs[known - 1][None], guess[:-1]))
+        refs = np.concatenate((qs[known - 1][None], guess[:-1]))
         exact, index = kinematics.nearest_solutions(branches[known:], refs, bounds)
         differ = np.flatnonzero(~np.all(exact == guess, axis=1))
         agree = int(differ[0]) if differ.size else guess.shape[0]
         qs[known:known + agree] = guess[:agree]
         known += agree
         pending = (exact[agree], int(index[agree])) if agree < guess.shape[0] else None
-    jumps = np.abs(np.diff(np.vstack((q0[None], qs[:known])), axis=0))
-    too_far = np.flatnonzero(np.max(jumps, axis=1) > MAX_JOINT_STEP_RAD) if known else []
-    if partial:
-        return [q0] + list(qs[:int(too_far[0]) if len(too_far) else known])
+    return _finish(q0, qs[:known], count, path)
+
+
+def _finish(q0: np.ndarray, qs: np.ndarray, count: int, path: _PosePath):
+    """The outcome of ``_follow_one`` from the joint positions ``qs`` chosen at the first
+    waypoints after the start (all ``count`` of them, or up to one without a solution)."""
+    known = qs.shape[0]
+    jumps = np.abs(np.diff(np.concatenate((q0[None], qs)), axis=0))
+    too_far = np.flatnonzero(jumps.max(axis=1) > MAX_JOINT_STEP_RAD) if known else []
+    head = [q0] + list(qs[:int(too_far[0]) if len(too_far) else known])
     if len(too_far):
         k = int(too_far[0])
         j = int(np.argmax(jumps[k]))
-        raise _PathFailure(path.phase, f"{path.phase}: joint {j + 1} would jump "
-                                       f"{jumps[k, j]:.2f} rad between waypoints near the "
-                                       f"TCP at {_xyz(path.poses[k + 1][:3, 3])} (a "
-                                       "configuration flip or a joint limit)")
+        return head, _PathFailure(path.phase, f"{path.phase}: joint {j + 1} would jump "
+                                              f"{jumps[k, j]:.2f} rad between waypoints near the "
+                                              f"TCP at {_xyz(path.poses[k + 1][:3, 3])} (a "
+                                              "configuration flip or a joint limit)")
     if known < count:
-        raise _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
-                                       f"{_xyz(path.poses[known + 1][:3, 3])} (out of reach on "
-                                       "the way)", out_of_reach=True)
-    return [q0] + list(qs)
+        return head, _PathFailure(path.phase, f"{path.phase}: no IK solution for the TCP at "
+                                              f"{_xyz(path.poses[known + 1][:3, 3])} (out of reach on "
+                                              "the way)", out_of_reach=True)
+    return head, None
 
 
 def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.ndarray,
@@ -223,10 +283,12 @@ def _continue_branch(kinematics: CrsKinematics, branch: np.ndarray, q_prev: np.n
     not exist), each shifted by 2*pi to the nearest of the one before (the first to the
     nearest of ``q_prev``) and into the joint limits as ``CrsKinematics.nearest_solutions``
     does (``k_low``, ``k_high``: its shift bounds, ``CrsKinematics.shift_bounds``), shape
-    (L, 6)."""
+    (L, 6); or the same for P starts at once: ``branch``, ``k_low``, ``k_high`` (P, L, 6),
+    ``q_prev`` (P, 6), result (P, L, 6)."""
     two_pi = 2.0 * math.pi
-    steps = np.diff(np.vstack((q_prev[None], branch)), axis=0)
-    unwrapped = q_prev + np.cumsum((steps + math.pi) % two_pi - math.pi, axis=0)
+    axis = branch.ndim - 2
+    steps = np.diff(np.concatenate((q_prev[..., None, :], branch), axis=axis), axis=axis)
+    unwrapped = q_prev[..., None, :] + np.cumsum((steps + math.pi) % two_pi - math.pi, axis=axis)
     with np.errstate(invalid="ignore"):
         k = np.minimum(np.maximum(np.rint((unwrapped - branch) / two_pi), k_low), k_high)
         return np.minimum(np.maximum(branch + two_pi * k, kinematics.q_min), kinematics.q_max)

@@ -18,7 +18,7 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, grasp_tilt_level,
+    _PathFailure, _PosePath, _rot_down, branch_index, follow, follow_many, grasp_options, grasp_tilt_level,
     line_poses, place_options, place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize, time_parameterize_many)
@@ -275,9 +275,10 @@ class MotionPlanner:
         # turns the cube a little in the fingers; that is ignored here).
         T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
             (0.0, 0.0, cfg.grasp_height_offset_m)))) @ make_T(rot_z(request.finger_yaw_rad), cube)
+        memo: dict = {}     # per lift or pose: its TCP, IK branch, reachability (_place_candidates)
         place_reachable = any(
-            self.kinematics.reachable_tcp(self._place_poses(R, T_tcp_cube_down, place,
-                                                            rest_bottom_z, carry_z, size)[0])
+            self._reachable(self._place_poses(R, T_tcp_cube_down, place, rest_bottom_z, carry_z,
+                                              size)[0], memo)
             for level in place_levels for R, _ in level)
         if not place_reachable:
             raise Unreachable(
@@ -304,7 +305,7 @@ class MotionPlanner:
                 for joint in (False, True):
                     candidates = self._place_candidates(level, lifts_by_option, cube, place,
                                                         rest_bottom_z, carry_z, size, failures,
-                                                        joint)
+                                                        joint, memo)
                     tried += len(candidates)
                     segments = self._fastest_free(candidates, q0, static, target_cube,
                                                   placed_cube, request, obstacles.table_z_m,
@@ -363,13 +364,19 @@ class MotionPlanner:
         [m] up included): all of it, or as far as its IK branch goes when that is at least
         ``least_m`` (the carry height lowered to what this configuration reaches); None
         when not even that (the failure is added to ``failures``)."""
-        try:
-            return follow(q_first, path)
-        except _PathFailure as error:
-            failures.append(error.failure)
-        qs = follow(q_first, path, partial=True)
-        reached = path.poses[len(qs) - 1][2, 3] - path.poses[0][2, 3]
-        return qs if reached >= least_m - 1e-9 else None
+        return self._rise_many([q_first], path, least_m, failures)[0]
+
+    def _rise_many(self, starts, path: _PosePath, least_m: float, failures) -> list:
+        """``_rise`` from each of ``starts`` (``follow_many``: the same paths and the same
+        failures, in the same order, as one by one)."""
+        result = []
+        for qs, failure in follow_many(starts, path):
+            if failure is not None:
+                failures.append(failure.failure)
+                reached = path.poses[len(qs) - 1][2, 3] - path.poses[0][2, 3]
+                qs = qs if reached >= least_m - 1e-9 else None
+            result.append(qs)
+        return result
 
     def _lift_candidates(self, options, cube, carry_z, q0, failures):
         """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
@@ -385,24 +392,24 @@ class MotionPlanner:
             T_tcp_cube = np.linalg.inv(T_grasp) @ make_T(rot_z(finger_yaw), cube)
             line = rise_poses(self.kinematics, T_grasp, cfg.approach_clearance_m,
                               T_grasp[2, 3] + carry_z - cube[2], "lift", cfg.cartesian_step_m)
-            lifts = []
-            for q_grasp in self.kinematics.ik_tcp(T_grasp, q0):
-                lift = self._rise(q_grasp, line, cfg.approach_clearance_m, failures)
-                if lift is not None:
-                    lifts.append(lift)
+            lifts = [lift for lift in self._rise_many(self.kinematics.ik_tcp(T_grasp, q0), line,
+                                                      cfg.approach_clearance_m, failures)
+                     if lift is not None]
             result.append((R_grasp, note, T_tcp_cube, lifts))
         return result
 
     def _place_candidates(self, level, lifts_by_option, cube, place, rest_bottom_z, carry_z,
-                          size, failures, joint: bool) -> list[_Plan]:
+                          size, failures, joint: bool, memo: dict | None = None) -> list[_Plan]:
         """The complete candidates of one place tilt level for the lifts found, per lift and
         place orientation. ``joint`` False: the lifts that reach the carry height, the
         transfer at that height and the lower following it, all on the lift's IK branch.
         True: a joint-space transfer from the end of the lift (wherever its branch ended it)
         to the top of a lower on the same IK branch (``_lower_on_branch``): where the carry
         height is out of reach on the way, above the place or at the cube, or a straight
-        transfer collides."""
+        transfer collides. ``memo`` keeps what depends on a lift or a pose alone (its TCP,
+        its IK branch, reachability) for the next call of the same plan."""
         cfg = self.config
+        memo = {} if memo is None else memo
         candidates: list[_Plan] = []
         for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
             for R_place, place_note in level:
@@ -410,7 +417,7 @@ class MotionPlanner:
                     break
                 release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
                                                  carry_z, size)
-                if not self.kinematics.reachable_tcp(release):
+                if not self._reachable(release, memo):
                     continue
                 fields = (R_grasp, R_place, T_tcp_cube, grasp_note, place_note)
                 if not joint:
@@ -418,26 +425,34 @@ class MotionPlanner:
                                               cube, place, carry_z, cfg.cartesian_step_m)
                     lower = line_poses(self.kinematics, top, release, "lower",
                                        cfg.cartesian_step_m)
-                    for lift_qs in lifts:
-                        if (self.kinematics.fk_tcp(lift_qs[-1]) @ T_tcp_cube)[2, 3] < carry_z - 1e-6:
-                            continue        # the lift's branch ends below the carry height
-                        try:
-                            transfer_qs = follow(lift_qs[-1], transfer)
-                            lower_qs = follow(transfer_qs[-1], lower)
-                        except _PathFailure as error:
-                            failures.append(error.failure)
+                    # the lift's branch must end at the carry height
+                    high = [lift_qs for lift_qs in lifts
+                            if (self._tcp(lift_qs[-1], memo) @ T_tcp_cube)[2, 3] >= carry_z - 1e-6]
+                    transfers = follow_many([lift_qs[-1] for lift_qs in high], transfer)
+                    moved = [qs[-1] for qs, failure in transfers if failure is None]
+                    lowers = iter(follow_many(moved, lower))
+                    for lift_qs, (transfer_qs, failure) in zip(high, transfers):
+                        if failure is None:
+                            lower_qs, failure = next(lowers)
+                        if failure is not None:
+                            failures.append(failure.failure)
                             continue
                         candidates.append(_Plan(len(candidates), lift_qs, transfer_qs, lower_qs,
                                                 *fields))
                     continue
                 rise = rise_poses(self.kinematics, release, cfg.approach_clearance_m,
                                   top[2, 3], "lower", cfg.cartesian_step_m)
-                for lift_qs in lifts:
-                    lower_qs = self._lower_on_branch(lift_qs[-1], rise, failures)
-                    if lower_qs is None:
+                releases = [(lift_qs, self._release_on_branch(lift_qs, rise, memo))
+                            for lift_qs in lifts]
+                releases = [(lift_qs, q) for lift_qs, q in releases if q is not None]
+                rises = self._rise_many([q for _, q in releases], rise, cfg.approach_clearance_m,
+                                        failures)
+                for (lift_qs, _), qs in zip(releases, rises):
+                    if qs is None:
                         continue
-                    z_from = self.kinematics.fk_tcp(lift_qs[-1])[2, 3]
-                    z_to = self.kinematics.fk_tcp(lower_qs[0])[2, 3]
+                    lower_qs = qs[::-1]
+                    z_from = self._tcp(lift_qs[-1], memo)[2, 3]
+                    z_to = self._tcp(lower_qs[0], memo)[2, 3]
                     note = (f"a joint-space transfer, the TCP from z {z_from:.3f} to {z_to:.3f} m "
                             f"(no straight transfer at the carry height {carry_z:.3f} m without a "
                             "collision on this configuration's IK branch)")
@@ -446,15 +461,38 @@ class MotionPlanner:
                                             transfer_note=note))
         return candidates
 
+    def _tcp(self, q: np.ndarray, memo: dict) -> np.ndarray:
+        """``kinematics.fk_tcp(q)``, kept in ``memo`` by the joint values."""
+        key = ("tcp", q.tobytes())
+        if key not in memo:
+            memo[key] = self.kinematics.fk_tcp(q)
+        return memo[key]
+
+    def _reachable(self, T: np.ndarray, memo: dict) -> bool:
+        """``kinematics.reachable_tcp(T)``, kept in ``memo`` by the pose."""
+        key = ("reach", T.tobytes())
+        if key not in memo:
+            memo[key] = self.kinematics.reachable_tcp(T)
+        return memo[key]
+
+    def _release_on_branch(self, lift_qs, rise: _PosePath, memo: dict) -> np.ndarray | None:
+        """The release of ``rise`` on the IK branch of the lift's end (that branch's solution
+        nearest it), or None where there is none (``_lower_on_branch``)."""
+        q_lifted = lift_qs[-1]
+        key = ("branch", q_lifted.tobytes())
+        if key not in memo:
+            memo[key] = branch_index(self.kinematics, q_lifted)
+        branch = memo[key]
+        if branch is None:
+            return None
+        return self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
+                                                q_lifted)
+
     def _lower_on_branch(self, q_lifted, rise, failures) -> list | None:
         """The lower's joint path on the IK branch of ``q_lifted`` (the lift's end): from the
         release (that branch's solution nearest ``q_lifted``) up ``rise`` as ``_rise``
         allows, reversed (top first); None when the branch does not reach so far."""
-        branch = branch_index(self.kinematics, q_lifted)
-        if branch is None:
-            return None
-        q_release = self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
-                                                     q_lifted)
+        q_release = self._release_on_branch([q_lifted], rise, {})
         if q_release is None:
             return None
         qs = self._rise(q_release, rise, self.config.approach_clearance_m, failures)
