@@ -81,12 +81,41 @@ def tilt_steps(max_tilt_rad: float) -> list[float]:
     return [TILT_STEP_RAD * (k + 1) for k in range(steps)]
 
 
+class _Levels:
+    """Orientation levels (``grasp_options``, ``place_options``) built when first used:
+    ``build(k)`` gives level k of ``count``; the planner rarely needs more than the first."""
+
+    def __init__(self, count: int, build) -> None:
+        self._build = build
+        self._levels: list = [None] * count
+
+    def __len__(self) -> int:
+        return len(self._levels)
+
+    def __getitem__(self, k: int) -> list[tuple[np.ndarray, str]]:
+        if self._levels[k] is None:
+            self._levels[k] = self._build(k)
+        return self._levels[k]
+
+    def __iter__(self):
+        return (self[k] for k in range(len(self)))
+
+
 def grasp_options(yaw: float, max_tilt_rad: float) -> list[list[tuple[np.ndarray, str]]]:
     """Grasp orientations by tilt level: [[(R_base_tcp, note), ...], ...]; level 0 points
     down (finger yaw ``yaw`` and yaw + pi [rad]); level k tilts by k * TILT_STEP_RAD about
     the finger axis, up to ``max_tilt_rad``."""
-    levels = [[(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]]
-    for tilt in tilt_steps(max_tilt_rad):
+    return list(grasp_option_levels(yaw, max_tilt_rad))
+
+
+def grasp_option_levels(yaw: float, max_tilt_rad: float) -> _Levels:
+    """``grasp_options``, each level built when first used."""
+    tilts = [0.0] + tilt_steps(max_tilt_rad)
+
+    def build(k: int) -> list[tuple[np.ndarray, str]]:
+        if k == 0:
+            return [(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]
+        tilt = tilts[k]
         level = []
         for finger_yaw in (yaw, yaw + math.pi):
             axis = np.array((math.cos(finger_yaw), math.sin(finger_yaw), 0.0))
@@ -94,8 +123,9 @@ def grasp_options(yaw: float, max_tilt_rad: float) -> list[list[tuple[np.ndarray
                 note = (f"grasp with the tool tilted {tilt:.2f} rad about the finger axis "
                         "(pointing down is out of reach)")
                 level.append((rotation_about(axis, sign * tilt) @ _rot_down(finger_yaw), note))
-        levels.append(level)
-    return levels
+        return level
+
+    return _Levels(len(tilts), build)
 
 
 def grasp_tilt_level(yaw: float, tilt_rad: float) -> list[tuple[np.ndarray, str]]:
@@ -115,20 +145,30 @@ def place_options(yaw: float, place: np.ndarray,
                   max_tilt_rad: float) -> list[list[tuple[np.ndarray, str]]]:
     """Place orientations by tilt level, as ``grasp_options``; tilts about
     ``PLACE_TILT_AXES`` horizontal axes, the first tangential to the base axis at ``place``."""
-    levels = [[(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]]
+    return list(place_option_levels(yaw, place, max_tilt_rad))
+
+
+def place_option_levels(yaw: float, place: np.ndarray, max_tilt_rad: float) -> _Levels:
+    """``place_options``, each level built when first used."""
+    tilts = [0.0] + tilt_steps(max_tilt_rad)
     azimuth = math.atan2(place[1], place[0])
-    for tilt in tilt_steps(max_tilt_rad):
+
+    def build(k: int) -> list[tuple[np.ndarray, str]]:
+        if k == 0:
+            return [(_rot_down(yaw), ""), (_rot_down(yaw + math.pi), "")]
+        tilt = tilts[k]
         level = []
-        for k in range(PLACE_TILT_AXES):
-            angle = azimuth + 0.5 * math.pi + 2.0 * math.pi * k / PLACE_TILT_AXES
+        for j in range(PLACE_TILT_AXES):
+            angle = azimuth + 0.5 * math.pi + 2.0 * math.pi * j / PLACE_TILT_AXES
             axis = np.array((math.cos(angle), math.sin(angle), 0.0))
             for finger_yaw in (yaw, yaw + math.pi):
                 note = (f"place with the tool tilted {tilt:.2f} rad about the horizontal axis "
                         f"at azimuth {math.atan2(axis[1], axis[0]):.2f} rad (pointing down is "
                         "out of reach)")
                 level.append((rotation_about(axis, tilt) @ _rot_down(finger_yaw), note))
-        levels.append(level)
-    return levels
+        return level
+
+    return _Levels(len(tilts), build)
 
 
 def place_poses(R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size, open_width_m,

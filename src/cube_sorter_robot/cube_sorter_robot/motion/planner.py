@@ -18,8 +18,8 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _PosePath, _rot_down, branch_index, follow, follow_many, grasp_options, grasp_tilt_level,
-    line_poses, place_options, place_poses, rise_poses, transfer_poses)
+    _PathFailure, _PosePath, _rot_down, branch_index, follow, follow_many, grasp_option_levels,
+    grasp_tilt_level, line_poses, place_option_levels, place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize, time_parameterize_many)
 from cube_sorter_robot.motion.types import (
@@ -260,9 +260,9 @@ class MotionPlanner:
         carry_z = max(request.transfer_center_z_m, cube[2] + cfg.approach_clearance_m,
                       rest_bottom_z + half + cfg.place_release_height_m + cfg.approach_clearance_m)
 
-        grasp_levels = (grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad) if request.grasp_tilt_rad == 0.0
+        grasp_levels = (grasp_option_levels(request.finger_yaw_rad, cfg.max_tilt_rad) if request.grasp_tilt_rad == 0.0
                         else [grasp_tilt_level(request.finger_yaw_rad, request.grasp_tilt_rad)])
-        place_levels = place_options(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
+        place_levels = place_option_levels(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
         failures: list[_Failure] = []
         grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
         if not any(self.kinematics.reachable_tcp(make_T(R, grasp_tcp))

@@ -269,12 +269,19 @@ def _waypoints(qs: Sequence[np.ndarray]) -> np.ndarray:
         raw = [np.asarray(q, dtype=float) for q in qs]
     except (TypeError, ValueError):
         raise ValueError("time_parameterize needs waypoints of 6 joint positions [rad]") from None
-    if any(q.shape != (6,) or not np.all(np.isfinite(q)) for q in raw):
+    if any(q.shape != (6,) for q in raw):
         raise ValueError("time_parameterize needs finite waypoints of 6 joint positions [rad]")
+    if not raw:
+        return np.zeros((0, 6))
+    q = np.array(raw)
+    if not np.isfinite(q).all():
+        raise ValueError("time_parameterize needs finite waypoints of 6 joint positions [rad]")
+    if (np.abs(np.diff(q, axis=0)).max(axis=1, initial=0.0) > _EPS).all():
+        return q            # no repeats (the usual case)
     path = raw[:1]
-    for q in raw[1:]:
-        if np.max(np.abs(q - path[-1])) > _EPS:
-            path.append(q)
+    for row in raw[1:]:
+        if np.max(np.abs(row - path[-1])) > _EPS:
+            path.append(row)
     return np.array(path)
 
 
