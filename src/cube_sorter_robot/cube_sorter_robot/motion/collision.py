@@ -59,28 +59,35 @@ def arm_frames(kinematics: CrsKinematics, qs: np.ndarray) -> dict[str, np.ndarra
 
 def _link_boxes(frames: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ARM_LINKS as oriented boxes per sample: centres (S, L, 3), rotations (S, L, 3, 3)
-    (first axis along the link) and half sizes (L, 3)."""
-    centers, rotations, halves = [], [], []
-    for start, end, half_width, _ in ARM_LINKS:
-        a, b = frames[start], frames[end]
-        axis = b - a
-        length = np.linalg.norm(axis, axis=1)
-        u = axis / np.maximum(length, 1e-12)[:, None]
-        # any two axes square to u: from the base z unless the link is vertical
-        helper = np.where(np.abs(u[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
-        v = _cross(u, helper)
-        v /= np.linalg.norm(v, axis=1)[:, None]
-        w = _cross(u, v)
-        centers.append(0.5 * (a + b))
-        rotations.append(np.stack([u, v, w], axis=2))
-        halves.append((0.5 * float(np.max(length)) + half_width, half_width, half_width))
-    return (np.stack(centers, axis=1), np.stack(rotations, axis=1), np.array(halves, dtype=float))
+    (first axis along the link) and half sizes (L, 3). All links at once."""
+    a = np.stack([frames[start] for start, *_ in ARM_LINKS], axis=1)          # (S, L, 3)
+    b = np.stack([frames[end] for _, end, *_ in ARM_LINKS], axis=1)
+    half_width = np.array([link[2] for link in ARM_LINKS], dtype=float)
+    axis = b - a
+    length = _norm(axis)
+    u = axis / np.maximum(length, 1e-12)[..., None]
+    # any two axes square to u: from the base z unless the link is vertical
+    helper = np.where(np.abs(u[..., 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    v = _cross(u, helper)
+    v /= _norm(v)[..., None]
+    w = _cross(u, v)
+    halves = np.empty((len(ARM_LINKS), 3))
+    halves[:, 0] = 0.5 * length.max(axis=0) + half_width
+    halves[:, 1] = halves[:, 2] = half_width
+    return 0.5 * (a + b), np.stack([u, v, w], axis=-1), halves
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms over the last axis (np.linalg.norm's formula, without its overhead)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (S, 3) arrays (np.cross's formula, without its overhead)."""
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+    """Cross products over the last axis of (..., 3) arrays (np.cross's formula, without its
+    overhead)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def _obb_separated(ca, Ra, ha, cb, Rb, hb) -> np.ndarray:
@@ -232,9 +239,13 @@ def check_move(kinematics: CrsKinematics, limits: JointLimits, label: str, q_sta
     K = len(boxes.names)
     part_T = np.array([p[0] for p in parts])                        # (M, 4, 4)
     part_half = np.array([p[1] for p in parts], dtype=float)        # (M, 3)
-    world = np.einsum("sij,mjk->smik", T_tcp, part_T)               # (S, M, 4, 4)
-    centers = world[:, :, :3, 3]
-    rotations = world[:, :, :3, :3]
+    # the parts in base_link (S, M, 3, 4): T_tcp @ part_T, rows 0-2, summed in the order of
+    # np.einsum's product (the same numbers, faster than it for these shapes)
+    world = T_tcp[:, None, :3, 0:1] * part_T[None, :, 0:1, :]
+    for j in range(1, 4):
+        world = world + T_tcp[:, None, :3, j:j + 1] * part_T[None, :, j:j + 1, :]
+    centers = world[:, :, :, 3]
+    rotations = world[:, :, :, :3]
     # the table: the lowest corner of every part
     lowest = centers[:, :, 2] - np.einsum("smj,mj->sm", np.abs(rotations[:, :, 2, :]),
                                           part_half)

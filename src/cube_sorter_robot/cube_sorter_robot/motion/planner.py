@@ -580,7 +580,9 @@ class MotionPlanner:
         """Collision checks of every move of a candidate; the first failure or None.
 
         The approach, the descent and the lift depend on the grasp configuration only: their
-        results are kept in ``pick_checks`` (by lift path) for the candidates that share it.
+        results are kept in ``pick_checks`` (by lift path) for the candidates that share it;
+        a transfer, a lower or a retreat by its timed points (shared by the candidates whose
+        joint paths are the same, ``_time_candidate``) and the cube's place in the fingers.
         """
         cfg = self.config
         size = request.cube_size_m
@@ -599,15 +601,19 @@ class MotionPlanner:
             points = plan.moves[label]
             if not points:
                 continue
-            key = (id(plan.lift_qs), label) if label in ("approach", "descend", "lift") else None
-            if key is not None and key in pick_checks:
+            if label in ("approach", "descend", "lift"):
+                key = (id(plan.lift_qs), label)
+            elif label == "retreat":            # the lower's points run backwards
+                key = (id(plan.moves["lower"]), label)
+            else:                               # timings are kept per path (_time_candidate)
+                key = (id(points), label, plan.T_tcp_cube.tobytes(), plan.joint_transfer)
+            if key in pick_checks:
                 failure = pick_checks[key]
             else:
                 failure = self._check_move(label, starts[label], points, boxes, opening, carry,
                                            table_z, sag=label == "approach" or (
                                                label == "transfer" and plan.joint_transfer))
-                if key is not None:
-                    pick_checks[key] = failure
+                pick_checks[key] = failure
             if failure is not None:
                 return failure
         return None
