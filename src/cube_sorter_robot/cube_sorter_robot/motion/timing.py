@@ -7,7 +7,6 @@ on the cubic Hermite spline robot_node executes (``trajectory.Trajectory``). Joi
 """
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
@@ -142,7 +141,7 @@ def _time_rows(rows: _Rows) -> tuple[np.ndarray, np.ndarray]:
     as if it were timed alone (its fix-up rounds stop changing it once it is within the
     limits; the padding neither moves nor limits anything)."""
     dq, length = rows.dq, rows.length
-    v_max, a_max = rows.v_max, rows.a_max
+    a_max = rows.a_max
     count, n = length.shape
     magnitude = np.abs(dq)
     with np.errstate(divide="ignore", invalid="ignore"):
