@@ -359,16 +359,12 @@ class MotionPlanner:
         return best.error(f"{best.message} ({summary}; {len(failures)} configurations tried)")
 
     # ------------------------------------------------------------------ candidates
-    def _rise(self, q_first, path: _PosePath, least_m: float, failures) -> list | None:
-        """The joint path from ``q_first`` up ``path`` (``rise_poses``, its waypoint ``least_m``
-        [m] up included): all of it, or as far as its IK branch goes when that is at least
-        ``least_m`` (the carry height lowered to what this configuration reaches); None
-        when not even that (the failure is added to ``failures``)."""
-        return self._rise_many([q_first], path, least_m, failures)[0]
-
     def _rise_many(self, starts, path: _PosePath, least_m: float, failures) -> list:
-        """``_rise`` from each of ``starts`` (``follow_many``: the same paths and the same
-        failures, in the same order, as one by one)."""
+        """Per start (in order), the joint path from it up ``path`` (``rise_poses``, its
+        waypoint ``least_m`` [m] up included): all of it, or as far as its IK branch goes
+        when that is at least ``least_m`` (the carry height lowered to what this
+        configuration reaches); None when not even that (the failure is added to
+        ``failures``). ``follow_many``: the same paths and failures as start by start."""
         result = []
         for qs, failure in follow_many(starts, path):
             if failure is not None:
@@ -382,7 +378,7 @@ class MotionPlanner:
         """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
         one lift path per IK solution of the grasp pose (in the kinematics' order: nearest
         to ``q0`` first) whose straight line up is continuous to the carry height or, where
-        its branch ends below that, at least ``approach_clearance_m`` (``_rise``)."""
+        its branch ends below that, at least ``approach_clearance_m`` (``_rise_many``)."""
         cfg = self.config
         offset = cfg.grasp_height_offset_m
         result = []
@@ -404,7 +400,8 @@ class MotionPlanner:
         place orientation. ``joint`` False: the lifts that reach the carry height, the
         transfer at that height and the lower following it, all on the lift's IK branch.
         True: a joint-space transfer from the end of the lift (wherever its branch ended it)
-        to the top of a lower on the same IK branch (``_lower_on_branch``): where the carry
+        to the top of a lower on the same IK branch (``_release_on_branch``, then up from
+        there as far as that branch goes, reversed): where the carry
         height is out of reach on the way, above the place or at the cube, or a straight
         transfer collides. ``memo`` keeps what depends on a lift or a pose alone (its TCP,
         its IK branch, reachability) for the next call of the same plan."""
@@ -477,7 +474,7 @@ class MotionPlanner:
 
     def _release_on_branch(self, lift_qs, rise: _PosePath, memo: dict) -> np.ndarray | None:
         """The release of ``rise`` on the IK branch of the lift's end (that branch's solution
-        nearest it), or None where there is none (``_lower_on_branch``)."""
+        nearest it), or None where there is none (a singularity, out of reach)."""
         q_lifted = lift_qs[-1]
         key = ("branch", q_lifted.tobytes())
         if key not in memo:
@@ -487,16 +484,6 @@ class MotionPlanner:
             return None
         return self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
                                                 q_lifted)
-
-    def _lower_on_branch(self, q_lifted, rise, failures) -> list | None:
-        """The lower's joint path on the IK branch of ``q_lifted`` (the lift's end): from the
-        release (that branch's solution nearest ``q_lifted``) up ``rise`` as ``_rise``
-        allows, reversed (top first); None when the branch does not reach so far."""
-        q_release = self._release_on_branch([q_lifted], rise, {})
-        if q_release is None:
-            return None
-        qs = self._rise(q_release, rise, self.config.approach_clearance_m, failures)
-        return None if qs is None else qs[::-1]
 
     def _place_poses(self, R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size):
         """``paths.place_poses`` with this planner's opening and release height."""
