@@ -18,10 +18,10 @@ from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
 from cube_sorter_robot.motion.collision import check_move
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import (
-    _PathFailure, _PosePath, _rot_down, branch_index, follow, grasp_options, grasp_tilt_level,
-    line_poses, place_options, place_poses, rise_poses, transfer_poses)
+    _PathFailure, _PosePath, _rot_down, branch_index, follow, follow_many, grasp_option_levels,
+    grasp_tilt_level, line_poses, place_option_levels, place_poses, rise_poses, transfer_poses)
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
-                                             time_parameterize)
+                                             time_parameterize, time_parameterize_many)
 from cube_sorter_robot.motion.types import (
     CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz)
@@ -260,9 +260,9 @@ class MotionPlanner:
         carry_z = max(request.transfer_center_z_m, cube[2] + cfg.approach_clearance_m,
                       rest_bottom_z + half + cfg.place_release_height_m + cfg.approach_clearance_m)
 
-        grasp_levels = (grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad) if request.grasp_tilt_rad == 0.0
+        grasp_levels = (grasp_option_levels(request.finger_yaw_rad, cfg.max_tilt_rad) if request.grasp_tilt_rad == 0.0
                         else [grasp_tilt_level(request.finger_yaw_rad, request.grasp_tilt_rad)])
-        place_levels = place_options(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
+        place_levels = place_option_levels(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
         failures: list[_Failure] = []
         grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
         if not any(self.kinematics.reachable_tcp(make_T(R, grasp_tcp))
@@ -275,9 +275,10 @@ class MotionPlanner:
         # turns the cube a little in the fingers; that is ignored here).
         T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
             (0.0, 0.0, cfg.grasp_height_offset_m)))) @ make_T(rot_z(request.finger_yaw_rad), cube)
+        memo: dict = {}     # per lift or pose: its TCP, IK branch, reachability (_place_candidates)
         place_reachable = any(
-            self.kinematics.reachable_tcp(self._place_poses(R, T_tcp_cube_down, place,
-                                                            rest_bottom_z, carry_z, size)[0])
+            self._reachable(self._place_poses(R, T_tcp_cube_down, place, rest_bottom_z, carry_z,
+                                              size)[0], memo)
             for level in place_levels for R, _ in level)
         if not place_reachable:
             raise Unreachable(
@@ -304,7 +305,7 @@ class MotionPlanner:
                 for joint in (False, True):
                     candidates = self._place_candidates(level, lifts_by_option, cube, place,
                                                         rest_bottom_z, carry_z, size, failures,
-                                                        joint)
+                                                        joint, memo)
                     tried += len(candidates)
                     segments = self._fastest_free(candidates, q0, static, target_cube,
                                                   placed_cube, request, obstacles.table_z_m,
@@ -331,6 +332,7 @@ class MotionPlanner:
         under a lower bound of its duration (``_duration_bound``), so that the order is the
         one sorting every timed candidate would give."""
         shared_timings, pick_checks = shared
+        self._time_lifts(candidates, shared_timings)
         queue = []
         for candidate in candidates:
             bound = self._duration_bound(candidate, q0, shared_timings)
@@ -357,24 +359,26 @@ class MotionPlanner:
         return best.error(f"{best.message} ({summary}; {len(failures)} configurations tried)")
 
     # ------------------------------------------------------------------ candidates
-    def _rise(self, q_first, path: _PosePath, least_m: float, failures) -> list | None:
-        """The joint path from ``q_first`` up ``path`` (``rise_poses``, its waypoint ``least_m``
-        [m] up included): all of it, or as far as its IK branch goes when that is at least
-        ``least_m`` (the carry height lowered to what this configuration reaches); None
-        when not even that (the failure is added to ``failures``)."""
-        try:
-            return follow(q_first, path)
-        except _PathFailure as error:
-            failures.append(error.failure)
-        qs = follow(q_first, path, partial=True)
-        reached = path.poses[len(qs) - 1][2, 3] - path.poses[0][2, 3]
-        return qs if reached >= least_m - 1e-9 else None
+    def _rise_many(self, starts, path: _PosePath, least_m: float, failures) -> list:
+        """Per start (in order), the joint path from it up ``path`` (``rise_poses``, its
+        waypoint ``least_m`` [m] up included): all of it, or as far as its IK branch goes
+        when that is at least ``least_m`` (the carry height lowered to what this
+        configuration reaches); None when not even that (the failure is added to
+        ``failures``). ``follow_many``: the same paths and failures as start by start."""
+        result = []
+        for qs, failure in follow_many(starts, path):
+            if failure is not None:
+                failures.append(failure.failure)
+                reached = path.poses[len(qs) - 1][2, 3] - path.poses[0][2, 3]
+                qs = qs if reached >= least_m - 1e-9 else None
+            result.append(qs)
+        return result
 
     def _lift_candidates(self, options, cube, carry_z, q0, failures):
         """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
         one lift path per IK solution of the grasp pose (in the kinematics' order: nearest
         to ``q0`` first) whose straight line up is continuous to the carry height or, where
-        its branch ends below that, at least ``approach_clearance_m`` (``_rise``)."""
+        its branch ends below that, at least ``approach_clearance_m`` (``_rise_many``)."""
         cfg = self.config
         offset = cfg.grasp_height_offset_m
         result = []
@@ -384,24 +388,25 @@ class MotionPlanner:
             T_tcp_cube = np.linalg.inv(T_grasp) @ make_T(rot_z(finger_yaw), cube)
             line = rise_poses(self.kinematics, T_grasp, cfg.approach_clearance_m,
                               T_grasp[2, 3] + carry_z - cube[2], "lift", cfg.cartesian_step_m)
-            lifts = []
-            for q_grasp in self.kinematics.ik_tcp(T_grasp, q0):
-                lift = self._rise(q_grasp, line, cfg.approach_clearance_m, failures)
-                if lift is not None:
-                    lifts.append(lift)
+            lifts = [lift for lift in self._rise_many(self.kinematics.ik_tcp(T_grasp, q0), line,
+                                                      cfg.approach_clearance_m, failures)
+                     if lift is not None]
             result.append((R_grasp, note, T_tcp_cube, lifts))
         return result
 
     def _place_candidates(self, level, lifts_by_option, cube, place, rest_bottom_z, carry_z,
-                          size, failures, joint: bool) -> list[_Plan]:
+                          size, failures, joint: bool, memo: dict | None = None) -> list[_Plan]:
         """The complete candidates of one place tilt level for the lifts found, per lift and
         place orientation. ``joint`` False: the lifts that reach the carry height, the
         transfer at that height and the lower following it, all on the lift's IK branch.
         True: a joint-space transfer from the end of the lift (wherever its branch ended it)
-        to the top of a lower on the same IK branch (``_lower_on_branch``): where the carry
+        to the top of a lower on the same IK branch (``_release_on_branch``, then up from
+        there as far as that branch goes, reversed): where the carry
         height is out of reach on the way, above the place or at the cube, or a straight
-        transfer collides."""
+        transfer collides. ``memo`` keeps what depends on a lift or a pose alone (its TCP,
+        its IK branch, reachability) for the next call of the same plan."""
         cfg = self.config
+        memo = {} if memo is None else memo
         candidates: list[_Plan] = []
         for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
             for R_place, place_note in level:
@@ -409,7 +414,7 @@ class MotionPlanner:
                     break
                 release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
                                                  carry_z, size)
-                if not self.kinematics.reachable_tcp(release):
+                if not self._reachable(release, memo):
                     continue
                 fields = (R_grasp, R_place, T_tcp_cube, grasp_note, place_note)
                 if not joint:
@@ -417,26 +422,34 @@ class MotionPlanner:
                                               cube, place, carry_z, cfg.cartesian_step_m)
                     lower = line_poses(self.kinematics, top, release, "lower",
                                        cfg.cartesian_step_m)
-                    for lift_qs in lifts:
-                        if (self.kinematics.fk_tcp(lift_qs[-1]) @ T_tcp_cube)[2, 3] < carry_z - 1e-6:
-                            continue        # the lift's branch ends below the carry height
-                        try:
-                            transfer_qs = follow(lift_qs[-1], transfer)
-                            lower_qs = follow(transfer_qs[-1], lower)
-                        except _PathFailure as error:
-                            failures.append(error.failure)
+                    # the lift's branch must end at the carry height
+                    high = [lift_qs for lift_qs in lifts
+                            if (self._tcp(lift_qs[-1], memo) @ T_tcp_cube)[2, 3] >= carry_z - 1e-6]
+                    transfers = follow_many([lift_qs[-1] for lift_qs in high], transfer)
+                    moved = [qs[-1] for qs, failure in transfers if failure is None]
+                    lowers = iter(follow_many(moved, lower))
+                    for lift_qs, (transfer_qs, failure) in zip(high, transfers):
+                        if failure is None:
+                            lower_qs, failure = next(lowers)
+                        if failure is not None:
+                            failures.append(failure.failure)
                             continue
                         candidates.append(_Plan(len(candidates), lift_qs, transfer_qs, lower_qs,
                                                 *fields))
                     continue
                 rise = rise_poses(self.kinematics, release, cfg.approach_clearance_m,
                                   top[2, 3], "lower", cfg.cartesian_step_m)
-                for lift_qs in lifts:
-                    lower_qs = self._lower_on_branch(lift_qs[-1], rise, failures)
-                    if lower_qs is None:
+                releases = [(lift_qs, self._release_on_branch(lift_qs, rise, memo))
+                            for lift_qs in lifts]
+                releases = [(lift_qs, q) for lift_qs, q in releases if q is not None]
+                rises = self._rise_many([q for _, q in releases], rise, cfg.approach_clearance_m,
+                                        failures)
+                for (lift_qs, _), qs in zip(releases, rises):
+                    if qs is None:
                         continue
-                    z_from = self.kinematics.fk_tcp(lift_qs[-1])[2, 3]
-                    z_to = self.kinematics.fk_tcp(lower_qs[0])[2, 3]
+                    lower_qs = qs[::-1]
+                    z_from = self._tcp(lift_qs[-1], memo)[2, 3]
+                    z_to = self._tcp(lower_qs[0], memo)[2, 3]
                     note = (f"a joint-space transfer, the TCP from z {z_from:.3f} to {z_to:.3f} m "
                             f"(no straight transfer at the carry height {carry_z:.3f} m without a "
                             "collision on this configuration's IK branch)")
@@ -445,19 +458,32 @@ class MotionPlanner:
                                             transfer_note=note))
         return candidates
 
-    def _lower_on_branch(self, q_lifted, rise, failures) -> list | None:
-        """The lower's joint path on the IK branch of ``q_lifted`` (the lift's end): from the
-        release (that branch's solution nearest ``q_lifted``) up ``rise`` as ``_rise``
-        allows, reversed (top first); None when the branch does not reach so far."""
-        branch = branch_index(self.kinematics, q_lifted)
+    def _tcp(self, q: np.ndarray, memo: dict) -> np.ndarray:
+        """``kinematics.fk_tcp(q)``, kept in ``memo`` by the joint values."""
+        key = ("tcp", q.tobytes())
+        if key not in memo:
+            memo[key] = self.kinematics.fk_tcp(q)
+        return memo[key]
+
+    def _reachable(self, T: np.ndarray, memo: dict) -> bool:
+        """``kinematics.reachable_tcp(T)``, kept in ``memo`` by the pose."""
+        key = ("reach", T.tobytes())
+        if key not in memo:
+            memo[key] = self.kinematics.reachable_tcp(T)
+        return memo[key]
+
+    def _release_on_branch(self, lift_qs, rise: _PosePath, memo: dict) -> np.ndarray | None:
+        """The release of ``rise`` on the IK branch of the lift's end (that branch's solution
+        nearest it), or None where there is none (a singularity, out of reach)."""
+        q_lifted = lift_qs[-1]
+        key = ("branch", q_lifted.tobytes())
+        if key not in memo:
+            memo[key] = branch_index(self.kinematics, q_lifted)
+        branch = memo[key]
         if branch is None:
             return None
-        q_release = self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
-                                                     q_lifted)
-        if q_release is None:
-            return None
-        qs = self._rise(q_release, rise, self.config.approach_clearance_m, failures)
-        return None if qs is None else qs[::-1]
+        return self.kinematics.nearest_solution(rise.all_branches()[0][branch:branch + 1],
+                                                q_lifted)
 
     def _place_poses(self, R_place, T_tcp_cube, place, rest_bottom_z, carry_z, size):
         """``paths.place_poses`` with this planner's opening and release height."""
@@ -479,6 +505,17 @@ class MotionPlanner:
             shared[key] = tuple(time_parameterize(plan.lift_qs, self.limits))
         return self._approach(plan, q0, shared), shared[key]
 
+    def _time_lifts(self, candidates: list[_Plan], shared: dict) -> None:
+        """Time the lifts of the candidates not timed yet, all at once (the same points as
+        one by one, ``time_parameterize_many``), into ``shared`` as ``_time_pick`` keeps them."""
+        todo = {}
+        for plan in candidates:
+            key = ("lift", id(plan.lift_qs))
+            if key not in shared:
+                todo[key] = plan.lift_qs
+        for key, points in zip(todo, time_parameterize_many(list(todo.values()), self.limits)):
+            shared[key] = tuple(points)
+
     def _duration_bound(self, plan: _Plan, q0: np.ndarray, shared: dict) -> float:
         """A lower bound [s] of the duration ``_time_candidate`` gives: the approach and the
         lift timed (they are shared by the candidates of one lift path), the transfer and the
@@ -493,13 +530,22 @@ class MotionPlanner:
         """Time the approach, lift, transfer and lower of a candidate, and its total motion
         duration: the descent and the retreat follow the lift's and the lower's joint paths
         backwards and take as long (gripper estimates are left out: they do not depend on
-        the candidate). ``shared`` keeps the approach and lift timings per lift path."""
+        the candidate). ``shared`` keeps the approach and lift timings per lift path, and
+        the timings of the transfers and lowers by their waypoints (candidates of other
+        lifts often share a lower)."""
         lim = self.limits
         approach, lift = self._time_pick(plan, q0, shared)
-        transfer = (rest_to_rest(plan.transfer_qs[0], plan.transfer_qs[-1], lim)
-                    if plan.joint_transfer else time_parameterize(plan.transfer_qs, lim))
-        plan.moves = {"approach": approach, "lift": lift, "transfer": tuple(transfer),
-                      "lower": tuple(time_parameterize(plan.lower_qs, lim))}
+        paths = {"lower": plan.lower_qs}
+        if not plan.joint_transfer:
+            paths["transfer"] = plan.transfer_qs
+        keys = {label: ("path", np.array(qs).tobytes()) for label, qs in paths.items()}
+        todo = [label for label in paths if keys[label] not in shared]
+        for label, points in zip(todo, time_parameterize_many([paths[k] for k in todo], lim)):
+            shared[keys[label]] = tuple(points)
+        transfer = (shared[keys["transfer"]] if "transfer" in keys
+                    else tuple(rest_to_rest(plan.transfer_qs[0], plan.transfer_qs[-1], lim)))
+        plan.moves = {"approach": approach, "lift": lift, "transfer": transfer,
+                      "lower": shared[keys["lower"]]}
 
         def end(points):
             return points[-1].time_s if points else 0.0
@@ -521,7 +567,9 @@ class MotionPlanner:
         """Collision checks of every move of a candidate; the first failure or None.
 
         The approach, the descent and the lift depend on the grasp configuration only: their
-        results are kept in ``pick_checks`` (by lift path) for the candidates that share it.
+        results are kept in ``pick_checks`` (by lift path) for the candidates that share it;
+        a transfer, a lower or a retreat by its timed points (shared by the candidates whose
+        joint paths are the same, ``_time_candidate``) and the cube's place in the fingers.
         """
         cfg = self.config
         size = request.cube_size_m
@@ -540,15 +588,19 @@ class MotionPlanner:
             points = plan.moves[label]
             if not points:
                 continue
-            key = (id(plan.lift_qs), label) if label in ("approach", "descend", "lift") else None
-            if key is not None and key in pick_checks:
+            if label in ("approach", "descend", "lift"):
+                key = (id(plan.lift_qs), label)
+            elif label == "retreat":            # the lower's points run backwards
+                key = (id(plan.moves["lower"]), label)
+            else:                               # timings are kept per path (_time_candidate)
+                key = (id(points), label, plan.T_tcp_cube.tobytes(), plan.joint_transfer)
+            if key in pick_checks:
                 failure = pick_checks[key]
             else:
                 failure = self._check_move(label, starts[label], points, boxes, opening, carry,
                                            table_z, sag=label == "approach" or (
                                                label == "transfer" and plan.joint_transfer))
-                if key is not None:
-                    pick_checks[key] = failure
+                pick_checks[key] = failure
             if failure is not None:
                 return failure
         return None
