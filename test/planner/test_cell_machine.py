@@ -59,6 +59,7 @@ class Cell:
         self.q = kinematics.q_default_seed.copy()
         self.q[0] += 0.3                                  # away from the soft home
         self.opening = 0.08
+        self.target = 0.08                                # robot_node's gripper target: the last command
         self.finished, self.refused = "", 0
         self.state = STATE_IDLE
         self.photos = list(photos)
@@ -77,7 +78,7 @@ class Cell:
                                               state_name={STATE_ERROR: "error", STATE_MOVING: "moving"}.get(
                                                   self.state if state is None else state, "idle"),
                                               last_error=error, last_finished_trajectory=self.finished,
-                                              trajectories_refused=self.refused, gripper_target_m=self.opening))
+                                              trajectories_refused=self.refused, gripper_target_m=self.target))
 
     def joints(self) -> ev.JointsEvent:
         return ev.JointsEvent(self.t[0], self.q.copy(), self.opening)
@@ -98,6 +99,7 @@ class Cell:
             self.finished = c.trajectory_id
             self.pending.append(self.status())
         elif isinstance(c, ev.SendGripper):
+            self.target = c.opening_m
             closing = c.opening_m < SIZE
             if closing and self.empty_grasps > 0:
                 self.empty_grasps -= 1
@@ -1041,3 +1043,35 @@ def test_two_cubes_parked_between_two_photos_get_two_spots(kinematics):
              for line in cell.log if "parking it on the table at" in line]
     assert len(spots) == 2
     assert math.dist(*spots) >= PARK_CLEARANCE_M - 1e-9        # not the first one's spot again
+
+
+def test_a_close_that_reaches_the_robot_late_is_waited_for_and_the_release_is_always_sent(kinematics):
+    # robot_node takes the close 0.3 s late: the joint states meanwhile show the fingers still, open
+    cell = Cell(kinematics, [(_pick(),), ()])
+    original, late, log = cell.answer, [], []
+
+    def close_late(c):
+        if isinstance(c, ev.SendGripper) and c.opening_m < SIZE and not late:
+            late.append((c, cell.t[0] + 0.3))
+            return
+        if isinstance(c, ev.SendTrajectory):
+            log.append((labels_of(c), cell.t[0]))
+        if isinstance(c, ev.SendGripper):
+            log.append((["gripper", round(c.opening_m, 3)], cell.t[0]))
+        original(c)
+
+    def tick_feed(e, feed=cell.feed):
+        if late and late[0] is not None and cell.t[0] >= late[0][1]:
+            c, _ = late[0]
+            late[0] = None
+            log.append((["close taken"], cell.t[0]))
+            original(c)
+        feed(e)
+
+    cell.answer, cell.feed = close_late, tick_feed
+    assert cell.run() == 0
+    names = [n for n, _ in log]
+    taken = next(t for n, t in log if n == ["close taken"])
+    lift = next(t for n, t in log if n[0] == "lift")
+    assert lift >= taken                                             # not lifted before the fingers closed
+    assert ["gripper", 0.065] in names[names.index(["close taken"]):]   # the release was sent

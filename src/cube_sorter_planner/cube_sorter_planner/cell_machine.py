@@ -50,7 +50,7 @@ import numpy as np
 from cube_sorter_robot.motion import PickRequest, Segment, Unreachable, join_moves, plan_any_grasp, with_dwell
 from cube_sorter_robot.motion.push import grasp_fits_where_it_stands, plan_push
 from cube_sorter_robot.robot_client import (GRIPPER_ACK_M, FrameRequest, MoveResult, StatusView, TrajectoryWatch,
-                                            gripper_settled, trajectory_id)
+                                            gripper_acknowledged, gripper_settled, trajectory_id)
 
 from .cell_events import (_RUNNING, TRANSITIONS, Finish, JointsEvent, Log, MarkersEvent, PickListEvent, PickView, PublishBlocked,
                           PublishState, RobotStatusEvent, SaveImage, SendGripper, SendTrajectory, Tick,
@@ -112,6 +112,9 @@ class _Job:
     started: tuple[float, float] = (0.0, 0.0)            # (node, wall) s when it started
     watch: TrajectoryWatch | None = None
     gripper_cmd_s: float = 0.0
+    gripper_ack_s: float | None = None                   # robot time its status first showed the command taken
+    gripper_refused: int = 0                             # robot_node's refusals before the command
+    gripper_cmds: int = 0                                # gripper commands sent in this job
     pushed: object = None                                # a push job: its motion.push.PushPlan
     done_stamp_s: float | None = None                    # robot time the running move was first seen done
 
@@ -825,6 +828,7 @@ class CellMachine:
         elif self._releases_into_retreat(job, seg):
             # the fingers open while the retreat waits release_dwell_s, then it rises (no wait for the gripper)
             self._emit(SendGripper(seg.opening_m))
+            job.gripper_cmds += 1
             retreat = job.segments.pop(0)
             seg = (self._retreat_from_where_it_is(retreat) if self._stopped_short()
                    else with_dwell(retreat, self.q_start(), self.config.release_dwell_s))
@@ -833,7 +837,9 @@ class CellMachine:
         job.segment, job.started, job.watch = seg, self.clock(), None
         if seg.kind == "gripper":
             self._emit(SendGripper(seg.opening_m))
-            job.gripper_cmd_s = job.started[0]
+            st = self.inputs.status
+            job.gripper_cmd_s, job.gripper_ack_s = job.started[0], None
+            job.gripper_refused, job.gripper_cmds = (st.trajectories_refused if st else 0), job.gripper_cmds + 1
         elif seg.points:
             self._traj_count += 1
             tid = trajectory_id(self.config.trajectory_prefix, self._traj_count, seg.label)
@@ -880,7 +886,10 @@ class CellMachine:
         the join, and so does a close (its grasp is checked before the lift is sent)."""
         while job.segments:
             nxt = job.segments[0]
-            if nxt.kind == "gripper" and self._gripper_is_at(nxt.opening_m):
+            # (only before the job's first gripper command: the release after a close is always sent; a
+            # close judged settled before it had begun once made a release look done, and the cube was
+            # carried away: benchmark n05_ids2_l1)
+            if nxt.kind == "gripper" and job.gripper_cmds == 0 and self._gripper_is_at(nxt.opening_m):
                 job.segments.pop(0)
             elif nxt.kind == "move":
                 seg = join_moves(seg, job.segments.pop(0))
@@ -900,7 +909,19 @@ class CellMachine:
         seg = job.segment
         now = self.clock()[0]
         if seg.kind == "gripper":
-            settled = gripper_settled(self.inputs.gripper, job.gripper_cmd_s)
+            if job.gripper_ack_s is None:
+                # settled counts from when robot_node shows the command taken: samples from before it
+                # arrived show the fingers still, where they were
+                st = self.inputs.status
+                if st is not None and gripper_acknowledged(st, seg.opening_m, job.gripper_refused):
+                    job.gripper_ack_s = max(st.stamp_s, job.gripper_cmd_s)
+                elif now - job.gripper_cmd_s > GRIPPER_TIMEOUT_S:
+                    self._fail(f"robot_node did not take the gripper command ({seg.opening_m * 1000:.1f} mm) "
+                               f"in {GRIPPER_TIMEOUT_S:g} s")
+                    return True
+                else:
+                    return False
+            settled = gripper_settled(self.inputs.gripper, job.gripper_ack_s)
             if not settled:
                 if settled is None or now - job.gripper_cmd_s > GRIPPER_TIMEOUT_S:
                     self._fail("the gripper reports no opening on joint_states")
