@@ -87,6 +87,26 @@ def test_a_cube_8_mm_from_a_box_wall_is_blocked_not_given_up_and_sorted(repo_roo
 
 
 @pytest.mark.slow
+def test_a_cube_7_mm_from_a_wall_with_a_corner_to_it_is_held_off_centre_and_sorted(repo_root, tmp_path, ros_env):
+    """config/scenes/beside_wall_turned.yaml: turned 44 deg, 7 mm outside a box wall, no centred
+    grasp fits; the pads close 8 mm off the middle of the faces, the fingers hold it by friction
+    off centre, and it lands in its box (ground truth), inside the slot it was planned for."""
+    run, out, verdict, rr = _sorted_fully(repo_root, ros_env, repo_root / "config/scenes/beside_wall_turned.yaml",
+                                          tmp_path / "report", 300)
+    record = next(c for c in rr["cubes"] if c["marker_id"] == 11)
+    assert record["outcome"] == "sorted" and "mm off the middle of the faces" in record["grasp"], record
+    final = json.loads((tmp_path / "report" / "final_state.json").read_text())
+    cube = next(c for c in final["cubes"] if c["marker_id"] == 11)
+    box = next(b for b in final["boxes"] if b["marker_id"] == next(c.box for c in verdict.cubes if c.marker_id == 11))
+    dx, dy = cube["position"][0] - box["position"][0], cube["position"][1] - box["position"][1]
+    c, s = math.cos(box["yaw"]), math.sin(box["yaw"])
+    local = (c * dx + s * dy, -s * dx + c * dy)
+    # set down where it was planned to go (a slot: 45 mm from the box centre per axis, or the centre)
+    assert all(min(abs(v), abs(abs(v) - 0.045)) < 0.004 for v in local), local
+    assert run.returncode == 0, out[-3000:]
+
+
+@pytest.mark.slow
 def test_sort_cubes_calibrate_sorts_with_the_files_it_measured(repo_root, tmp_path, ros_env):
     """--calibrate: the intrinsics from rendered ChArUco views, the camera pose from the arm
     showing a cube it picked itself (calibrate_hand_eye --live --pick-free), then the small

@@ -15,7 +15,7 @@ from cube_sorter_robot.kinematics import CrsKinematics
 from cube_sorter_robot.motion import (FINGER_ROOT_Z_M, FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
                                       BoxObstacle, MotionConfig, MotionPlanner, Obstacles, PickRequest, Unreachable,
                                       plan_any_grasp)
-from cube_sorter_robot.motion.grasps import GRASP_POSE_MARGIN_M, openings, tightest_open_width_m
+from cube_sorter_robot.motion.grasps import GRASP_POSE_MARGIN_M, grasp_choices, openings, tightest_open_width_m
 from cube_sorter_robot.transforms import make_T
 
 SIZE = 0.04
@@ -136,6 +136,37 @@ def test_a_stacked_cube_8_mm_outside_a_box_wall_is_picked_with_a_tilted_grasp(ki
     assert _fingers_clear_of_the_wall(kinematics, plan.segments, box)[1] > 0.0
 
 
+def test_a_cube_7_mm_outside_a_wall_with_a_corner_to_it_is_picked_with_the_pads_off_the_middle(kinematics):
+    """Turned 44 deg to the wall, 7 mm from it: at every opening and tilt one finger's outer corner
+    comes within the wall (no centred grasp fits); with the pads 8 mm off the middle of the faces
+    that corner moves along the wall, clear of it. The cube is carried off centre and set down
+    with its centre on the place all the same."""
+    cube, yaw, box, obstacles = _beside_the_wall(0.007, math.radians(44.0), along_m=0.0)
+    planner = MotionPlanner(kinematics, MotionConfig(), obstacles)
+    start = planner.plan_photo(kinematics.q_default_seed).q_end
+    for choice in grasp_choices(planner.config, SIZE):
+        if choice.offset_m == 0.0:                  # no centred grasp fits: the wall is in the way
+            with pytest.raises(Unreachable) as centred:
+                planner.plan_pick_and_place(choice.request(_request(cube, yaw)), start)
+            assert not centred.value.blocked_by_cube
+    plan = plan_any_grasp(planner, _request(cube, yaw), start)
+    assert abs(plan.choice.offset_m) == pytest.approx(0.008) and plan.choice.tilt_rad == 0.0
+    assert "mm off the middle of the faces" in plan.description
+    opening, clearance = _fingers_clear_of_the_wall(kinematics, plan.segments, box)
+    assert clearance > 0.0, clearance
+    # at the grasp the TCP stands 8 mm from the cube's centre, across the finger axis
+    descend = next(s for s in plan.segments if s.label == "descend")
+    T_grasp = kinematics.fk_tcp(descend.q_end)
+    across = T_grasp[:2, 3] - np.array(cube[:2])
+    assert np.linalg.norm(across) == pytest.approx(0.008, abs=1e-4)
+    assert abs(float(across @ T_grasp[:2, 0])) < 1e-4 * np.linalg.norm(T_grasp[:2, 0])  # not along the finger axis
+    # at the release the cube's centre (held as at the grasp) is over the place
+    T_cube_in_tcp = np.linalg.inv(T_grasp) @ make_T(np.eye(3), cube)
+    lower = next(s for s in plan.segments if s.label == "lower")
+    centre = (kinematics.fk_tcp(lower.q_end) @ T_cube_in_tcp)[:3, 3]
+    assert centre[:2] == pytest.approx(PLACE[:2], abs=1e-4)
+
+
 def test_a_cube_whose_other_axis_is_blocked_by_a_neighbour_is_blocked_not_ungraspable(kinematics):
     """Square to the wall and 8 mm from it, a neighbour 12 mm away along the wall: the fingers
     fit neither between the cube and the wall nor between the cube and the neighbour. The old way
@@ -185,8 +216,10 @@ def test_the_openings_tried_are_the_configured_ones_then_the_tightest():
     (dict(open_width_m=float("nan")), "open_width_m"),
     (dict(grasp_tilt_rad=-0.1), "grasp_tilt_rad"),
     (dict(grasp_tilt_rad=2.0), "grasp_tilt_rad"),
+    (dict(grasp_offset_m=0.01), "grasp_offset_m"),      # the pads would overhang the faces
+    (dict(grasp_offset_m=float("inf")), "grasp_offset_m"),
 ])
-def test_a_bad_opening_or_tilt_in_a_request_is_refused_naming_it(changes, match):
+def test_a_bad_opening_tilt_or_offset_in_a_request_is_refused_naming_it(changes, match):
     with pytest.raises(ValueError, match=match):
         PickRequest(cube_center_m=(0.45, 0.0, 0.02), finger_yaw_rad=0.0, place_center_m=PLACE,
                     place_finger_yaw_rad=0.0, transfer_center_z_m=0.2, **changes)

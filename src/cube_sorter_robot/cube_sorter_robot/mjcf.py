@@ -158,6 +158,8 @@ _PALM_HALF_X_M: Final[float] = 0.065
 _PALM_HALF_Y_M: Final[float] = 0.025
 _FINGER_HALF_THICKNESS_M: Final[float] = 0.005
 _FINGER_HALF_WIDTH_M: Final[float] = 0.011   # along flange y
+#: The finger pads' width along flange y [m] (the fingers' width).
+PAD_WIDTH_M: Final[float] = 2.0 * _FINGER_HALF_WIDTH_M
 _PAD_THICKNESS_M: Final[float] = 0.004
 #: Half the pad height along flange z [m]; the fingertips are this far beyond the TCP.
 PAD_HALF_HEIGHT_M: Final[float] = 0.0125

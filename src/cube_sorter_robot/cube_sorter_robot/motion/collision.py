@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cube_sorter_robot.kinematics import CrsKinematics
-from cube_sorter_robot.mjcf import PAD_HALF_HEIGHT_M
+from cube_sorter_robot.mjcf import PAD_HALF_HEIGHT_M, PAD_WIDTH_M
 from cube_sorter_robot.motion.obstacles import _Boxes
 from cube_sorter_robot.motion.types import _Failure, _xyz
 from cube_sorter_robot.trajectory import JointLimits, Trajectory
@@ -20,7 +20,7 @@ from cube_sorter_robot.transforms import make_T
 #: The gripper's shape in the TCP frame (mirrors ``mjcf``'s gripper model). TCP z points out
 #: of the fingertips; the fingertips end ``PAD_HALF_HEIGHT_M`` beyond the TCP.
 FINGER_THICKNESS_M = 0.014      # pad (4 mm) and finger (10 mm), along TCP x
-FINGER_WIDTH_M = 0.022          # along TCP y
+FINGER_WIDTH_M = PAD_WIDTH_M     # along TCP y
 FINGER_ROOT_Z_M = -0.06         # the palm's lower face, TCP z
 FINGER_TIP_Z_M = PAD_HALF_HEIGHT_M
 PALM_HALF_SIZE_M = (0.065, 0.025, 0.03)

@@ -8,7 +8,10 @@ fingers open more or less wide, and with the tool pointing down or tilted about 
 axis. A cube 5 to 15 mm outside a box wall leaves no room for a finger between it and the
 wall: it is taken across the other axis (the fingers along the wall), and where it stands
 turned to the wall, the fingers' outer corners come nearer the wall the wider they open, so a
-narrower opening fits where the wide one does not.
+narrower opening fits where the wide one does not; and where no opening or tilt fits, the pads
+can close off the middle of the faces (``grasp_offset_m``, either way across the finger axis, as
+far as the pads stay whole on the faces), which moves the fingers' corners that far along the
+wall or away from a cube beside.
 
 The order (the first collision-free motion wins; each try is one
 ``MotionPlanner.plan_pick_and_place``, which checks approach, descent, lift, transfer, lower and
@@ -16,12 +19,15 @@ retreat against the cubes, the boxes' walls and floors, the refused cubes and th
     for each tilt of ``(0,) + CLEARING_TILTS_RAD`` (0: pointing down wherever reachable),
     for each opening of :func:`openings` (``open_width_m``, ``narrow_open_width_m``, then
     :func:`tightest_open_width_m`), widest first,
-    for each axis, the request's first.
+    for each axis, the request's first;
+then, pointing down, for each opening, for each axis, the pads off the middle by
+:func:`grasp_offsets` (+d, then -d).
 A try is left out when an earlier one says it cannot help: for an axis whose grasp is out of
 reach, nothing else on that axis (a place out of reach, or the forearm or the wrist in the
 way, ends the search: no other grasp changes those); a narrower opening only after a finger was in the way; a tilt
-only after the gripper itself (a finger or the palm) was in the way on the way to the cube. A
-cube is ungraspable only when no try fits.
+only after the gripper itself (a finger or the palm) was in the way on the way to the cube; an
+offset only on an axis where a finger was in the way. A cube is ungraspable only when no try
+fits.
 
 Lengths [m], angles [rad] (module docstring of ``cube_sorter_robot.motion``).
 """
@@ -35,7 +41,8 @@ import numpy as np
 from cube_sorter_robot.motion.collision import ARM_LINKS, GRIPPER_CLEARANCE_M, _gripper_parts, overlaps
 from cube_sorter_robot.motion.obstacles import static_boxes, without_cube
 from cube_sorter_robot.motion.paths import grasp_options, grasp_tilt_level
-from cube_sorter_robot.motion.types import MotionConfig, PickRequest, Segment, Unreachable, _xyz
+from cube_sorter_robot.motion.types import (MotionConfig, PickRequest, Segment, Unreachable, _xyz,
+                                            grasp_offset_limit_m, grasp_point)
 from cube_sorter_robot.transforms import make_T
 
 #: The detector's pose error allowed for at the tightest opening, per side [m], on top of the
@@ -58,23 +65,28 @@ OTHER_AXIS_RAD = 0.5 * math.pi
 @dataclass(frozen=True)
 class GraspChoice:
     """One grasp: ``axis_turn_rad`` (0: the request's finger axis; OTHER_AXIS_RAD: the other),
-    the opening ``open_width_m`` [m] and the tilt about the finger axis ``tilt_rad`` [rad]."""
+    the opening ``open_width_m`` [m], the tilt about the finger axis ``tilt_rad`` [rad] and the
+    pads' offset from the middle of the faces ``offset_m`` [m] (``PickRequest.grasp_offset_m``)."""
 
     axis_turn_rad: float
     open_width_m: float
     tilt_rad: float = 0.0
+    offset_m: float = 0.0
 
     def describe(self) -> str:
         """E.g. ``"the other finger axis, fingers open 50 mm, tilted 0.15 rad"``."""
         axis = "the planner's finger axis" if self.axis_turn_rad == 0.0 else "the other finger axis"
         tilt = f", tilted {self.tilt_rad:.2f} rad about the finger axis" if self.tilt_rad else ""
-        return f"{axis}, fingers open {self.open_width_m * 1000:.0f} mm{tilt}"
+        offset = (f", the pads {self.offset_m * 1000:+.0f} mm off the middle of the faces"
+                  if self.offset_m else "")
+        return f"{axis}, fingers open {self.open_width_m * 1000:.0f} mm{tilt}{offset}"
 
     def request(self, request: PickRequest) -> PickRequest:
         """``request`` with this grasp (finger and place yaw turned, opening, tilt)."""
         return replace(request, finger_yaw_rad=request.finger_yaw_rad + self.axis_turn_rad,
                        place_finger_yaw_rad=request.place_finger_yaw_rad + self.axis_turn_rad,
-                       open_width_m=self.open_width_m, grasp_tilt_rad=self.tilt_rad)
+                       open_width_m=self.open_width_m, grasp_tilt_rad=self.tilt_rad,
+                       grasp_offset_m=self.offset_m)
 
 
 @dataclass(frozen=True)
@@ -108,12 +120,24 @@ def openings(config: MotionConfig, cube_size_m: float) -> tuple[float, ...]:
     return tuple(result)
 
 
+def grasp_offsets(cube_size_m: float) -> tuple[float, ...]:
+    """The pads' offsets [m] from the middle of the faces tried after every centred grasp:
+    ``+d, -d`` with d = ``grasp_offset_limit_m`` (none for a cube too small for one)."""
+    d = grasp_offset_limit_m(cube_size_m)
+    return (d, -d) if d > 1e-4 else ()
+
+
 def grasp_choices(config: MotionConfig, cube_size_m: float) -> list[GraspChoice]:
     """Every grasp in the order tried (module docstring)."""
-    return [GraspChoice(turn, width, tilt)
-            for tilt in (0.0,) + CLEARING_TILTS_RAD
-            for width in openings(config, cube_size_m)
-            for turn in (0.0, OTHER_AXIS_RAD)]
+    widths = openings(config, cube_size_m)
+    centred = [GraspChoice(turn, width, tilt)
+               for tilt in (0.0,) + CLEARING_TILTS_RAD
+               for width in widths
+               for turn in (0.0, OTHER_AXIS_RAD)]
+    return centred + [GraspChoice(turn, width, 0.0, offset)
+                      for width in widths
+                      for turn in (0.0, OTHER_AXIS_RAD)
+                      for offset in grasp_offsets(cube_size_m)]
 
 
 def gripper_in_the_way(error: Unreachable) -> bool:
@@ -142,9 +166,13 @@ def plan_any_grasp(planner, request: PickRequest, q_start, obstacles=None) -> Gr
     dead_axes: set[float] = set()
     no_narrower: set[tuple[float, float]] = set()     # (axis, tilt): a narrower opening cannot help
     no_tilt: set[float] = set()                       # axes a tilt cannot help
+    finger_hit: set[float] = set()                    # axes where a finger was in the way
     for choice in choices:
         turn = choice.axis_turn_rad
-        if turn in dead_axes or (turn, choice.tilt_rad) in no_narrower:
+        if choice.offset_m:
+            if turn in dead_axes or turn not in finger_hit:
+                continue
+        elif turn in dead_axes or (turn, choice.tilt_rad) in no_narrower:
             continue
         if choice.tilt_rad and turn in no_tilt:
             continue
@@ -162,6 +190,8 @@ def plan_any_grasp(planner, request: PickRequest, q_start, obstacles=None) -> Gr
                 dead_axes.add(turn)
             if "finger" not in error.part:
                 no_narrower.add((turn, choice.tilt_rad))
+            elif choice.tilt_rad == 0.0:
+                finger_hit.add(turn)
             if choice.tilt_rad == 0.0 and not (error.phase in PICK_PHASES and gripper_in_the_way(error)):
                 no_tilt.add(turn)
             continue
@@ -205,7 +235,7 @@ def _hit_at_the_grasp(planner, request: PickRequest, obstacles) -> Unreachable |
         rotations = [R for R, _ in grasp_tilt_level(request.finger_yaw_rad, request.grasp_tilt_rad)]
     else:
         rotations = [R for level in grasp_options(request.finger_yaw_rad, cfg.max_tilt_rad) for R, _ in level]
-    tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
+    tcp = grasp_point(request, cfg.grasp_height_offset_m)
     parts = _gripper_parts(request.open_width_m)
     first = None
     for R in rotations:

@@ -24,7 +24,7 @@ from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_tim
                                              time_parameterize, time_parameterize_many)
 from cube_sorter_robot.motion.types import (
     CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
-    Unreachable, _Failure, _finite, _xyz)
+    Unreachable, _Failure, _finite, _xyz, grasp_point)
 from cube_sorter_robot.trajectory import JointLimits, Trajectory, rest_to_rest
 from cube_sorter_robot.transforms import make_T, rot_z
 
@@ -264,7 +264,7 @@ class MotionPlanner:
                         else [grasp_tilt_level(request.finger_yaw_rad, request.grasp_tilt_rad)])
         place_levels = place_option_levels(request.place_finger_yaw_rad, place, cfg.max_tilt_rad)
         failures: list[_Failure] = []
-        grasp_tcp = cube + np.array((0.0, 0.0, cfg.grasp_height_offset_m))
+        grasp_tcp = grasp_point(request, cfg.grasp_height_offset_m)
         if not any(self.kinematics.reachable_tcp(make_T(R, grasp_tcp))
                    for level in grasp_levels for R, _ in level):
             raise Unreachable(
@@ -273,8 +273,8 @@ class MotionPlanner:
                 f"({math.hypot(cube[0], cube[1]):.3f} m from the base axis)", "grasp", out_of_reach=True)
         # Reach of the place with the cube held as by a grasp pointing down (a tilted grasp
         # turns the cube a little in the fingers; that is ignored here).
-        T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), cube + np.array(
-            (0.0, 0.0, cfg.grasp_height_offset_m)))) @ make_T(rot_z(request.finger_yaw_rad), cube)
+        T_tcp_cube_down = np.linalg.inv(make_T(_rot_down(request.finger_yaw_rad), grasp_tcp)) @ make_T(
+            rot_z(request.finger_yaw_rad), cube)
         memo: dict = {}     # per lift or pose: its TCP, IK branch, reachability (_place_candidates)
         place_reachable = any(
             self._reachable(self._place_poses(R, T_tcp_cube_down, place, rest_bottom_z, carry_z,
@@ -297,7 +297,7 @@ class MotionPlanner:
         collisions: list[_Failure] = []
         shared: tuple = ({}, {})        # timings and pick checks kept per lift path
         for grasp_level in grasp_levels:
-            lifts_by_option = self._lift_candidates(grasp_level, cube, carry_z, q0, failures)
+            lifts_by_option = self._lift_candidates(grasp_level, cube, grasp_tcp, carry_z, q0, failures)
             if not any(lifts for *_, lifts in lifts_by_option):
                 continue
             lifted = True
@@ -374,16 +374,16 @@ class MotionPlanner:
             result.append(qs)
         return result
 
-    def _lift_candidates(self, options, cube, carry_z, q0, failures):
+    def _lift_candidates(self, options, cube, grasp_tcp, carry_z, q0, failures):
         """Per grasp orientation option: (R_base_tcp, note, T_tcp_cube, lift joint paths),
-        one lift path per IK solution of the grasp pose (in the kinematics' order: nearest
-        to ``q0`` first) whose straight line up is continuous to the carry height or, where
-        its branch ends below that, at least ``approach_clearance_m`` (``_rise_many``)."""
+        one lift path per IK solution of the grasp pose (the TCP at ``grasp_tcp``; in the
+        kinematics' order: nearest to ``q0`` first) whose straight line up is continuous to
+        the carry height or, where its branch ends below that, at least
+        ``approach_clearance_m`` (``_rise_many``)."""
         cfg = self.config
-        offset = cfg.grasp_height_offset_m
         result = []
         for R_grasp, note in options:
-            T_grasp = make_T(R_grasp, cube + np.array((0.0, 0.0, offset)))
+            T_grasp = make_T(R_grasp, grasp_tcp)
             finger_yaw = math.atan2(R_grasp[1, 0], R_grasp[0, 0])
             T_tcp_cube = np.linalg.inv(T_grasp) @ make_T(rot_z(finger_yaw), cube)
             line = rise_poses(self.kinematics, T_grasp, cfg.approach_clearance_m,

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cube_sorter_robot.limits import GRIPPER_OPENING_MAX_M
+from cube_sorter_robot.mjcf import PAD_WIDTH_M
 from cube_sorter_robot.trajectory import TrajectoryPoint
 
 #: The gripper closes to ``cube_size - CLOSE_SQUEEZE_M`` [m], so it squeezes the cube.
@@ -104,6 +105,21 @@ def _finite_floats(value, count: int | None = None) -> tuple[float, ...] | None:
     if not values or (count is not None and len(values) != count):
         return None
     return values if all(math.isfinite(v) for v in values) else None
+
+
+def grasp_offset_limit_m(cube_size_m: float) -> float:
+    """The largest ``PickRequest.grasp_offset_m`` [m] for a cube of ``cube_size_m`` [m]: the
+    pads (``mjcf.PAD_WIDTH_M`` wide) whole on its faces, 1 mm to spare (0 for a cube narrower
+    than that)."""
+    return max(0.0, 0.5 * (float(cube_size_m) - PAD_WIDTH_M) - 0.001)
+
+
+def grasp_point(request, height_offset_m: float) -> np.ndarray:
+    """The TCP at the grasp of ``request`` [m], shape (3,): the cube's centre, ``height_offset_m``
+    up and ``request.grasp_offset_m`` across the finger axis (toward finger yaw + pi/2)."""
+    yaw = request.finger_yaw_rad
+    d = request.grasp_offset_m
+    return np.array(request.cube_center_m) + np.array((-d * math.sin(yaw), d * math.cos(yaw), height_offset_m))
 
 
 def _xyz(p) -> str:
@@ -268,6 +284,11 @@ class PickRequest:
     grasp_tilt_rad: 0: the grasp points down where it can (tilted only where that is out of
         reach); t > 0: the grasp tilts t [rad] about the finger axis, either way (the pads stay
         flat on the faces), to lean the fingers or the palm away from an obstacle.
+    grasp_offset_m: 0: the pads close on the middle of the faces; d != 0: the TCP stands d [m]
+        from the cube's centre horizontally, across the finger axis (toward finger yaw + pi/2),
+        the pads off the middle of the faces, to keep the fingers' outer corners away from a
+        wall or a cube beside (the cube is carried so and set down in its place all the same).
+        At most ``grasp_offset_limit_m``: the pads stay whole on the faces.
     """
 
     cube_center_m: tuple[float, float, float]
@@ -278,6 +299,7 @@ class PickRequest:
     cube_size_m: float = 0.04
     open_width_m: float | None = None
     grasp_tilt_rad: float = 0.0
+    grasp_offset_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("cube_center_m", "place_center_m"):
@@ -307,6 +329,12 @@ class PickRequest:
             raise ValueError(f"PickRequest.grasp_tilt_rad must be in [0, pi/2) rad, got "
                              f"{self.grasp_tilt_rad!r}")
         object.__setattr__(self, "grasp_tilt_rad", float(self.grasp_tilt_rad))
+        limit = grasp_offset_limit_m(self.cube_size_m)
+        if not (_finite(self.grasp_offset_m) and abs(float(self.grasp_offset_m)) <= limit + 1e-9):
+            raise ValueError(f"PickRequest.grasp_offset_m must be within +-{limit:.4f} m (the pads, "
+                             f"{PAD_WIDTH_M * 1000:.0f} mm wide, whole on the {self.cube_size_m * 1000:.0f} mm "
+                             f"faces), got {self.grasp_offset_m!r}")
+        object.__setattr__(self, "grasp_offset_m", float(self.grasp_offset_m))
         lowest = max(self.cube_center_m[2], self.place_center_m[2])
         if self.transfer_center_z_m < lowest:
             raise ValueError(f"PickRequest.transfer_center_z_m = {self.transfer_center_z_m} m is "
