@@ -89,7 +89,7 @@ def test_a_cube_8_mm_from_a_box_wall_is_blocked_not_given_up_and_sorted(repo_roo
 @pytest.mark.slow
 def test_a_cube_7_mm_from_a_wall_with_a_corner_to_it_is_held_off_centre_and_sorted(repo_root, tmp_path, ros_env):
     """config/scenes/beside_wall_turned.yaml: turned 44 deg, 7 mm outside a box wall, no centred
-    grasp fits; the pads close 8 mm off the middle of the faces, the fingers hold it by friction
+    grasp fits; the pads close 9 mm off the middle of the faces, the fingers hold it by friction
     off centre, and it lands in its box (ground truth), inside the slot it was planned for."""
     run, out, verdict, rr = _sorted_fully(repo_root, ros_env, repo_root / "config/scenes/beside_wall_turned.yaml",
                                           tmp_path / "report", 300)

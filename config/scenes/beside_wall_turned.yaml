@@ -1,6 +1,6 @@
 # A cube 7 mm outside a box wall, turned 44 deg to it (a corner toward the wall): across either
 # axis of its faces, at every opening and tilt, one finger's outer corner comes within the wall.
-# The pads closing 8 mm off the middle of the faces move that corner along the wall and clear
+# The pads closing 9 mm off the middle of the faces move that corner along the wall and clear
 # of it (issue 11, item 2: every grasp tried). A second cube stands in the open.
 name: beside_wall_turned
 dictionary: DICT_4X4_50

@@ -136,29 +136,37 @@ def test_a_stacked_cube_8_mm_outside_a_box_wall_is_picked_with_a_tilted_grasp(ki
     assert _fingers_clear_of_the_wall(kinematics, plan.segments, box)[1] > 0.0
 
 
-def test_a_cube_7_mm_outside_a_wall_with_a_corner_to_it_is_picked_with_the_pads_off_the_middle(kinematics):
-    """Turned 44 deg to the wall, 7 mm from it: at every opening and tilt one finger's outer corner
-    comes within the wall (no centred grasp fits); with the pads 8 mm off the middle of the faces
-    that corner moves along the wall, clear of it. The cube is carried off centre and set down
-    with its centre on the place all the same."""
-    cube, yaw, box, obstacles = _beside_the_wall(0.007, math.radians(44.0), along_m=0.0)
+@pytest.mark.parametrize("gap_m, offset_m", [(0.007, 0.009), (0.005, 0.011)])
+def test_a_cube_just_outside_a_wall_with_a_corner_to_it_is_picked_with_the_pads_off_the_middle(kinematics, gap_m,
+                                                                                                offset_m):
+    """Turned 44 deg to the wall, 7 (5) mm from it: at every opening and tilt one finger's outer
+    corner comes within the wall (no centred grasp fits); with the pads 9 mm off the middle of the
+    faces (their edge at the face's edge), or at 5 mm 11 mm (2 mm of pad beyond it), that corner
+    moves along the wall, clear of it. The cube is carried off centre and set down with its centre
+    on the place all the same."""
+    cube, yaw, box, obstacles = _beside_the_wall(gap_m, math.radians(44.0), along_m=0.0)
     planner = MotionPlanner(kinematics, MotionConfig(), obstacles)
     start = planner.plan_photo(kinematics.q_default_seed).q_end
-    for choice in grasp_choices(planner.config, SIZE):
-        if choice.offset_m == 0.0:                  # no centred grasp fits: the wall is in the way
+    choices = grasp_choices(planner.config, SIZE)
+    for choice in choices:
+        if choice.offset_m == 0.0:                      # no centred grasp fits: the wall
             with pytest.raises(Unreachable) as centred:
                 planner.plan_pick_and_place(choice.request(_request(cube, yaw)), start)
             assert not centred.value.blocked_by_cube
     plan = plan_any_grasp(planner, _request(cube, yaw), start)
-    assert abs(plan.choice.offset_m) == pytest.approx(0.008) and plan.choice.tilt_rad == 0.0
+    assert abs(plan.choice.offset_m) == pytest.approx(offset_m) and plan.choice.tilt_rad == 0.0
+    for choice in choices[:choices.index(plan.choice)]:  # every offset tried before it fails too
+        if choice.offset_m and choice.axis_turn_rad == plan.choice.axis_turn_rad:
+            with pytest.raises(Unreachable):
+                planner.plan_pick_and_place(choice.request(_request(cube, yaw)), start)
     assert "mm off the middle of the faces" in plan.description
     opening, clearance = _fingers_clear_of_the_wall(kinematics, plan.segments, box)
-    assert clearance > 0.0, clearance
+    assert clearance > 0.003, clearance               # the collision model's clearance, at least
     # at the grasp the TCP stands 8 mm from the cube's centre, across the finger axis
     descend = next(s for s in plan.segments if s.label == "descend")
     T_grasp = kinematics.fk_tcp(descend.q_end)
     across = T_grasp[:2, 3] - np.array(cube[:2])
-    assert np.linalg.norm(across) == pytest.approx(0.008, abs=1e-4)
+    assert np.linalg.norm(across) == pytest.approx(offset_m, abs=1e-4)
     assert abs(float(across @ T_grasp[:2, 0])) < 1e-4 * np.linalg.norm(T_grasp[:2, 0])  # not along the finger axis
     # at the release the cube's centre (held as at the grasp) is over the place
     T_cube_in_tcp = np.linalg.inv(T_grasp) @ make_T(np.eye(3), cube)
@@ -216,7 +224,7 @@ def test_the_openings_tried_are_the_configured_ones_then_the_tightest():
     (dict(open_width_m=float("nan")), "open_width_m"),
     (dict(grasp_tilt_rad=-0.1), "grasp_tilt_rad"),
     (dict(grasp_tilt_rad=2.0), "grasp_tilt_rad"),
-    (dict(grasp_offset_m=0.01), "grasp_offset_m"),      # the pads would overhang the faces
+    (dict(grasp_offset_m=0.0115), "grasp_offset_m"),    # a pad more than 2 mm beyond a face
     (dict(grasp_offset_m=float("inf")), "grasp_offset_m"),
 ])
 def test_a_bad_opening_tilt_or_offset_in_a_request_is_refused_naming_it(changes, match):

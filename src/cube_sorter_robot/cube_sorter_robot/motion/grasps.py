@@ -10,7 +10,7 @@ wall: it is taken across the other axis (the fingers along the wall), and where 
 turned to the wall, the fingers' outer corners come nearer the wall the wider they open, so a
 narrower opening fits where the wide one does not; and where no opening or tilt fits, the pads
 can close off the middle of the faces (``grasp_offset_m``, either way across the finger axis, as
-far as the pads stay whole on the faces), which moves the fingers' corners that far along the
+far as the pads stay on the faces but for 2 mm), which moves the fingers' corners that far along the
 wall or away from a cube beside.
 
 The order (the first collision-free motion wins; each try is one
@@ -21,7 +21,7 @@ retreat against the cubes, the boxes' walls and floors, the refused cubes and th
     :func:`tightest_open_width_m`), widest first,
     for each axis, the request's first;
 then, pointing down, for each opening, for each axis, the pads off the middle by
-:func:`grasp_offsets` (+d, then -d).
+:func:`grasp_offsets` (the pads whole on the faces, then 2 mm beyond; +d, then -d each).
 A try is left out when an earlier one says it cannot help: for an axis whose grasp is out of
 reach, nothing else on that axis (a place out of reach, or the forearm or the wrist in the
 way, ends the search: no other grasp changes those); a narrower opening only after a finger was in the way; a tilt
@@ -42,7 +42,7 @@ from cube_sorter_robot.motion.collision import ARM_LINKS, GRIPPER_CLEARANCE_M, _
 from cube_sorter_robot.motion.obstacles import static_boxes, without_cube
 from cube_sorter_robot.motion.paths import grasp_options, grasp_tilt_level
 from cube_sorter_robot.motion.types import (MotionConfig, PickRequest, Segment, Unreachable, _xyz,
-                                            grasp_offset_limit_m, grasp_point)
+                                            PAD_OVERHANG_MAX_M, grasp_offset_limit_m, grasp_point)
 from cube_sorter_robot.transforms import make_T
 
 #: The detector's pose error allowed for at the tightest opening, per side [m], on top of the
@@ -121,10 +121,18 @@ def openings(config: MotionConfig, cube_size_m: float) -> tuple[float, ...]:
 
 
 def grasp_offsets(cube_size_m: float) -> tuple[float, ...]:
-    """The pads' offsets [m] from the middle of the faces tried after every centred grasp:
-    ``+d, -d`` with d = ``grasp_offset_limit_m`` (none for a cube too small for one)."""
-    d = grasp_offset_limit_m(cube_size_m)
-    return (d, -d) if d > 1e-4 else ()
+    """The pads' offsets [m] from the middle of the faces tried after every centred grasp: the
+    pads whole on the faces (d = half the cube less half a pad), then as far as
+    ``grasp_offset_limit_m``, each ``+d, -d`` (the least that fits keeps the most pad on the
+    face; the farther one where the nearer leaves a corner on the wall). None for a cube not
+    wider than a pad."""
+    limit = grasp_offset_limit_m(cube_size_m)
+    whole = max(0.0, limit - PAD_OVERHANG_MAX_M)
+    result: list[float] = []
+    for d in (whole, limit):
+        if d > 1e-4 and d not in result:
+            result += [d, -d]
+    return tuple(result)
 
 
 def grasp_choices(config: MotionConfig, cube_size_m: float) -> list[GraspChoice]:

@@ -107,11 +107,18 @@ def _finite_floats(value, count: int | None = None) -> tuple[float, ...] | None:
     return values if all(math.isfinite(v) for v in values) else None
 
 
+#: How far [m] a pad may reach beyond the edge of a face at a grasp off the middle of the faces
+#: (20 of a 22 mm pad on the face; the cube is held by friction on that).
+PAD_OVERHANG_MAX_M = 0.002
+
+
 def grasp_offset_limit_m(cube_size_m: float) -> float:
     """The largest ``PickRequest.grasp_offset_m`` [m] for a cube of ``cube_size_m`` [m]: the
-    pads (``mjcf.PAD_WIDTH_M`` wide) whole on its faces, 1 mm to spare (0 for a cube narrower
-    than that)."""
-    return max(0.0, 0.5 * (float(cube_size_m) - PAD_WIDTH_M) - 0.001)
+    pads (``mjcf.PAD_WIDTH_M`` wide) on its faces but for ``PAD_OVERHANG_MAX_M`` (0 for a cube
+    narrower than a pad)."""
+    if cube_size_m <= PAD_WIDTH_M:
+        return 0.0
+    return 0.5 * (float(cube_size_m) - PAD_WIDTH_M) + PAD_OVERHANG_MAX_M
 
 
 def grasp_point(request, height_offset_m: float) -> np.ndarray:
@@ -288,7 +295,7 @@ class PickRequest:
         from the cube's centre horizontally, across the finger axis (toward finger yaw + pi/2),
         the pads off the middle of the faces, to keep the fingers' outer corners away from a
         wall or a cube beside (the cube is carried so and set down in its place all the same).
-        At most ``grasp_offset_limit_m``: the pads stay whole on the faces.
+        At most ``grasp_offset_limit_m``: the pads stay on the faces but for 2 mm.
     """
 
     cube_center_m: tuple[float, float, float]
@@ -332,8 +339,8 @@ class PickRequest:
         limit = grasp_offset_limit_m(self.cube_size_m)
         if not (_finite(self.grasp_offset_m) and abs(float(self.grasp_offset_m)) <= limit + 1e-9):
             raise ValueError(f"PickRequest.grasp_offset_m must be within +-{limit:.4f} m (the pads, "
-                             f"{PAD_WIDTH_M * 1000:.0f} mm wide, whole on the {self.cube_size_m * 1000:.0f} mm "
-                             f"faces), got {self.grasp_offset_m!r}")
+                             f"{PAD_WIDTH_M * 1000:.0f} mm wide, on the {self.cube_size_m * 1000:.0f} mm faces but "
+                             f"for {PAD_OVERHANG_MAX_M * 1000:.0f} mm), got {self.grasp_offset_m!r}")
         object.__setattr__(self, "grasp_offset_m", float(self.grasp_offset_m))
         lowest = max(self.cube_center_m[2], self.place_center_m[2])
         if self.transfer_center_z_m < lowest:
