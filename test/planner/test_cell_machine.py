@@ -711,13 +711,14 @@ def test_a_carry_height_below_the_release_over_a_second_level_slot_is_raised_not
 
 
 def test_a_cube_no_grasp_fits_is_pushed_then_sorted_from_where_the_next_photo_sees_it(kinematics):
-    """Three cubes 49-54 mm apart (test_push.py's patch): the first pick has no finger room on
-    either axis, so the machine runs a push (closed fingers, a slow "push" move), takes a fresh
-    photo, and sorts the cube from where that photo shows it; the report counts the push."""
+    """Three cubes 49-54 mm apart (test_push.py's patch) and a fourth 58 mm from the first (without
+    it the pads off the middle of the faces fit the first): the first pick has no grasp on either
+    axis, so the machine runs a push (closed fingers, a slow "push" move), takes a fresh photo, and
+    sorts the cube from where that photo shows it; the report counts the push."""
     from cube_sorter_robot.motion.push import plan_push
 
     patch = [((0.4750, -0.0984, 0.5 * SIZE), 0.242), ((0.4299, -0.0682, 0.5 * SIZE), -0.405),
-             ((0.4792, -0.0497, 0.5 * SIZE), 0.100)]
+             ((0.4792, -0.0497, 0.5 * SIZE), 0.100), ((0.4460, -0.1486, 0.5 * SIZE), 0.242)]
 
     def pick(center, yaw):
         return ev.PickView(marker_id=10, layer=0, center_m=center, yaw_rad=yaw, finger_yaw_rad=yaw, box_id=0,

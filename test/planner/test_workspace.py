@@ -45,6 +45,25 @@ def test_park_spots_keep_clear_of_cubes_and_boxes_nearest_first():
     assert park_spots(crowded, boxes, (0.45, 0.0)) == []
 
 
+def test_where_the_park_grid_is_covered_the_wide_grid_has_spots_of_its_own():
+    """Stress seed 1031: four boxes and nine stacks left no spot of the park grid; the wide grid
+    (nearer the base, further round) is tried then, and holds none of the park grid's points."""
+    boxes = [(0.33, -0.33), (0.33, 0.33)]
+    crowded = [(r * math.cos(a), r * math.sin(a)) for r in (0.40, 0.44, 0.48, 0.52)
+               for a in [math.radians(d) for d in range(-50, 51, 5)]]
+    assert park_spots(crowded, boxes, (0.45, 0.0)) == []
+    wide = park_spots(crowded, boxes, (0.45, 0.0), wide=True)
+    assert len(wide) > 10
+    narrow = park_spots([], [], (0.45, 0.0))
+    for x, y in wide:
+        assert min(math.hypot(x - cx, y - cy) for cx, cy in crowded) >= PARK_CLEARANCE_M
+        assert min(math.hypot(x - bx, y - by) for bx, by in boxes) >= PARK_BOX_CLEARANCE_M + BOX_POSE_MARGIN_M
+        assert min(math.hypot(x - nx, y - ny) for nx, ny in narrow) > 1e-6          # not a park-grid point
+        assert 0.29 < math.hypot(x, y) < 0.49 and abs(math.atan2(y, x)) <= math.radians(85) + 1e-9
+    distances = [math.hypot(x - 0.45, y) for x, y in wide]
+    assert distances == sorted(distances)
+
+
 def test_a_box_is_found_from_its_marker_as_the_scene_puts_the_marker(repo_root):
     # the inverse of where the simulator puts a box's marker tab, with the cell's sizes only
     from cube_sorter_planner.workspace import CellGeometry

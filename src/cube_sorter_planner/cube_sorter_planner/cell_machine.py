@@ -769,7 +769,8 @@ class CellMachine:
         cube_xy = np.vstack([cube_xy.reshape(-1, 2)] + [np.array([p.center_m[:2]]) for p in self._put if p.box_id < 0])
         boxes = [(b.x_m, b.y_m) for b in self.boxes.places()]
         half = 0.5 * self.geometry.cube_size_m
-        for x, y in park_spots(cube_xy, boxes, req.cube_center_m[:2])[:PARK_TRIES]:
+        spots = [spot for wide in (False, True) for spot in park_spots(cube_xy, boxes, req.cube_center_m[:2], wide)[:PARK_TRIES]]
+        for x, y in spots:
             try:
                 segments, rec.grasp = self._plan_either_axis(replace(req, place_center_m=(x, y, half)))
             except (Unreachable, ValueError):

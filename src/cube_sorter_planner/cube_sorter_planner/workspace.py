@@ -25,6 +25,12 @@ PARK_AZIMUTHS_DEG = tuple(range(-50, 51, 5))
 PARK_CLEARANCE_M = 0.09
 PARK_BOX_CLEARANCE_M = 0.16
 PARK_TRIES = 8
+#: Where none of those is free or none can be planned (a crowded table: stress seed 1031, four
+#: boxes and nine stacks left no spot of that grid), the wider grid (also nearer the base and
+#: further round; every spot of it in the camera's view in the cell's camera), its own spots
+#: only, nearest first, PARK_TRIES of them.
+PARK_WIDE_RADII_M = (0.30, 0.35, 0.40, 0.44, 0.48)
+PARK_WIDE_AZIMUTHS_DEG = tuple(range(-85, 86, 5))
 #: A box's pose from its marker is off by up to this much at its walls (xy) [m]: measured in the
 #: simulated runs, at most 0.45 mm and 0.04 deg (0.04 deg moves a corner of a 0.15 m box 0.05 mm).
 #: Box obstacles are this much wider on each side (walls thicker inward and outward; floor and
@@ -132,12 +138,16 @@ def photo_obstacles(geometry: CellGeometry, boxes, seen: list[SeenCube] | None, 
                      boxes=geometry.box_obstacles(boxes))
 
 
-def park_spots(cube_xy_m, box_xy_m, from_xy_m) -> list[tuple[float, float]]:
+def park_spots(cube_xy_m, box_xy_m, from_xy_m, wide: bool = False) -> list[tuple[float, float]]:
     """Free places on the table to set a cube down for later, nearest to ``from_xy_m`` first:
-    the PARK grid less what is within PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M (plus
-    BOX_POSE_MARGIN_M) of a box."""
-    free = clear_points(polar_grid(PARK_RADII_M, PARK_AZIMUTHS_DEG), cube_xy_m, PARK_CLEARANCE_M,
-                        box_xy_m, PARK_BOX_CLEARANCE_M + BOX_POSE_MARGIN_M)
+    the PARK grid (``wide``: the PARK_WIDE grid less the PARK grid's points) less what is within
+    PARK_CLEARANCE_M of a cube or PARK_BOX_CLEARANCE_M (plus BOX_POSE_MARGIN_M) of a box."""
+    grid = polar_grid(PARK_RADII_M, PARK_AZIMUTHS_DEG)
+    if wide:
+        narrow = {(round(float(x), 6), round(float(y), 6)) for x, y in grid}
+        grid = np.array([p for p in polar_grid(PARK_WIDE_RADII_M, PARK_WIDE_AZIMUTHS_DEG)
+                         if (round(float(p[0]), 6), round(float(p[1]), 6)) not in narrow])
+    free = clear_points(grid, cube_xy_m, PARK_CLEARANCE_M, box_xy_m, PARK_BOX_CLEARANCE_M + BOX_POSE_MARGIN_M)
     spots = [(float(x), float(y)) for x, y in free]
     start = np.asarray(from_xy_m, dtype=float)
     return sorted(spots, key=lambda q: (math.hypot(q[0] - start[0], q[1] - start[1]), q))
