@@ -54,7 +54,23 @@ What is pushed, how far (the physics behind the numbers)
       (MuJoCo, this module's motions on stress scenes 2202, 2203, 2205): pushes of 40 to 52 mm
       with gaps of 3 to 13 mm; every cube ended within 0.3 to 0.9 mm of its planned place, turned
       at most 1.4 deg, none tilted. Only table cubes are chained, and only onto one that carries
-      nothing (a short stack is unstacked first).
+      nothing (a short stack is unstacked first; a column of a 2-high stack: "Columns").
+    - Columns (a dense patch of 2-high stacks, stress scenes 1002, 1006, 1037): where no push of the
+      top itself fits (a 2x2 block of stacks 5 to 17 mm apart: each top has two adjacent free faces
+      and may only move outwards), the column under it is pushed (``_column_push``): its bottom cube,
+      from a free face, with the fingertips ``PUSH_TIP_HIGH_M`` up (the finger, 72.5 mm from tip to
+      palm, covers the faces of both cubes; the palm, 86.5 mm up, 83.5 with the clearance, passes
+      over the top at 80 mm: at ``PUSH_TIP_ABOVE_BOTTOM_M`` it would hit the top, which it overhangs
+      by 17 to 53 mm), the top riding on it, alone (up to ``PUSH_MAX_M``) or chain-pushing the
+      column (or table cube) ahead face to face (``CHAIN_*``, up to ``CHAIN_MAX_M``) out of its row,
+      until a grasp fits a top (the partner's first). The collision model carries the top ahead of
+      the fingers like the bottom (and the partner's top like the partner) and checks the palm
+      against the top where the fingers meet the face. Simulated (MuJoCo, ``scripts/push_sim.py``
+      on the block that stress scene 1037 leaves, every corner pushed, and once with tops 2.5 to
+      3.5 mm off their bottoms and turned 2 to 3 deg): pushes of 48 to 57 mm with gaps of 10 and
+      16 mm; every cube within 0.3 to 1.7 mm of its planned place, each top 0.5 to 2.0 mm off where
+      it stood on its bottom, turned at most 3.8 deg, none tilted by more than 0.05 deg; the other
+      row untouched. Only 2-high columns (a taller one tips, as above).
     - Every cube a push moves ends where a tool-down grasp is within the joint limits
       (:func:`reachable`): a push never takes a cube out of reach (near the far edge of the reach
       it goes sideways instead of outwards).
@@ -84,8 +100,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_THICKNESS_M, FINGER_TIP_Z_M, FINGER_WIDTH_M,
-                                                _gripper_parts, check_move, overlaps)
+from cube_sorter_robot.motion.collision import (CARRIED_CUBE_SHRINK_M, FINGER_ROOT_Z_M, FINGER_THICKNESS_M,
+                                                FINGER_TIP_Z_M, FINGER_WIDTH_M, GRIPPER_CLEARANCE_M, _gripper_parts,
+                                                check_move, overlaps)
 from cube_sorter_robot.motion.obstacles import Obstacles, _Boxes, static_boxes, without_cube
 from cube_sorter_robot.motion.paths import _PathFailure, _rot_down, follow, line_poses
 from cube_sorter_robot.motion.timing import reversed_timing, time_parameterize
@@ -132,6 +149,8 @@ CHAIN_LATERAL_MAX_M = 0.01
 #: out of its row (module docstring, "Two-row patches"): its row neighbours' faces 20 mm, a finger
 #: 11 mm and the clearance 3 mm beside its centre, the shortfall too, with a 20 mm gap to close.
 CHAIN_MAX_M = 0.060
+#: A column (Columns, module docstring): a cube on another counts as standing on it within this [m] in xy.
+COLUMN_ALIGN_M = 0.004
 #: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
 PUSH_SPEED_SCALE = 0.08
 #: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
@@ -313,8 +332,175 @@ def plan_push(motion, cube_center_m, cube_yaw_rad: float, q_start,
                         f"{what}; a grasp fits at finger yaw {math.degrees(fit):.0f} deg afterwards")
                 return PushPlan(result, float(azimuth), float(distance), tuple(cube.tolist()),
                                 tuple(end.tolist()), float(fit), note, tuple(moved), tuple(target.tolist()))
+    if layer == 1:
+        column = _column_push(motion, q0, cube, cube_yaw_rad, obstacles, (clear_z, high_z), openings, pusher, slow)
+        if isinstance(column, PushPlan):
+            return column
+        tried, last = tried + column[0], column[1] or last
     raise Unreachable(f"push of the cube at {_xyz(cube)}: no push fits ({tried} motions tried; last: {last})",
                       "push")
+
+
+def _column_push(motion, q0, top, yaw: float, obstacles: Obstacles, rise_zs, openings, pusher, slow: JointLimits):
+    """The push of the 2-high column the cube ``top`` (layer 1, yaw ``yaw``) stands on (module docstring,
+    "Columns"): its bottom cube pushed with the top riding, alone or chain-pushing the column ahead.
+    The PushPlan, or (motions tried, the last reason)."""
+    cfg = motion.config
+    size = obstacles.cube_size_m
+    half = 0.5 * size
+    centers = obstacles.cube_centers_m
+    bottom = top - np.array((0.0, 0.0, size))
+    under = (np.linalg.norm(centers[:, :2] - top[:2], axis=1) < COLUMN_ALIGN_M) \
+        & (np.abs(centers[:, 2] - bottom[2]) < 0.25 * size) if len(centers) else np.zeros(0, bool)
+    above = (np.linalg.norm(centers[:, :2] - top[:2], axis=1) < half) & (centers[:, 2] > top[2] + half) \
+        if len(centers) else np.zeros(0, bool)
+    if not np.any(under) or np.any(above):
+        return 0, f"push of the column under the cube at {_xyz(top)}: it is no 2-high column"
+    bottom = centers[int(np.argmax(under))].copy()
+    bottom_yaw = float(obstacles.cube_yaws_rad[int(np.argmax(under))])
+    rest_obst = without_cube(without_cube(obstacles, top, half), bottom, half)
+    rest = static_boxes(rest_obst, None)
+    column_here = _cube_boxes([bottom, top], [bottom_yaw, yaw], half)
+    offset_z = cfg.grasp_height_offset_m
+    table = obstacles.table_z_m
+    # the fingertips low on the bottom cube, the palm (grown by the clearance) above the top: PUSH_TIP_HIGH_M
+    # does (72.5 mm of finger: the palm's lower face 86.5 mm up, 83.5 with the clearance, over 80)
+    tip = max(PUSH_TIP_HIGH_M, table + 2.0 * size + GRIPPER_CLEARANCE_M + 0.001
+              - (FINGER_TIP_Z_M - FINGER_ROOT_Z_M) - table)
+    tcp_z = table + tip + FINGER_TIP_Z_M
+    directions = [yaw + k * 0.5 * math.pi for k in range(4)]
+    partners = [_column_partner(rest_obst, bottom, bottom_yaw, azimuth, size) for azimuth in directions]
+    max_m = max([PUSH_MAX_M] + [CHAIN_MAX_M for p in partners if isinstance(p, tuple)])
+    dead: dict = {}
+    last, tried = "", 0
+
+    def clearance(p):
+        xy = rest_obst.cube_centers_m[:, :2]
+        return float(np.min(np.linalg.norm(xy - p[:2], axis=1))) if len(xy) else math.inf
+
+    for distance in np.arange(PUSH_MIN_M, max_m + 1e-9, PUSH_STEP_M):
+        ends = []
+        for k, azimuth in enumerate(directions):
+            d = np.array((math.cos(azimuth), math.sin(azimuth), 0.0))
+            chain = partners[k]
+            if chain is None and distance > PUSH_MAX_M + 1e-9:
+                continue
+            fit = _column_fits(chain, rest_obst, (bottom, bottom_yaw), (top, yaw), d, distance, openings, half,
+                               offset_z)
+            if fit is None:
+                continue
+            moved = [(top, top + d * distance), (bottom, bottom + d * distance)]
+            yaws = [yaw, bottom_yaw]
+            if chain is not None:
+                p_bottom, p_yaw, gap, p_riders = chain
+                moved += [(c, c + d * (distance - gap)) for c, _ in [(p_bottom, p_yaw)] + list(p_riders)]
+                yaws += [p_yaw] + [y for _, y in p_riders]
+            if all(reachable(motion.kinematics, b, y, offset_z) for (_, b), y in zip(moved, yaws)):
+                ends.append((-clearance(top + d * distance), k, azimuth, d, fit, chain, moved))
+        for _, k, azimuth, d, (fit, target), chain, moved in sorted(ends, key=lambda e: (e[0], e[1])):
+            t = np.array((-d[1], d[0], 0.0))
+            for offset in PUSH_LATERAL_OFFSETS_M:
+                for turn, depth_half in pusher:
+                    key = (k, offset, turn)
+                    if key in dead:
+                        continue
+                    tried += 1
+                    result = _side_push(motion, q0, bottom, bottom_yaw, d, t, azimuth, offset, turn, depth_half,
+                                        distance, tcp_z, rise_zs, rest, column_here,
+                                        slow, half, chain, rest_obst, obstacles, riders=((top, yaw),))
+                    if isinstance(result, _Failure):
+                        last = result.message
+                        if result.phase in ("descend", "approach", "reach", "palm"):
+                            dead[key] = result
+                        continue
+                    heading = math.degrees(math.remainder(azimuth, 2 * math.pi))
+                    what = ""
+                    if chain is not None:
+                        p_bottom, _, gap, p_riders = chain
+                        what = (f", closing the {gap * 1000:.0f} mm gap to the {len(p_riders) + 1}-high column at "
+                                f"{_xyz(p_bottom)} and pushing it on {(distance - gap) * 1000:.0f} mm")
+                    note = (f"pushed the 2-high column under it {distance * 1000:.0f} mm along azimuth {heading:.0f} "
+                            f"deg (fingertips {tip * 1000:.0f} mm up on its bottom cube, the palm above its top"
+                            f"{'' if offset == 0 else f', fingers {offset * 1000:+.0f} mm off the face centre'})"
+                            f"{what}; a grasp fits the cube at {_xyz(target)} at finger yaw "
+                            f"{math.degrees(fit):.0f} deg afterwards")
+                    moved_t = tuple((tuple(a.tolist()), tuple(b.tolist())) for a, b in moved)
+                    return PushPlan(result, float(azimuth), float(distance), tuple(top.tolist()),
+                                    tuple((top + d * distance).tolist()), float(fit), note, moved_t,
+                                    tuple(target.tolist()))
+    return tried, last
+
+
+def _column_partner(others: Obstacles, bottom, yaw: float, azimuth: float, size: float):
+    """What a push of the column on ``bottom`` along ``azimuth`` pushes on (Columns): (the bottom cube
+    ahead, its yaw, the gap [m], ((centre, yaw) of the cube on it,) or ()), None when nothing is ahead
+    within CHAIN_GAP_MAX_M (a column push alone); raises nothing, returns False when what is ahead cannot
+    be pushed on (turned, off the line, 3 high or more)."""
+    centers = others.cube_centers_m
+    half = 0.5 * size
+    if not len(centers):
+        return None
+    d = np.array((math.cos(azimuth), math.sin(azimuth)))
+    t = np.array((-d[1], d[0]))
+    rel = centers[:, :2] - bottom[:2]
+    ahead, beside = rel @ d, rel @ t
+    low = np.abs(centers[:, 2] - bottom[2]) < 0.25 * size
+    for i in np.argsort(ahead):
+        if not low[i] or ahead[i] <= 0.0 or abs(beside[i]) >= size:
+            continue
+        if ahead[i] > size + CHAIN_GAP_MAX_M:
+            return None
+        turned = abs(math.remainder(float(others.cube_yaws_rad[i]) - yaw, 0.5 * math.pi))
+        stacked = (np.linalg.norm(centers[:, :2] - centers[i, :2], axis=1) < half) & (centers[:, 2] > centers[i, 2] + half)
+        if turned > CHAIN_YAW_TOL_RAD or abs(beside[i]) > CHAIN_LATERAL_MAX_M or np.sum(stacked) > 1:
+            return False
+        riders = [(centers[j].copy(), float(others.cube_yaws_rad[j])) for j in np.nonzero(stacked)[0]]
+        if any(abs(math.remainder(y - yaw, 0.5 * math.pi)) > CHAIN_YAW_TOL_RAD
+               or np.linalg.norm(c[:2] - centers[i, :2]) > COLUMN_ALIGN_M for c, y in riders):
+            return False
+        return centers[i].copy(), float(others.cube_yaws_rad[i]), float(ahead[i] - size), tuple(riders)
+    return None
+
+
+def _column_fits(chain, rest: Obstacles, bottom, top, d, distance: float, openings, half: float,
+                 grasp_offset_m: float):
+    """After a column push of ``distance`` [m] (``chain``: what it pushes on, None: alone): (a finger yaw,
+    the centre) of a cube on top (the partner's first, then the pushed one) where a grasp fits it, the
+    rest as obstacles (also PUSH_SHORTFALL_M short of the ends), or None."""
+    if chain is False:
+        return None
+    (b, b_yaw), (a, a_yaw) = bottom, top
+    if chain is None:
+        groups = [[(a, a_yaw, 0.0), (b, b_yaw, 0.0)]]
+    else:
+        p_bottom, p_yaw, gap, p_riders = chain
+        if distance <= gap + PUSH_MIN_M - 1e-9:
+            return None
+        groups = [[(c, y, gap) for c, y in list(p_riders) + [(p_bottom, p_yaw)]], [(a, a_yaw, 0.0), (b, b_yaw, 0.0)]]
+    static = static_boxes(rest, None)
+    for g, group in enumerate(groups):
+        target_c, target_yaw, target_gap = group[0]
+        fits = []
+        for shortfall in (0.0, PUSH_SHORTFALL_M):
+            move = lambda c, gp: c + d * (distance - gp - shortfall)       # noqa: E731
+            others = [(move(c, gp), y) for grp in groups for c, y, gp in grp if c is not target_c]
+            around = static.plus(_cube_boxes([c for c, _ in others], [y for _, y in others], half, "a moved cube"))
+            fits.append(grasp_fits(move(target_c, target_gap), target_yaw, around, openings, half, grasp_offset_m))
+        if all(f is not None for f in fits):
+            return fits[0], target_c + d * (distance - target_gap)
+    return None
+
+
+def _palm_blocked(R, tcp, boxes: _Boxes) -> _Failure | None:
+    """The palm (orientation ``R``, the TCP at ``tcp``) against ``boxes``: the _Failure, or None."""
+    palm = [p for p in _gripper_parts(PUSH_OPENING_M) if p[2] == "palm"]
+    T_tcp = make_T(R, np.asarray(tcp, dtype=float))
+    hit = overlaps([(T_tcp @ T, h) for T, h, _ in palm], boxes)
+    if hit.any():
+        k = int(np.nonzero(hit)[1][0])
+        return _Failure("palm", f"push: the palm would hit {boxes.names[k]} with the TCP at {_xyz(tcp)}", "palm",
+                        boxes.names[k], boxes.kinds[k])
+    return None
 
 
 def reachable(kinematics, center_m, yaw_rad: float, grasp_offset_m: float = 0.0) -> bool:
@@ -376,10 +562,12 @@ def _chain_fits(chain, others: Obstacles, cube, yaw: float, d, distance: float, 
 
 def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_half, distance, tcp_z, rise_zs,
                others: _Boxes, pushed_here: _Boxes, slow: JointLimits, half: float, chain=None,
-               others_obst: Obstacles | None = None, all_obstacles: Obstacles | None = None):
+               others_obst: Obstacles | None = None, all_obstacles: Obstacles | None = None, riders=()):
     """The segments of one push from beside the cube (and, with ``chain``, of the neighbour it
     pushes on), or the _Failure that stops it. ``rise_zs``: (the TCP height of the approach, one
-    above every cube) [m]: the rise goes to the first from which the photo move is free."""
+    above every cube) [m]: the rise goes to the first from which the photo move is free.
+    ``riders``: ((centre, yaw), ...) of the cubes that move with the pushed one from the start (the
+    top of a pushed column, "Columns"); ``chain`` may hold a fourth item, the partner's riders."""
     clear_z = rise_zs[0]
     R = _rot_down(azimuth + turn)
     contact = cube - d * (half + depth_half) + t * offset         # the finger face on the cube face
@@ -387,26 +575,42 @@ def _side_push(motion, q0, cube, cube_yaw, d, t, azimuth, offset, turn, depth_ha
     start = contact - d * PUSH_STANDOFF_M
     end = contact + d * distance
     back = end - d * PUSH_BACKOFF_M
-    pushed_after = _cube_boxes([cube + d * distance], [cube_yaw], half)
+    ahead = [(np.asarray(c, dtype=float), float(y)) for c, y in [(cube, cube_yaw)] + list(riders)]
+    pushed_after = _cube_boxes([c + d * distance for c, _ in ahead], [y for _, y in ahead], half)
     # the pushed cube grown sideways by PUSH_PATH_CLEARANCE_M: a cube that much larger, raised so that
     # its bottom stays where the model's carried cube has it (CARRIED_CUBE_SHRINK_M above the support)
     grown = half + CARRIED_CUBE_SHRINK_M + PUSH_PATH_CLEARANCE_M
     lift = np.array((0.0, 0.0, PUSH_PATH_CLEARANCE_M + CARRIED_CUBE_SHRINK_M))
-    T_tcp_cube = np.linalg.inv(make_T(R, start)) @ make_T(rot_z(cube_yaw), cube - d * PUSH_STANDOFF_M + lift)
-    pushes = [("push", start, end, [(others, (T_tcp_cube, grown))], True)]
+    T_start_inv = np.linalg.inv(make_T(R, start))
+    carried = [(T_start_inv @ make_T(rot_z(y), c - d * PUSH_STANDOFF_M + lift), grown) for c, y in ahead]
+    pushes = [("push", start, end, [(others, c) for c in carried], True)]
     if chain is not None:
         # until the two touch the pushed cube alone, then both ("push on")
-        partner, partner_yaw, gap = chain
-        rest = static_boxes(without_cube(others_obst, partner, half), None)
+        partner, partner_yaw, gap = chain[:3]
+        partners = [(partner, partner_yaw)] + [(np.asarray(c, dtype=float), float(y)) for c, y in
+                                               (chain[3] if len(chain) > 3 else ())]
+        rest_obst = others_obst
+        for c, _ in partners:
+            rest_obst = without_cube(rest_obst, c, half)
+        rest = static_boxes(rest_obst, None)
         touch = contact + d * gap
-        T_tcp_partner = np.linalg.inv(make_T(R, touch)) @ make_T(rot_z(partner_yaw), partner + lift)
-        pushes = [("push", start, touch, [(rest, (T_tcp_cube, grown))], True),
-                  ("push on", touch, end, [(rest, (T_tcp_cube, grown)), (rest, (T_tcp_partner, grown))], True)]
-        others = rest.plus(_cube_boxes([partner + d * (distance - gap)], [partner_yaw], half))
+        T_touch_inv = np.linalg.inv(make_T(R, touch))
+        carried_on = [(T_touch_inv @ make_T(rot_z(y), c + lift), grown) for c, y in partners]
+        pushes = [("push", start, touch, [(rest, c) for c in carried], True),
+                  ("push on", touch, end, [(rest, c) for c in carried + carried_on], True)]
+        others = rest.plus(_cube_boxes([c + d * (distance - gap) for c, _ in partners], [y for _, y in partners],
+                                       half))
     around = others.plus(pushed_here)
     blocked = _descent_blocked(R, start, clear_z, around)
     if blocked is not None:
         return blocked
+    if riders:
+        # the palm over the pushed column where the fingers meet its face (the riders ride so, ahead of
+        # the fingers: the palm must clear them from above)
+        blocked = _palm_blocked(R, contact, _cube_boxes([c for c, _ in ahead[1:]], [y for _, y in ahead[1:]], half,
+                                                        "the cube riding on the pushed one"))
+        if blocked is not None:
+            return blocked
     result = None
     for rise_z in sorted(set(rise_zs)):
         legs = pushes + [
