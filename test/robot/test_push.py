@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest, Unreachable
+from cube_sorter_robot.motion.collision import FINGER_ROOT_Z_M, GRIPPER_CLEARANCE_M
 from cube_sorter_robot.motion.push import (CHAIN_MAX_M, FINGER_TIP_Z_M, PUSH_MAX_M, PUSH_OPENING_M,
-                                           PUSH_PATH_CLEARANCE_M, PUSH_TIP_ABOVE_BOTTOM_M, plan_push)
+                                           PUSH_PATH_CLEARANCE_M, PUSH_SHORTFALL_M, PUSH_TIP_ABOVE_BOTTOM_M,
+                                           plan_push)
 
 HALF = 0.02
 BOXES = (BoxObstacle((0.33, -0.33), -1.5708), BoxObstacle((0.33, 0.33), 1.5708))
@@ -256,3 +258,102 @@ def test_the_photo_move_after_a_push_is_free(planner, q_up):
     finally:
         planner.obstacles = saved
     assert planner.kinematics.fk_tcp(plan.segments[-1].q_end)[2, 3] > 6 * 0.04
+
+
+def test_a_block_of_two_high_stacks_is_opened_by_a_column_push(planner, q_up):
+    """A 2x2 block of 2-high stacks 10 and 12 mm apart: no grasp fits any top (two adjacent free
+    faces each), no push of a top alone opens room (it may only move outwards). The column under a
+    corner top is pushed from its outer face, the top riding on its bottom, closing the gap to the
+    column of the other row and pushing it on out of its row until a grasp fits that one's top;
+    then one fits the pushed top, by the motion planner's own checks (the block unravels from there,
+    the top layer first: test_system.py's column test)."""
+    patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (1, 1)))
+    obstacles = _obstacles(patch)
+    for center, yaw in patch[4:]:
+        with pytest.raises(Unreachable):
+            _pick(planner, center, yaw, q_up, obstacles)
+    center, yaw = patch[4]
+    plan = plan_push(planner, center, yaw, q_up, obstacles)
+    assert "column under it" in plan.note and len(plan.moved) == 4
+    d = np.array((math.cos(plan.direction_rad), math.sin(plan.direction_rad), 0.0))
+    (top0, top1), (pb0, pb1), (pt0, pt1), (b0, b1) = (tuple(map(np.array, m)) for m in plan.moved)
+    # the pushed column (the top and the cube under it) moves the push distance, the partner column
+    # (its bottom and its top, the cube of the other row) the push less the gap
+    assert np.allclose(top0, center) and np.allclose(b0, np.array(center) - (0, 0, 0.04))
+    assert np.allclose(top1 - top0, d * plan.distance_m) and np.allclose(b1 - b0, d * plan.distance_m)
+    gap = (pb0 - b0) @ d - 2 * HALF
+    assert 0.0 < gap < 0.02 and np.allclose(pt0, pb0 + (0, 0, 0.04))
+    assert np.allclose(pb1 - pb0, d * (plan.distance_m - gap)) and np.allclose(pt1 - pt0, d * (plan.distance_m - gap))
+    assert PUSH_MAX_M < plan.distance_m <= CHAIN_MAX_M
+    assert abs(math.remainder(plan.direction_rad - 0.35, math.pi)) < 0.03        # across the rows
+    yaws = {tuple(np.round(c, 6)): y for c, y in patch}
+    moved = {tuple(np.round(a, 6)): b for a, b in plan.moved}
+    rest = [(c, y) for c, y in patch if tuple(np.round(c, 6)) not in moved]
+    assert len(rest) == 4
+    for a, b in plan.moved:
+        for c, y in rest:
+            if abs(c[2] - b[2]) < 0.01:
+                assert not _footprints_overlap(b, yaws[tuple(np.round(a, 6))], c, y)
+    assert np.allclose(plan.grasp_center_m, pt1)
+    after = [(tuple(moved.get(tuple(np.round(c, 6)), c)), y) for c, y in patch]
+    # the motion planner's own check: a grasp fits the partner's top where it ends (and 3 mm short) ...
+    for shortfall in (0.0, PUSH_SHORTFALL_M):
+        short = [(tuple(np.array(c) - d * shortfall) if tuple(np.round(o, 6)) in moved else c, y)
+                 for (c, y), (o, _) in zip(after, patch)]
+        target = next(p for p, (o, _) in zip(short, patch) if np.allclose(o, pt0))
+        assert _pick(planner, target[0], target[1], q_up, _obstacles(short))
+    # ... and, once it is gone, one fits the pushed top (standing where the partner stood, its old place free)
+    after = [p for p in after if not np.allclose(p[0], pt1)]
+    pushed_top = next(p for p in after if np.allclose(p[0], top1))
+    assert _pick(planner, pushed_top[0], pushed_top[1], q_up, _obstacles(after))
+
+
+def test_a_column_push_pushes_the_bottom_low_with_the_palm_over_the_top(planner, q_up):
+    """The fingertips push low on the bottom cube, and the palm passes over the top riding on it."""
+    patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (1, 1)))
+    plan = plan_push(planner, patch[4][0], patch[4][1], q_up, _obstacles(patch))
+    kin = planner.kinematics
+    push = next(s for s in plan.segments if s.label == "push on")
+    tcps = np.array([kin.fk_tcp(p.positions_rad)[:3, 3] for p in push.points])
+    tips = tcps[:, 2] - FINGER_TIP_Z_M
+    assert np.all(tips < HALF) and np.all(tips > 0.008)                     # on the bottom cube's face
+    palm_bottom = tcps[:, 2] - FINGER_ROOT_Z_M - GRIPPER_CLEARANCE_M
+    assert np.all(palm_bottom > 4 * HALF)                                   # above the top (80 mm)
+
+
+def test_the_column_push_keeps_the_tops_paths_clear(planner, q_up):
+    """A cube at the height of the tops only (the overhanging top of another stack) just beyond where
+    the partner's top would end: the bottoms' paths stay clear of it, the tops' would not; the push
+    chosen then keeps every moved top off it (or there is none)."""
+    patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (1, 1)))
+    free = plan_push(planner, patch[4][0], patch[4][1], q_up, _obstacles(patch))
+    d = np.array((math.cos(free.direction_rad), math.sin(free.direction_rad), 0.0))
+    pt1 = np.array(free.moved[2][1])
+    overhang = (tuple(pt1 + d * 0.037), 0.35)               # 3 mm into the partner top's front face
+    assert overhang[0][2] == pytest.approx(0.06)
+    try:
+        plan = plan_push(planner, patch[4][0], patch[4][1], q_up, _obstacles(patch + [overhang]))
+    except Unreachable:
+        return
+    assert abs(math.remainder(plan.direction_rad - free.direction_rad, 2 * math.pi)) > 1e-6 \
+        or plan.distance_m < free.distance_m
+    yaws = {tuple(np.round(c, 6)): y for c, y in patch}
+    for a, b in plan.moved:
+        if abs(b[2] - 0.06) < 0.01:
+            assert not _footprints_overlap(b, yaws[tuple(np.round(a, 6))], overhang[0], overhang[1])
+
+
+def test_a_column_push_does_not_push_a_taller_column(planner, q_up):
+    """The other row 3 high: a column pushed on would carry two cubes (a push tips it). No column
+    push across the rows; along its row it pushes a 2-high column, or nothing fits."""
+    patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (2, 2)))
+    obstacles = _obstacles(patch)
+    center, yaw = next((c, y) for c, y in patch if c[2] == pytest.approx(0.06)
+                       and np.linalg.norm(np.array(c[:2]) - patch[0][0][:2]) < 1e-6)
+    try:
+        plan = plan_push(planner, center, yaw, q_up, obstacles)
+    except Unreachable:
+        return
+    tall = [c for c, _ in patch if c[2] > 0.09]
+    for a, _ in plan.moved:
+        assert not any(np.linalg.norm(np.array(a[:2]) - np.array(t[:2])) < 0.01 for t in tall)

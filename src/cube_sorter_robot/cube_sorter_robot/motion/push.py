@@ -66,8 +66,8 @@ What is pushed, how far (the physics behind the numbers)
       until a grasp fits a top (the partner's first). The collision model carries the top ahead of
       the fingers like the bottom (and the partner's top like the partner) and checks the palm
       against the top where the fingers meet the face. Simulated (MuJoCo, ``scripts/push_sim.py``
-      on the block that stress scene 1037 leaves, every corner pushed, and once with tops 2.5 to
-      3.5 mm off their bottoms and turned 2 to 3 deg): pushes of 48 to 57 mm with gaps of 10 and
+      on the block that stress scene 1037 leaves, every corner pushed, and once with two tops 3.4 and
+      3.6 mm off their bottoms and turned 3 deg): pushes of 48 to 57 mm with gaps of 10 and
       16 mm; every cube within 0.3 to 1.7 mm of its planned place, each top 0.5 to 2.0 mm off where
       it stood on its bottom, turned at most 3.8 deg, none tilted by more than 0.05 deg; the other
       row untouched. Only 2-high columns (a taller one tips, as above).
@@ -389,12 +389,15 @@ def _column_push(motion, q0, top, yaw: float, obstacles: Obstacles, rise_zs, ope
                                offset_z)
             if fit is None:
                 continue
-            moved = [(top, top + d * distance), (bottom, bottom + d * distance)]
-            yaws = [yaw, bottom_yaw]
+            # the pushed top first, then from the front back (the coordinator moves its records of the
+            # cubes in this order: the pushed bottom ends about where the partner's stood)
+            moved, yaws = [(top, top + d * distance)], [yaw]
             if chain is not None:
                 p_bottom, p_yaw, gap, p_riders = chain
                 moved += [(c, c + d * (distance - gap)) for c, _ in [(p_bottom, p_yaw)] + list(p_riders)]
                 yaws += [p_yaw] + [y for _, y in p_riders]
+            moved.append((bottom, bottom + d * distance))
+            yaws.append(bottom_yaw)
             if all(reachable(motion.kinematics, b, y, offset_z) for (_, b), y in zip(moved, yaws)):
                 ends.append((-clearance(top + d * distance), k, azimuth, d, fit, chain, moved))
         for _, k, azimuth, d, (fit, target), chain, moved in sorted(ends, key=lambda e: (e[0], e[1])):
