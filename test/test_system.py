@@ -255,3 +255,18 @@ def test_a_two_row_patch_is_opened_by_chain_pushes_across_the_rows_and_sorted(re
     assert len(verdict.cubes) == 4
     assert any(c["pushes"] >= 1 and "closing the" in c["push"] for c in rr["cubes"]), rr["cubes"]
     assert run.returncode == 0
+
+
+@pytest.mark.slow
+def test_a_block_of_two_high_stacks_is_opened_by_a_column_push_and_sorted(repo_root, tmp_path, ros_env):
+    """config/scenes/stack_block.yaml: a 2x2 block of 2-high stacks 7 and 12 mm apart and one free
+    cube. No grasp fits any top and no push of a top alone opens room; a column push does (a bottom
+    pushed low, its top riding, the column ahead pushed on out of its row: contact physics only),
+    the next photo sees the block, and every cube is sorted, none lost, by ground truth."""
+    scene_file = repo_root / "config/scenes/stack_block.yaml"
+    run, out, verdict, rr = _sorted_fully(repo_root, ros_env, scene_file, tmp_path / "report", 300)
+    assert len(verdict.cubes) == len(load_scene(scene_file).cubes) == 9
+    assert all(c.box is not None for c in verdict.cubes), verdict.cubes
+    assert any(c["pushes"] >= 1 and "column under it" in c["push"] for c in rr["cubes"]), rr["cubes"]
+    assert all(c["outcome"] == "sorted" for c in rr["cubes"]), rr["cubes"]
+    assert run.returncode == 0, out[-3000:]
