@@ -344,16 +344,11 @@ def test_the_column_push_keeps_the_tops_paths_clear(planner, q_up):
 
 
 def test_a_column_push_does_not_push_a_taller_column(planner, q_up):
-    """The other row 3 high: a column pushed on would carry two cubes (a push tips it). No column
-    push across the rows; along its row it pushes a 2-high column, or nothing fits."""
+    """The other row 3 high: a column pushed on would carry two cubes (a push tips it). The same
+    block 2 high is opened by a column push across the rows (above); this one has no push at all
+    (along its row the corner top's column would only go out of the block, with no grasp after)."""
     patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (2, 2)))
-    obstacles = _obstacles(patch)
     center, yaw = next((c, y) for c, y in patch if c[2] == pytest.approx(0.06)
                        and np.linalg.norm(np.array(c[:2]) - patch[0][0][:2]) < 1e-6)
-    try:
-        plan = plan_push(planner, center, yaw, q_up, obstacles)
-    except Unreachable:
-        return
-    tall = [c for c, _ in patch if c[2] > 0.09]
-    for a, _ in plan.moved:
-        assert not any(np.linalg.norm(np.array(a[:2]) - np.array(t[:2])) < 0.01 for t in tall)
+    with pytest.raises(Unreachable, match="no push fits"):
+        plan_push(planner, center, yaw, q_up, _obstacles(patch))
