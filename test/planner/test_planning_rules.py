@@ -495,6 +495,26 @@ def test_a_second_level_place_stands_on_the_cube_found_below_it():
     assert one.picks == () and one.full_boxes == (0,)
 
 
+def test_a_floor_slot_between_2_high_piles_along_both_axes_is_not_offered():
+    """Slot 0 (a corner) is empty, slots 1 (beside it along the box x) and 3 (along y) hold 2-high
+    piles: the fingers, closing along either axis, would come down beside a cube above the one
+    they put down (stress seed 4100: a cube parked ten times). The next free floor slot is
+    offered instead; with a pile along one axis only, slot 0 is."""
+    config = PlannerConfig(use_slots=True, slot_layers=2)
+    offsets = config.slot_offsets_m()
+
+    def pile(slot, high=True):
+        x, y = 0.30 + offsets[slot][0], -0.40 + offsets[slot][1]
+        return [cube(10, x, y)] + ([cube(10, x, y, layer=1)] if high else [])
+
+    both = pile(1) + pile(3)
+    (p,) = run(both + [cube(10, 0.45, 0.0)], config=config).picks
+    assert p.slot_index == 2 and p.place_position_m[2] == pytest.approx(0.5 * SIZE_M)
+    one_axis = pile(1) + pile(3, high=False)
+    (p,) = run(one_axis + [cube(10, 0.45, 0.0)], config=config).picks
+    assert p.slot_index == 0 and p.place_position_m[2] == pytest.approx(0.5 * SIZE_M)
+
+
 def test_slot_placement_turns_the_cube_square_to_the_box():
     config = PlannerConfig(use_slots=True)
     box = BoxDetection(0, (0.30, -0.40, 0.0), 0.2)

@@ -908,12 +908,16 @@ def _free_slots(positions: np.ndarray, yaws: np.ndarray, box_xyz: np.ndarray,
     own, if that centre is within one cube size. Slot s of level L is free when no cube reaches
     into it at levels L and up, and, for L > 0, a cube stands in slot s of level L - 1; its xy
     is that of the cube below. A slot within one cube size (xy) of an ``occupied`` point
-    (something not resting flat, its yaw unknown) is taken at every level."""
+    (something not resting flat, its yaw unknown) is taken at every level. A level-0 slot with a
+    cube at level 1 or up in a neighbouring slot along both box axes is not offered: the fingers,
+    closing along either axis, would come down beside a cube above the one they put down (stress
+    seed 4100: a cube parked ten times, its place beside two 2-high piles)."""
     offsets = config.slot_offsets_m()
     size_m = config.cube_size_m
     half_m = 0.5 * size_m
     margin_m = min(SLOT_OVERLAP_MARGIN_M, 0.3 * float(config.slot_gap_m))
     levels = int(config.slot_layers)
+    beside = _slot_neighbours(offsets, size_m + float(config.slot_gap_m))
     free = []
     for b in range(box_xyz.shape[0]):
         slot_xy = rotate_xy(offsets, box_yaw[b]) + box_xyz[b, :2]
@@ -939,13 +943,26 @@ def _free_slots(positions: np.ndarray, yaws: np.ndarray, box_xyz: np.ndarray,
                     if level + 1 < levels:
                         below_xy[sl, level + 1] = positions[c, :2]
         places = []
+        high = taken[:, 1:].any(axis=1)           # something at level 1 or up reaches into the slot
         for level in range(levels):
             for sl in range(k):
                 if taken[sl, level:].any() or (level > 0 and not holds[sl, level - 1]):
                     continue
+                if level == 0 and all((axis[sl] & high).any() for axis in beside):
+                    continue
                 places.append((int(sl), level, below_xy[sl, level].copy()))
         free.append(places)
     return free
+
+
+def _slot_neighbours(offsets: np.ndarray, pitch_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which slots neighbour which along the box's x and y axes: two (k, k) masks, slot i and j one
+    ``pitch_m`` apart along that axis (the other coordinate the same)."""
+    d = offsets[None, :, :] - offsets[:, None, :]
+    tol = 1e-6
+    along_x = (np.abs(np.abs(d[..., 0]) - pitch_m) < tol) & (np.abs(d[..., 1]) < tol)
+    along_y = (np.abs(np.abs(d[..., 1]) - pitch_m) < tol) & (np.abs(d[..., 0]) < tol)
+    return along_x, along_y
 
 
 def _take_place(free_places: list, config: PlannerConfig):
