@@ -13,8 +13,10 @@ planner_node:
     order_unsorted_only: false   # order by the row sums of the unsorted cubes only
     order_metric: row_sum        # row_sum (the seed's) | nearest_to_robot
     use_slots: true              # cubes go side by side on a grid of slots in a box, not onto a pile
-    slot_layers: 2               # with use_slots: levels of slots stacked in a box (1..3); 2: a box
-                                 # holds 2 x 9 cubes, the second level standing on the first
+    slot_layers: 3               # with use_slots: levels of slots stacked in a box (1..3); 3: a box
+                                 # holds 3 x 9 cubes, each level standing on the one below, a level
+                                 # used only once the one below is full (two ids sharing a box can
+                                 # need 17 places of 18: stress seed 4100)
     relax_when_stuck: true       # when every remaining cube has neighbours on both axes, plan them
                                  # anyway (the motion planner's finger check decides; the seed stopped)
     collision_aware_transfer: false  # carry a cube just above what stands in the way

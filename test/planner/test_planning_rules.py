@@ -480,6 +480,20 @@ def test_two_slot_layers_fill_the_floor_then_the_level_above():
     assert result.full_boxes == (0,)
 
 
+def test_three_slot_layers_fill_each_level_before_the_next():
+    """The main job's planner (config/params/planner_node.yaml: slot_layers 3): 27 places per box,
+    level by level, each place on the one below it."""
+    config = PlannerConfig(use_slots=True, slot_layers=3)
+    cubes = [cube(10, 0.40 + 0.08 * (k % 5), 0.10 * (k // 5) - 0.1) for k in range(28)]
+    result = run(cubes, config=config)
+    assert len(result.picks) == 27
+    for level in range(3):
+        picks = result.picks[9 * level: 9 * (level + 1)]
+        assert sorted(p.slot_index for p in picks) == list(range(9))
+        assert all(p.place_position_m[2] == pytest.approx((level + 0.5) * SIZE_M) for p in picks)
+    assert [u.reason for u in result.unsolvable] == [REASON_BOX_FULL]
+
+
 def test_a_second_level_place_stands_on_the_cube_found_below_it():
     config = PlannerConfig(use_slots=True, slot_layers=2)
     offsets = config.slot_offsets_m()
