@@ -308,6 +308,27 @@ def test_a_block_of_two_high_stacks_is_opened_by_a_column_push(planner, q_up):
     assert _pick(planner, pushed_top[0], pushed_top[1], q_up, _obstacles(after))
 
 
+def test_a_column_pushes_on_a_column_turned_9_deg_but_not_14(planner, q_up):
+    """A photo sees only the tops: a hidden bottom takes its top's yaw, so columns whose bottoms stand
+    square to each other can look turned by as much as their tops are (8.5 deg in `--random 25 --seed
+    13 --layers 6`). The column push pushes on a column turned 9 deg from it (COLUMN_YAW_TOL_RAD),
+    not on one turned 14 deg."""
+    def turned(deg):
+        patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (1, 1)))
+        # every column but the pushed one (both its cubes, as the photo model has them) turned
+        return [(c, y + (0.0 if i in (0, 4) else math.radians(deg))) for i, (c, y) in enumerate(patch)]
+
+    nine = turned(9.0)
+    plan = plan_push(planner, nine[4][0], nine[4][1], q_up, _obstacles(nine))
+    assert "column under it" in plan.note and "closing the" in plan.note and len(plan.moved) == 4
+    fourteen = turned(14.0)
+    try:
+        other = plan_push(planner, fourteen[4][0], fourteen[4][1], q_up, _obstacles(fourteen))
+    except Unreachable:
+        return
+    assert "closing the" not in other.note                  # pushes on no column
+
+
 def test_a_column_push_pushes_the_bottom_low_with_the_palm_over_the_top(planner, q_up):
     """The fingertips push low on the bottom cube, and the palm passes over the top riding on it."""
     patch = _two_rows(0.45, 0.05, 0.35, layers=((1, 1), (1, 1)))

@@ -151,6 +151,14 @@ CHAIN_LATERAL_MAX_M = 0.01
 CHAIN_MAX_M = 0.060
 #: A column (Columns, module docstring): a cube on another counts as standing on it within this [m] in xy.
 COLUMN_ALIGN_M = 0.004
+#: A column pushes on the column ahead when turned like it within this [rad] (its cubes and the pushed
+#: column's top alike). Wider than CHAIN_YAW_TOL_RAD: a photo sees only the tops, and a hidden bottom
+#: is given its top's yaw, so the model's yaws of the bottoms are the tops' (seen 8.5 deg apart on
+#: columns whose bottoms stood square to each other: `--random 25 --seed 13 --layers 6`). Simulated
+#: (scripts/push_sim.py on that run's last 2x2 block): the push found with this tolerance moved every
+#: cube within 0.4-2.2 mm of plan, turned at most 11 deg, none tilted; with the partner's bottom
+#: turned 10 deg in truth, within 3.5-4.3 mm, turned at most 7 deg, none tilted.
+COLUMN_YAW_TOL_RAD = math.radians(12.0)
 #: Share of the A465's speed and acceleration limits during the push (a slow, quasi-static slide).
 PUSH_SPEED_SCALE = 0.08
 #: A grasp must fit the cube this much [m] short of the planned push as well (the fingers and the
@@ -455,10 +463,10 @@ def _column_partner(others: Obstacles, bottom, yaw: float, azimuth: float, size:
             return None
         turned = abs(math.remainder(float(others.cube_yaws_rad[i]) - yaw, 0.5 * math.pi))
         stacked = (np.linalg.norm(centers[:, :2] - centers[i, :2], axis=1) < half) & (centers[:, 2] > centers[i, 2] + half)
-        if turned > CHAIN_YAW_TOL_RAD or abs(beside[i]) > CHAIN_LATERAL_MAX_M or np.sum(stacked) > 1:
+        if turned > COLUMN_YAW_TOL_RAD or abs(beside[i]) > CHAIN_LATERAL_MAX_M or np.sum(stacked) > 1:
             return False
         riders = [(centers[j].copy(), float(others.cube_yaws_rad[j])) for j in np.nonzero(stacked)[0]]
-        if any(abs(math.remainder(y - yaw, 0.5 * math.pi)) > CHAIN_YAW_TOL_RAD
+        if any(abs(math.remainder(y - yaw, 0.5 * math.pi)) > COLUMN_YAW_TOL_RAD
                or np.linalg.norm(c[:2] - centers[i, :2]) > COLUMN_ALIGN_M for c, y in riders):
             return False
         return centers[i].copy(), float(others.cube_yaws_rad[i]), float(ahead[i] - size), tuple(riders)
