@@ -70,16 +70,12 @@ import numpy as np
 from cube_sorter_robot.transforms import rot_z, wrap_angle_incl_pi
 
 from .marker_corners import (UNIT_SQUARE, refine_corners_by_edges, refine_many_corners_by_edges,
-                             marker_corners_m, side_lengths_px, solve_marker_pnp, unit_depth_points,
-                             unit_depth_points_many)
+                             marker_corners_m, side_lengths_px, unit_depth_points_many)
 
 KIND_CUBE = "cube"
 KIND_BOX = "box"
 FACE_TOP = "top"
 FACE_SIDE = "side"
-
-#: "not given" for an argument that may be None
-_UNSET = object()
 
 BOX_MARKER_HEIGHT_M = 0.002
 """Height of a box marker above the table: the top of the flat tab it is printed on."""
@@ -206,17 +202,24 @@ def fit_squares(points: np.ndarray, model: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``fit_square`` of many point sets at once: ``points`` shape (M, N, 2), one ``model``
     (N, 2); returns ``(offset (M, 2), scale (M,), theta_rad (M,), rms (M,))``."""
+    points = np.asarray(points, dtype=float)
+    model = np.asarray(model, dtype=float)
     p_mean, m_mean = points.mean(axis=1), model.mean(axis=0)
-    p, m = points - p_mean[:, None, :], model - m_mean
-    dot = np.sum(m * p, axis=(1, 2))
-    cross = np.sum(m[:, 0] * p[..., 1] - m[:, 1] * p[..., 0], axis=1)
+    p = points - p_mean[:, None, :]
+    mx, my = model[:, 0] - m_mean[0], model[:, 1] - m_mean[1]
+    px, py = p[..., 0], p[..., 1]
+    dot = px @ mx + py @ my
+    cross = py @ mx - px @ my
     theta = np.arctan2(cross, dot)
-    scale = np.hypot(dot, cross) / float(np.sum(m * m))
+    scale = np.hypot(dot, cross) / float(mx @ mx + my @ my)
     c, s = np.cos(theta), np.sin(theta)
-    rotation = np.stack([np.stack([c, -s], axis=1), np.stack([s, c], axis=1)], axis=1)
-    offset = p_mean - scale[:, None] * np.einsum("mij,j->mi", rotation, m_mean)
-    fitted = offset[:, None, :] + scale[:, None, None] * np.einsum("nj,mij->mni", model, rotation)
-    rms = np.sqrt(np.mean(np.sum((points - fitted) ** 2, axis=2), axis=1))
+    offset = p_mean - scale[:, None] * np.stack([c * m_mean[0] - s * m_mean[1],
+                                                 s * m_mean[0] + c * m_mean[1]], axis=1)
+    # residuals: points - (offset + scale * R(theta) @ model)
+    sc, ss = (scale * c)[:, None], (scale * s)[:, None]
+    rx = points[..., 0] - offset[:, 0:1] - (sc * model[:, 0] - ss * model[:, 1])
+    ry = points[..., 1] - offset[:, 1:2] - (ss * model[:, 0] + sc * model[:, 1])
+    rms = np.sqrt(np.mean(rx * rx + ry * ry, axis=1))
     return offset, scale, theta, rms
 
 
@@ -233,17 +236,54 @@ def choose_plane_solution(R_base_camera: np.ndarray, rvecs: Sequence[np.ndarray]
         frame) in base_link is closest to up (``"top"``) or to horizontal (``"side"``), and
         how far (degrees) it is from that ideal.
     """
-    best: tuple[float, int, str] | None = None
-    for index, rvec in enumerate(rvecs):
-        R_camera_marker, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
-        normal = R_base_camera @ R_camera_marker[:, 2]
-        tilt_deg = math.degrees(math.acos(max(-1.0, min(1.0, float(normal[2])))))
-        for face, deviation in ((FACE_TOP, tilt_deg), (FACE_SIDE, abs(90.0 - tilt_deg))):
-            if best is None or deviation < best[0]:
-                best = (deviation, index, face)
-    if best is None:
+    if len(rvecs) == 0:
         raise ValueError("choose_plane_solution: no PnP solution given")
-    return best[1], best[2], best[0]
+    rvecs = np.array([np.asarray(r, dtype=float).reshape(3) for r in rvecs])[None]
+    index, side, deviation, _ = choose_plane_solutions(R_base_camera, rvecs)
+    return int(index[0]), FACE_SIDE if side[0] else FACE_TOP, float(deviation[0])
+
+
+def choose_plane_solutions(R_base_camera: np.ndarray, rvecs: np.ndarray,
+                           valid: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``choose_plane_solution`` of many markers at once.
+
+    Args:
+        R_base_camera: shape (3, 3).
+        rvecs: shape (N, S, 3), each marker's S solutions (marker in camera).
+        valid: shape (N, S), which solutions exist (default all); a marker needs at least one.
+
+    Returns:
+        ``(index (N,), side (N,) bool, deviation_deg (N,), R_base_marker (N, S, 3, 3))``: the
+        chosen solution, whether it is a side face (else a top face), how far from the ideal,
+        and every solution's marker axes in base_link. The first of equally good candidates
+        (solution by solution, top before side) wins, as in ``choose_plane_solution``.
+    """
+    R_base_marker = np.matmul(R_base_camera, rodrigues(rvecs))
+    tilt = np.degrees(np.arccos(np.clip(R_base_marker[..., 2, 2], -1.0, 1.0)))     # (N, S)
+    deviations = np.stack([tilt, np.abs(90.0 - tilt)], axis=-1)                   # (N, S, 2)
+    if valid is not None:
+        deviations[~np.asarray(valid, dtype=bool)] = np.inf
+    flat = deviations.reshape(deviations.shape[0], -1)
+    best = np.argmin(flat, axis=1)
+    return best // 2, best % 2 == 1, flat[np.arange(flat.shape[0]), best], R_base_marker
+
+
+def rodrigues(rvecs: np.ndarray) -> np.ndarray:
+    """Rotation matrices of rotation vectors (``cv2.Rodrigues``'s formula), shape (..., 3) ->
+    (..., 3, 3)."""
+    r = np.asarray(rvecs, dtype=float)
+    theta = np.sqrt(np.sum(r * r, axis=-1))
+    small = theta < np.finfo(float).eps
+    kx, ky, kz = np.moveaxis(r / np.where(small, 1.0, theta)[..., None], -1, 0)
+    c, s = np.cos(theta), np.sin(theta)
+    c1 = 1.0 - c
+    xy, xz, yz = c1 * kx * ky, c1 * kx * kz, c1 * ky * kz
+    R = np.stack([c + c1 * kx * kx, xy - s * kz, xz + s * ky,
+                  xy + s * kz, c + c1 * ky * ky, yz - s * kx,
+                  xz - s * ky, yz + s * kx, c + c1 * kz * kz], axis=-1).reshape(r.shape + (3,))
+    R[small] = np.eye(3)
+    return R
 
 
 def _check_transform(T: np.ndarray, name: str) -> np.ndarray:
@@ -353,6 +393,7 @@ class MarkerDetector:
         self.T_base_camera = _check_transform(T_base_camera, "T_base_camera")
         self.R_base_camera = self.T_base_camera[:3, :3]
         self.camera_position_m = self.T_base_camera[:3, 3]
+        self._camera_xyz = tuple(float(v) for v in self.camera_position_m)
         self.T_camera_base = np.linalg.inv(self.T_base_camera)
         K = np.asarray(intrinsics.K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
@@ -424,49 +465,37 @@ class MarkerDetector:
         t0 = time.perf_counter()
         corners_list, ids, _ = self._aruco.detectMarkers(gray)
         detect_time = time.perf_counter() - t0
-        detections: list[Detection] = []
-        rejected: list[Rejection] = []
-        if ids is None:
+        if ids is None or len(ids) == 0:
             return FrameResult([], [], detect_time, time.perf_counter() - start)
         corners_all = np.asarray(corners_list, dtype=float).reshape(-1, 4, 2)
         if self.refine_edges:   # every marker's edges at once (refine_corners_by_edges each)
             corners_all, _ = refine_many_corners_by_edges(gray, corners_all,
                                                           self._search_px_many(corners_all))
-        # where every corner's ray meets the plane one metre below the camera, in one go
-        unit_depth = unit_depth_points_many(corners_all, self.K, self.D, self.R_base_camera)
-        # and the square fit of the four corners there (``_flat_fit``), every marker at once
-        down = [k for k, q in enumerate(unit_depth) if q is not None]
-        fits: list = [None] * len(unit_depth)
-        if down:
-            offset, sigma, yaw, rms = fit_squares(np.array([unit_depth[k] for k in down]),
-                                                  UNIT_SQUARE)
-            for row, k in enumerate(down):
-                fits[k] = (unit_depth[k], (offset[row], float(sigma[row]), float(yaw[row]),
-                                           float(rms[row])))
-        candidates = [(int(marker_id), corners, fit)
-                      for marker_id, corners, fit in zip(ids.ravel(), corners_all, fits)]
-        boxes = []
-        for marker_id, corners, q in candidates:
+        frame = _FrameMeasures(self, ids.ravel().tolist(), corners_all)
+        rejected: list[Rejection] = []
+        boxes: list[dict] = []
+        for k, marker_id in enumerate(frame.ids):
             if marker_id in self.box_marker_ids:
-                result = self._box(marker_id, corners, q)
-                (boxes if isinstance(result, Detection) else rejected).append(result)
+                result = self._box(frame, k)
+                (rejected if isinstance(result, Rejection) else boxes).append(result)
         floors = self._box_floors(boxes)
-        cubes, sides = [], []
-        for marker_id, corners, q in candidates:
+        cubes: list[dict] = []
+        sides: list[dict] = []
+        for k, marker_id in enumerate(frame.ids):
             if marker_id in self.box_marker_ids:
                 continue
             if self.cube_marker_ids is not None and marker_id not in self.cube_marker_ids:
-                rejected.append(Rejection(marker_id, corners, f"unknown id {marker_id}: neither a "
-                                          f"box id {sorted(self.box_marker_ids)} nor a cube id "
-                                          f"{sorted(self.cube_marker_ids)}"))
+                rejected.append(Rejection(marker_id, frame.corners[k], f"unknown id {marker_id}: "
+                                          f"neither a box id {sorted(self.box_marker_ids)} nor a "
+                                          f"cube id {sorted(self.cube_marker_ids)}"))
                 continue
-            result = self._cube(marker_id, corners, floors, q)
+            result = self._cube(frame, k, floors)
             if isinstance(result, Rejection):
                 rejected.append(result)
             else:
-                (cubes if result.face == FACE_TOP else sides).append(result)
-        cubes, sides = self._merge_side_views(cubes, sides)
-        detections = boxes + cubes + sides
+                (sides if result["face"] == FACE_SIDE else cubes).append(result)
+        sides = self._merge_side_views(cubes, sides)
+        detections = self._detections(boxes + cubes + sides)
         return FrameResult(detections, rejected, detect_time, time.perf_counter() - start)
 
     # -- steps ----------------------------------------------------------------------------------
@@ -497,17 +526,7 @@ class MarkerDetector:
         """``_search_px`` of many markers, corners shape (N, 4, 2): shape (N,)."""
         edges = corners[:, [1, 2, 3, 0]] - corners
         sides = np.sqrt(np.sum(edges * edges, axis=2))
-        return np.clip(0.8 * np.mean(sides, axis=1) / self._cells, 1.0, 3.0)
-
-    def _pnp(self, marker_id: int, corners: np.ndarray, size_m: float):
-        """Both IPPE solutions; returns (rvec, face, deviation_deg, marker centre in base_link)
-        of the chosen one, or a Rejection when there is none."""
-        rvecs, tvecs, _ = solve_marker_pnp(corners, size_m, self.K, self.D)
-        if not rvecs:
-            return Rejection(marker_id, corners, "solvePnP found no pose")
-        index, face, deviation = choose_plane_solution(self.R_base_camera, rvecs)
-        position = self.R_base_camera @ tvecs[index].reshape(3) + self.camera_position_m
-        return rvecs[index].reshape(3), face, deviation, position
+        return np.minimum(np.maximum(0.8 * np.mean(sides, axis=1) / self._cells, 1.0), 3.0)
 
     def _project(self, points_base: np.ndarray) -> np.ndarray:
         in_camera = points_base @ self.T_camera_base[:3, :3].T + self.T_camera_base[:3, 3]
@@ -515,116 +534,116 @@ class MarkerDetector:
                                   self.K, self.D)
         return uv.reshape(-1, 2)
 
-    def _flat_fit(self, corners: np.ndarray, q=_UNSET):
-        """Square fit of a horizontal marker on the unit-depth plane. ``q``: what
-        ``detect_frame`` computed for every marker at once, ``(q_i, fit_square(q_i,
-        UNIT_SQUARE))`` or None (a ray above the horizon); computed here when not given.
+    def _flat_fit(self, frame: "_FrameMeasures", k: int):
+        """Square fit of marker ``k``'s corners, horizontal, on the unit-depth plane (the
+        four-corner fit ``frame`` made for every marker at once; the three-corner fits here).
 
         Returns:
-            ``(fit, used, rms_px)``: ``fit`` = (offset (2,), sigma [1/m], yaw [rad]) or None
+            ``(fit, used, rms_px)``: ``fit`` = (offset (x, y), sigma [1/m], yaw [rad]) or None
             when no set of corners forms a square; ``used`` the indices of the corners it
             rests on; ``rms_px`` the fit's RMS residual, in pixels (unit-depth lengths times
             the focal length: exact for a camera looking straight down, within ~20 % for rays
             up to 25 deg off the vertical, which is all a threshold needs).
         """
-        if q is _UNSET:   # detect_frame gives (q_i, the four-corner fit), or None
-            q = unit_depth_points(corners, self.K, self.D, self.R_base_camera)
-            q = None if q is None else (q, fit_square(q, UNIT_SQUARE))
-        if q is None:
+        if not frame.down[k]:   # a ray above the horizon
             return None, (), math.inf
-        q, (offset, sigma, yaw, rms) = q
-        rms_px = rms * self.focal_px
+        sigma, rms_px = frame.sigma[k], frame.rms_px[k]
         if rms_px <= self.max_square_error_px and sigma > 0:
-            return (offset, sigma, yaw), (0, 1, 2, 3), rms_px
+            return (frame.offset[k], sigma, frame.yaw[k]), (0, 1, 2, 3), rms_px
+        q = frame.unit_depth[k]
         best = None
         for drop in range(4):
             keep = [i for i in range(4) if i != drop]
             sub_offset, sub_sigma, sub_yaw, sub_rms = fit_square(q[keep], UNIT_SQUARE[keep])
             if best is None or sub_rms * self.focal_px < best[2]:
-                best = ((sub_offset, sub_sigma, sub_yaw), tuple(keep), sub_rms * self.focal_px)
+                best = (((float(sub_offset[0]), float(sub_offset[1])), sub_sigma, sub_yaw),
+                        tuple(keep), sub_rms * self.focal_px)
         # three corners leave two degrees of freedom to check the fit with: ask for more
         if best is not None and best[2] <= self.max_square_error_px / 2.0 and best[0][1] > 0:
             return best
         return None, (), rms_px
 
-    def _box(self, marker_id: int, corners: np.ndarray, q=_UNSET) -> Detection | Rejection:
+    def _box(self, frame: "_FrameMeasures", k: int) -> dict | Rejection:
+        """Marker ``k`` (a box id) as a box tab: its detection's fields (see ``_detections``)
+        or why it is refused."""
+        marker_id, corners = frame.ids[k], frame.corners[k]
         size = self.box_marker_size_m
-        pnp = self._pnp(marker_id, corners, size)
-        if isinstance(pnp, Rejection):
-            return pnp
-        rvec, face, deviation, pnp_position = pnp
+        if not frame.found[k]:
+            return Rejection(marker_id, corners, "solvePnP found no pose")
+        deviation, face = frame.deviation[k], FACE_SIDE if frame.side[k] else FACE_TOP
         if face != FACE_TOP or deviation > self.max_tilt_deg:
             return Rejection(marker_id, corners, f"box id {marker_id} is not lying flat (its "
                              f"normal is {deviation:.0f} deg from a {face} face): a cube carrying "
                              "a box id?")
-        fit, used, fit_px = self._flat_fit(corners, q)
+        fit, used, fit_px = self._flat_fit(frame, k)
         if fit is None:
             return Rejection(marker_id, corners, f"box id {marker_id}: its corners do not form a "
                              f"square (fit error {fit_px:.2f} px): partly hidden, or a ray "
                              "above the horizon?")
-        offset, sigma, yaw = fit
-        height_from_size = self.camera_position_m[2] - size / sigma
+        (offset_x, offset_y), sigma, yaw = fit
+        camera_x, camera_y, camera_z = self._camera_xyz
+        height_from_size = camera_z - size / sigma
         if abs(height_from_size - self.box_marker_height_m) > self.max_box_height_error_m:
             return Rejection(marker_id, corners, f"box id {marker_id}: its size puts it at z = "
                              f"{height_from_size:.3f} m, not on the table: a cube carrying a box "
                              "id, or a wrong box marker size?")
         z = self.box_marker_height_m
-        xy = self.camera_position_m[:2] + (self.camera_position_m[2] - z) * offset
-        position = np.array([xy[0], xy[1], z])
-        T = np.eye(4)
-        T[:3, :3] = rot_z(yaw)
-        T[:3, 3] = position
-        return Detection(marker_id=marker_id, kind=KIND_BOX, face=FACE_TOP, position_m=position,
-                         yaw_rad=wrap_angle_incl_pi(yaw), T_base_marker=T, layer=-1, corners_px=corners,
-                         reprojection_error_px=self._reprojection_error(T, size, corners),
-                         layer_offset=(height_from_size - z) / self.cube_size_m,
-                         corners_used=len(used), pnp_position_m=pnp_position)
+        depth = camera_z - z
+        x, y = camera_x + depth * offset_x, camera_y + depth * offset_y
+        return dict(marker_id=marker_id, kind=KIND_BOX, face=FACE_TOP, position=(x, y, z),
+                    yaw=yaw, origin=(x, y, z), layer=-1, corners_px=corners,
+                    layer_offset=(height_from_size - z) / self.cube_size_m, corners_used=len(used),
+                    pnp_position_m=frame.pnp_position[k], size=size)
 
-    def _box_floors(self, boxes: Sequence[Detection]) -> list[tuple[np.ndarray, float]]:
-        """(centre xy, yaw) of each detected box, when the box geometry is known."""
+    def _box_floors(self, boxes: Sequence[dict]) -> list[tuple[float, float, float, float]]:
+        """(centre x, y, cos yaw, sin yaw) of each detected box, when the box geometry is known."""
         if self.box_geometry is None:
             return []
         floors = []
+        offset = self.box_geometry.marker_offset_m
         for box in boxes:
-            direction = np.array([math.cos(box.yaw_rad), math.sin(box.yaw_rad)])
-            floors.append((box.position_m[:2] + self.box_geometry.marker_offset_m * direction,
-                           box.yaw_rad))
+            c, s = math.cos(box["yaw"]), math.sin(box["yaw"])
+            x, y, _ = box["position"]
+            floors.append((x + offset * c, y + offset * s, c, s))
         return floors
 
-    def _floor_height(self, xy: np.ndarray, floors) -> float:
-        """Height a cube at ``xy`` stands on: a detected box's floor, or the table (0)."""
+    def _floor_height(self, x: float, y: float, floors) -> float:
+        """Height a cube at (x, y) stands on: a detected box's floor, or the table (0)."""
         if self.box_geometry is None:
             return 0.0
         half_x, half_y = (s / 2.0 for s in self.box_geometry.inner_size_m)
-        for centre, yaw in floors:
-            c, s = math.cos(yaw), math.sin(yaw)
-            dx, dy = xy - centre
+        for centre_x, centre_y, c, s in floors:
+            dx, dy = x - centre_x, y - centre_y
             if abs(c * dx + s * dy) <= half_x and abs(-s * dx + c * dy) <= half_y:
                 return self.box_geometry.wall_thickness_m
         return 0.0
 
-    def _cube(self, marker_id: int, corners: np.ndarray, floors, q=_UNSET) -> Detection | Rejection:
+    def _cube(self, frame: "_FrameMeasures", k: int, floors) -> dict | Rejection:
+        """Marker ``k`` (a cube id) as a top or a side face: its detection's fields (see
+        ``_detections``) or why it is refused."""
+        marker_id, corners = frame.ids[k], frame.corners[k]
         size = self.cube_marker_size_m
-        pnp = self._pnp(marker_id, corners, size)
-        if isinstance(pnp, Rejection):
-            return pnp
-        rvec, face, deviation, pnp_position = pnp
+        if not frame.found[k]:
+            return Rejection(marker_id, corners, "solvePnP found no pose")
+        deviation, face = frame.deviation[k], FACE_SIDE if frame.side[k] else FACE_TOP
+        pnp_position = frame.pnp_position[k]
         if deviation > self.max_tilt_deg:
             return Rejection(marker_id, corners, f"cube id {marker_id}: its face is tilted "
                              f"{deviation:.0f} deg from a resting cube's {face} face", pnp_position)
         if face == FACE_SIDE:
-            return self._side(marker_id, corners, rvec, pnp_position)
-        fit, used, fit_px = self._flat_fit(corners, q)
+            return self._side(frame, k)
+        fit, used, fit_px = self._flat_fit(frame, k)
         if fit is None:
             return Rejection(marker_id, corners, f"cube id {marker_id}: its corners do not form "
                              f"a square (fit error {fit_px:.2f} px): partly hidden by a "
                              "neighbour, or a ray above the horizon?")
-        offset, sigma, yaw = fit
-        camera_z = self.camera_position_m[2]
+        (offset_x, offset_y), sigma, yaw = fit
+        camera_x, camera_y, camera_z = self._camera_xyz
         height_from_size = camera_z - size / sigma
         # where the cube would stand with its top at the size's height: inside a box or not
-        xy_rough = self.camera_position_m[:2] + (camera_z - height_from_size) * offset
-        base = self._floor_height(xy_rough, floors)
+        depth = camera_z - height_from_size
+        base = self._floor_height(camera_x + depth * offset_x, camera_y + depth * offset_y,
+                                  floors)
         layer_float = (height_from_size - base) / self.cube_size_m - 1.0
         layer = int(round(layer_float))
         # three corners (one hidden) check the size less well: ask for a closer fit
@@ -636,77 +655,103 @@ class MarkerDetector:
                              f"{allowed_offset:.2f} layers ({len(used)} corners used; a wrong "
                              "marker size, a cube not resting flat, or partly hidden?)")
         top_z = base + (layer + 1) * self.cube_size_m
-        xy = self.camera_position_m[:2] + (camera_z - top_z) * offset
-        T = np.eye(4)
-        T[:3, :3] = rot_z(yaw)
-        T[:3, 3] = [xy[0], xy[1], top_z]
-        centre = np.array([xy[0], xy[1], top_z - self.cube_size_m / 2.0])
-        return Detection(marker_id=marker_id, kind=KIND_CUBE, face=FACE_TOP, position_m=centre,
-                         yaw_rad=wrap_angle_incl_pi(yaw), T_base_marker=T, layer=layer,
-                         corners_px=corners,
-                         reprojection_error_px=self._reprojection_error(T, size, corners),
-                         layer_offset=layer_float - layer, corners_used=len(used),
-                         pnp_position_m=pnp_position)
+        depth = camera_z - top_z
+        x, y = camera_x + depth * offset_x, camera_y + depth * offset_y
+        return dict(marker_id=marker_id, kind=KIND_CUBE, face=FACE_TOP,
+                    position=(x, y, top_z - self.cube_size_m / 2.0), yaw=yaw,
+                    origin=(x, y, top_z), layer=layer, corners_px=corners,
+                    layer_offset=layer_float - layer, corners_used=len(used),
+                    pnp_position_m=pnp_position, size=size)
 
-    def _side(self, marker_id: int, corners: np.ndarray, rvec: np.ndarray,
-              pnp_position: np.ndarray) -> Detection | Rejection:
+    def _side(self, frame: "_FrameMeasures", k: int) -> dict | Rejection:
         """A side face from PnP: the normal made horizontal, the layer from the centre's z.
 
         Refused when seen too obliquely (its narrowest side shorter than
         ``min_side_face_px``: PnP is then meaningless) or when its cube would not stand on
         the table or a whole layer."""
-        narrowest = float(np.min(side_lengths_px(corners)))
+        marker_id, corners = frame.ids[k], frame.corners[k]
+        narrowest = frame.narrowest_px[k]
         if narrowest < self.min_side_face_px:
             return Rejection(marker_id, corners, f"cube id {marker_id}: side face seen too "
                              f"obliquely ({narrowest:.1f} px wide) for a pose")
-        R_camera_marker, _ = cv2.Rodrigues(rvec.reshape(3, 1))
-        R = self.R_base_camera @ R_camera_marker
-        normal = np.array([R[0, 2], R[1, 2], 0.0])
-        normal /= np.linalg.norm(normal)
-        centre = pnp_position - normal * self.cube_size_m / 2.0
+        (r00, r01, r02), (r10, r11, r12), _ = frame.R_base_marker[k].tolist()
+        pnp_position = frame.pnp_position[k]
+        # the normal made horizontal
+        length = math.hypot(r02, r12)
+        nx, ny = r02 / length, r12 / length
+        centre = pnp_position - np.array([nx, ny, 0.0]) * (self.cube_size_m / 2.0)
         layer_float = centre[2] / self.cube_size_m - 0.5
         layer = int(round(layer_float))
         if not 0 <= layer < self.max_layers or abs(layer_float - layer) > 0.5 * 0.9:
             return Rejection(marker_id, corners, f"cube id {marker_id}: side face whose cube "
                              f"centre would be at z = {centre[2]:.3f} m, on no layer")
         # the marker's x axis: PnP's, made perpendicular to the horizontal normal; y = z x x
-        x_axis = R[:, 0] - (R[:, 0] @ normal) * normal
+        along = r00 * nx + r10 * ny
+        x_axis = np.array([r00 - along * nx, r10 - along * ny, frame.R_base_marker[k, 2, 0]])
         x_axis /= np.linalg.norm(x_axis)
-        T = np.eye(4)
-        T[:3, :3] = np.column_stack([x_axis, np.cross(normal, x_axis), normal])
-        T[:3, 3] = pnp_position
-        return Detection(marker_id=marker_id, kind=KIND_CUBE, face=FACE_SIDE, position_m=centre,
-                         yaw_rad=wrap_angle_incl_pi(math.atan2(normal[1], normal[0])), T_base_marker=T,
-                         layer=layer, corners_px=corners,
-                         reprojection_error_px=self._reprojection_error(
-                             T, self.cube_marker_size_m, corners),
-                         pnp_position_m=pnp_position)
+        ax, ay, az = x_axis.tolist()
+        rotation = np.array([[ax, ny * az, nx], [ay, -nx * az, ny], [az, nx * ay - ny * ax, 0.0]])
+        return dict(marker_id=marker_id, kind=KIND_CUBE, face=FACE_SIDE, position=centre,
+                    yaw=math.atan2(ny, nx), rotation=rotation, origin=pnp_position, layer=layer,
+                    corners_px=corners, layer_offset=0.0, corners_used=4,
+                    pnp_position_m=pnp_position, size=self.cube_marker_size_m)
 
-    def _merge_side_views(self, tops: list[Detection], sides: list[Detection]
-                          ) -> tuple[list[Detection], list[Detection]]:
-        """Side faces of a cube already seen from the top confirm it instead of repeating it."""
+    def _merge_side_views(self, tops: list[dict], sides: list[dict]) -> list[dict]:
+        """Side faces of a cube already seen from the top confirm it (its ``side_views``)
+        instead of repeating it; returns the other side faces."""
         remaining = []
-        tops = list(tops)
         for side in sides:
-            match = None
-            for i, top in enumerate(tops):
-                if (top.marker_id == side.marker_id and top.layer == side.layer
-                        and np.linalg.norm(top.position_m[:2] - side.position_m[:2])
+            side_x, side_y = side["position"][0], side["position"][1]
+            for top in tops:
+                if (top["marker_id"] == side["marker_id"] and top["layer"] == side["layer"]
+                        and math.hypot(top["position"][0] - side_x, top["position"][1] - side_y)
                         < self.cube_size_m):
-                    match = i
+                    top["side_views"] = top.get("side_views", 0) + 1
                     break
-            if match is None:
-                remaining.append(side)
             else:
-                tops[match] = replace(tops[match], side_views=tops[match].side_views + 1)
-        return tops, remaining
+                remaining.append(side)
+        return remaining
 
-    def _reprojection_error(self, T_base_marker: np.ndarray, size_m: float,
-                            corners: np.ndarray) -> float:
-        model = marker_corners_m(size_m)          # (4, 3), cached per size
-        points = model @ T_base_marker[:3, :3].T + T_base_marker[:3, 3]
-        projected = self._project(points)
-        return float(np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=1))))
+    def _detections(self, found: list[dict]) -> list[Detection]:
+        """The detections of ``found`` (fields from ``_box``, ``_cube``, ``_side``): their
+        poses as 4x4 matrices (a yaw about base z, or a side face's ``rotation``) and the
+        reprojection errors of all of them, in one go."""
+        count = len(found)
+        if not count:
+            return []
+        rows = []
+        for f in found:
+            x, y, z = f["origin"]
+            rotation = f.get("rotation")
+            if rotation is None:   # rot_z(yaw)
+                c, s = math.cos(f["yaw"]), math.sin(f["yaw"])
+                rows.append((c, -s, 0.0, x, s, c, 0.0, y, 0.0, 0.0, 1.0, z, 0.0, 0.0, 0.0, 1.0))
+            else:
+                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
+                rows.append((r00, r01, r02, x, r10, r11, r12, y, r20, r21, r22, z,
+                             0.0, 0.0, 0.0, 1.0))
+        T = np.array(rows).reshape(count, 4, 4)
+        sizes = np.array([f["size"] for f in found])
+        corners = np.array([f["corners_px"] for f in found])
+        errors = self._reprojection_errors(T, sizes, corners).tolist()
+        positions = np.array([f["position"] for f in found], dtype=float)
+        return [Detection(marker_id=f["marker_id"], kind=f["kind"], face=f["face"],
+                          position_m=position, yaw_rad=wrap_angle_incl_pi(f["yaw"]),
+                          T_base_marker=T_k, layer=f["layer"], corners_px=f["corners_px"],
+                          reprojection_error_px=error, layer_offset=f["layer_offset"],
+                          corners_used=f["corners_used"], side_views=f.get("side_views", 0),
+                          pnp_position_m=f["pnp_position_m"])
+                for f, T_k, position, error in zip(found, T, positions, errors)]
+
+    def _reprojection_errors(self, T_base_marker: np.ndarray, sizes_m: np.ndarray,
+                             corners: np.ndarray) -> np.ndarray:
+        """RMS distance [px] between each marker's corners (shape (N, 4, 2)) and those of its
+        pose (T_base_marker (N, 4, 4), marker sides ``sizes_m`` (N,)) projected, shape (N,)."""
+        model = np.column_stack([UNIT_SQUARE, np.zeros(4)])[None] * sizes_m[:, None, None]
+        points = (np.einsum("nij,nkj->nki", T_base_marker[:, :3, :3], model)
+                  + T_base_marker[:, None, :3, 3])
+        projected = self._project(points.reshape(-1, 3)).reshape(-1, 4, 2)
+        return np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=2), axis=1))
 
     def camera_pose_of(self, T_base_marker: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(rvec, tvec)`` of a marker pose given in base_link, in the camera frame (for
@@ -714,6 +759,59 @@ class MarkerDetector:
         T = self.T_camera_base @ np.asarray(T_base_marker, dtype=float)
         rvec, _ = cv2.Rodrigues(T[:3, :3])
         return rvec.reshape(3), T[:3, 3].copy()
+
+
+class _FrameMeasures:
+    """What :meth:`MarkerDetector.detect_frame` measures of every marker of a frame at once,
+    before deciding marker by marker: per marker ``k`` (lists of Python numbers, or rows of
+    arrays) its id and corners; the unit-depth points (``unit_depth_points``) and their
+    square fit (``fit_square``: offset, sigma, yaw, RMS in pixels; ``down`` False when a ray
+    does not point down); the IPPE solution ``choose_plane_solution`` keeps (``found``,
+    ``side``, ``deviation`` [deg], its axes ``R_base_marker`` and marker centre
+    ``pnp_position`` in base_link); its narrowest side [px]."""
+
+    def __init__(self, detector: "MarkerDetector", ids: list[int], corners: np.ndarray):
+        count = len(ids)
+        self.ids = [int(i) for i in ids]
+        self.corners = corners
+        sides = corners[:, [1, 2, 3, 0]] - corners
+        self.narrowest_px = np.sqrt(np.sum(sides * sides, axis=2)).min(axis=1).tolist()
+        # where every corner's ray meets the plane one metre below the camera, and the square
+        # fit of the four corners there
+        self.unit_depth, down = unit_depth_points_many(corners, detector.K, detector.D,
+                                                       detector.R_base_camera)
+        offset, sigma, yaw, rms = (np.full((count, 2), np.nan), np.full(count, np.nan),
+                                   np.full(count, np.nan), np.full(count, np.nan))
+        if down.any():
+            offset[down], sigma[down], yaw[down], rms[down] = fit_squares(
+                self.unit_depth[down], UNIT_SQUARE)
+        self.down = down.tolist()
+        self.offset = [tuple(row) for row in offset.tolist()]
+        self.sigma, self.yaw = sigma.tolist(), yaw.tolist()
+        self.rms_px = (rms * detector.focal_px).tolist()
+        # both IPPE solutions of every marker, and the one a resting cube can show
+        rvecs, tvecs = np.zeros((count, 2, 3)), np.zeros((count, 2, 3))
+        valid = np.zeros((count, 2), dtype=bool)
+        models = {size: marker_corners_m(size) for size in
+                  (detector.cube_marker_size_m, detector.box_marker_size_m)}
+        box_ids, K, D = detector.box_marker_ids, detector.K, detector.D
+        for k, marker_id in enumerate(self.ids):
+            model = models[detector.box_marker_size_m if marker_id in box_ids
+                           else detector.cube_marker_size_m]
+            n, rv, tv, _ = cv2.solvePnPGeneric(model, corners[k].reshape(4, 1, 2), K, D,
+                                               flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            for j in range(min(int(n), 2)):
+                rvecs[k, j], tvecs[k, j] = rv[j][:, 0], tv[j][:, 0]
+                valid[k, j] = True
+        found = valid.any(axis=1)
+        valid[~found] = True     # (any solution: the marker is refused)
+        index, side, deviation, R_base_marker = choose_plane_solutions(
+            detector.R_base_camera, rvecs, valid)
+        rows = np.arange(count)
+        self.found, self.side, self.deviation = found.tolist(), side.tolist(), deviation.tolist()
+        self.R_base_marker = R_base_marker[rows, index]
+        self.pnp_position = (tvecs[rows, index] @ detector.R_base_camera.T
+                             + detector.camera_position_m)
 
 
 # ==========================================================================================

@@ -150,7 +150,7 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
         ``(corners, ok)``: shape (N, 4, 2) and (N,); a marker that fails keeps its input
         corners and gets False.
     """
-    corners = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    corners = np.ascontiguousarray(np.asarray(corners_px, dtype=float).reshape(-1, 4, 2))
     count = corners.shape[0]
     result = corners.copy()
     ok = np.zeros(count, dtype=bool)
@@ -162,69 +162,89 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     lengths = np.sqrt(np.sum(along * along, axis=2))                             # (N, 4)
     long_enough = np.all(lengths >= 4.0, axis=1)
     along = along / np.maximum(lengths, 1e-12)[..., None]
-    normals = np.stack([-along[..., 1], along[..., 0]], axis=2)
+    normals = np.empty_like(along)
+    normals[..., 0], normals[..., 1] = -along[..., 1], along[..., 0]
     outward = np.einsum("nij,nij->ni", (start + end) / 2.0 - corners.mean(axis=1)[:, None],
                         normals) < 0.0
     normals[outward] *= -1.0
-    t = np.linspace(span[0], span[1], samples_per_side)
+    t = _profile_positions(span[0], span[1], samples_per_side)
     bases = start[:, :, None, :] + t[None, None, :, None] * (end - start)[:, :, None, :]  # (N,4,n,2)
     step = _PROFILE_STEP_PX
-    # each marker's profile offsets -w, -w + step, ... <= w (as np.arange), padded to the longest
-    ranges = [np.arange(-w, w + 1e-9, step) for w in widths]
-    n_offsets = np.array([r.size for r in ranges])
+    # each marker's profile offsets -w, -w + step, ... <= w, the values np.arange gives
+    # (start + k * delta, delta = (start + step) - start), padded to the longest with its last
+    # offset: the padded samples repeat its last sample, which changes neither its darkest nor
+    # its brightest value and adds no crossing, so no mask is needed
+    first = -widths
+    delta = (first + step) - first
+    n_offsets = np.ceil(((widths + 1e-9) - first) / step).astype(int)
     longest = int(n_offsets.max())
-    # (a shorter marker's row is padded with its last offset: the padded samples repeat its
-    # last sample, which changes neither its darkest nor its brightest value and adds no
-    # crossing, so no mask is needed)
-    offsets = np.empty((count, longest))
-    for m, values in enumerate(ranges):
-        offsets[m, : values.size] = values
-        offsets[m, values.size:] = values[-1]
+    k = np.minimum(np.arange(longest)[None, :], (n_offsets - 1)[:, None])
+    offsets = first[:, None] + k * delta[:, None]                                # (N, L)
     per_marker = 4 * samples_per_side
     rows = count * per_marker
-    offsets_rows = np.repeat(offsets, per_marker, axis=0)                        # (rows, L)
-    base_rows, normal_rows = bases.reshape(rows, 2), np.repeat(normals, samples_per_side,
-                                                               axis=1).reshape(rows, 2)
-    map_x = (base_rows[:, 0:1] + offsets_rows * normal_rows[:, 0:1]).astype(np.float32)
-    map_y = (base_rows[:, 1:2] + offsets_rows * normal_rows[:, 1:2]).astype(np.float32)
-    profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR,
-                         borderMode=border).astype(np.float32)
-    low, high = profiles.min(axis=1), profiles.max(axis=1)
-    mid = (low + high) / 2.0
-    rising = (profiles[:, :-1] < mid[:, None]) & (profiles[:, 1:] >= mid[:, None])
-    distance = np.where(rising, np.abs(offsets_rows[:, :-1] + step / 2.0), np.inf)
-    index = np.argmin(distance, axis=1)
+    # sample positions base + offset * normal (in float64 as refine_corners_by_edges, then
+    # float32), laid out offset-major (every reduction along a profile runs across rows), as
+    # complex numbers x + iy: x and y interleaved, one two-channel map
+    bases_z = bases.view(np.complex128)[..., 0]                                  # (N, 4, n)
+    normals_z = normals.view(np.complex128)                                      # (N, 4, 1)
+    points = bases_z[None] + offsets.T[:, :, None, None] * normals_z[None]       # (L, N, 4, n)
+    samples = cv2.remap(gray, points.view(np.float64).astype(np.float32).reshape(longest, rows, 2),
+                        None, cv2.INTER_LINEAR, borderMode=border)               # (L, rows)
+    low, high = samples.min(axis=0), samples.max(axis=0)
+    mid = (low.astype(np.float32) + high.astype(np.float32)) / 2.0
+    if samples.dtype == np.uint8:
+        # whole grey levels: p < mid exactly when p < ceil(mid), compared in uint8
+        level = ((low.astype(np.int16) + high + 1) // 2).astype(np.uint8)
+    else:
+        level = mid
+    rising = (samples[:-1] < level) & (samples[1:] >= level)                     # (L - 1, rows)
+    # the rising crossing nearest the current side (|offset + step / 2| least, ties: the
+    # first): each marker's columns ranked by that distance, the best rank among the crossings
+    distance = np.abs(offsets[:, :-1] + step / 2.0)                               # (N, L - 1)
+    order = np.argsort(distance, axis=1, kind="stable")
+    rank = np.empty((longest - 1, count), dtype=np.int16)
+    np.put_along_axis(rank, order.T, np.arange(longest - 1, dtype=np.int16)[:, None], axis=0)
+    none = longest - 1
+    best = np.where(rising.reshape(longest - 1, count, per_marker), rank[:, :, None],
+                    np.int16(none)).min(axis=0)                                  # (N, 4n)
+    index = np.take_along_axis(order, np.minimum(best, none - 1).astype(np.intp), axis=1)
+    crossing_offset = np.take_along_axis(offsets, index, axis=1)
+    index = index.reshape(rows)
     row = np.arange(rows)
-    valid = np.isfinite(distance[row, index]) & ((high - low) >= min_contrast)
-    before, after = profiles[row, index], profiles[row, index + 1]
+    valid = ((best < none) & ((high.astype(np.float32) - low) >= min_contrast).reshape(count, -1))
+    before = samples[index, row].astype(np.float32)
+    after = samples[index + 1, row].astype(np.float32)
     fraction = (mid - before) / np.maximum(after - before, 1e-6)
-    edge = (offsets_rows[row, index] + fraction * step).reshape(count, 4, samples_per_side)
+    edge = (crossing_offset + (fraction * step).reshape(count, -1)).reshape(count, 4, -1)
+    edge_points = bases_z + edge * normals_z
+    # a total-least-squares line per side: through the mean, along the principal axis (half
+    # the angle of the sum of the squared offsets from the mean)
     valid = valid.reshape(count, 4, samples_per_side)
-    edge_points = bases + edge[..., None] * normals[:, :, None, :]               # (N,4,n,2)
-    # a total-least-squares line per side: through the mean, along the principal axis
-    weight = valid.astype(float)
-    used = weight.sum(axis=2)                                                    # (N, 4)
+    used = np.count_nonzero(valid, axis=2)                                       # (N, 4)
     enough = np.all(used >= max(4, samples_per_side // 3), axis=1)
-    centre = np.einsum("nsk,nskd->nsd", weight, edge_points) / np.maximum(used, 1.0)[..., None]
-    spread = (edge_points - centre[:, :, None, :]) * weight[..., None]
-    cxx = np.einsum("nsk,nsk->ns", spread[..., 0], spread[..., 0])
-    cxy = np.einsum("nsk,nsk->ns", spread[..., 0], spread[..., 1])
-    cyy = np.einsum("nsk,nsk->ns", spread[..., 1], spread[..., 1])
-    angle = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
-    direction = np.stack([np.cos(angle), np.sin(angle)], axis=2)                 # (N, 4, 2)
+    kept = np.where(valid, edge_points, 0.0)
+    centre = kept.sum(axis=2) / np.maximum(used, 1)                              # (N, 4)
+    spread = np.where(valid, edge_points - centre[..., None], 0.0)
+    direction = np.exp(0.5j * np.angle(np.sum(spread * spread, axis=2)))         # (N, 4)
     # corner i where the sides i - 1 and i meet: p1 + s d1 = p2 + r d2
     p1, d1 = centre[:, _PREVIOUS], direction[:, _PREVIOUS]
     p2, d2 = centre, direction
-    det = -d1[..., 0] * d2[..., 1] + d2[..., 0] * d1[..., 1]
+    det = (np.conj(d1) * d2).imag
     crossing = np.all(np.abs(det) >= 1e-3, axis=1)
-    gap = p2 - p1
-    s = (-gap[..., 0] * d2[..., 1] + d2[..., 0] * gap[..., 1]) / np.where(det == 0.0, 1.0, det)
-    refined = p1 + s[..., None] * d1
-    moved = refined - corners
-    shift = np.max(np.sqrt(np.sum(moved * moved, axis=2)), axis=1)
+    s = (np.conj(p2 - p1) * d2).imag / np.where(det == 0.0, 1.0, det)
+    refined = p1 + s * d1
+    shift = np.max(np.abs(refined - start.view(np.complex128)[..., 0]), axis=1)
     ok = long_enough & enough & crossing & (shift <= widths)
-    result[ok] = refined[ok]
+    result[ok] = refined[ok].view(np.float64).reshape(-1, 4, 2)
     return result, ok
+
+
+@functools.lru_cache(maxsize=8)
+def _profile_positions(first: float, last: float, count: int) -> np.ndarray:
+    """``np.linspace(first, last, count)``, made once (read-only)."""
+    positions = np.linspace(first, last, count)
+    positions.setflags(write=False)
+    return positions
 
 
 def _edge_offsets(gray: np.ndarray, bases: np.ndarray, normals: np.ndarray, width_px: float,
@@ -293,15 +313,16 @@ def unit_depth_points(corners_px: np.ndarray, K: np.ndarray, D: np.ndarray, R_ba
 
 
 def unit_depth_points_many(corners_px: np.ndarray, K: np.ndarray, D: np.ndarray,
-                           R_base_camera: np.ndarray) -> list[np.ndarray | None]:
+                           R_base_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``unit_depth_points`` of many markers, corners shape (N, 4, 2), in one
-    ``cv2.undistortPoints`` call: a list of N arrays of shape (4, 2) (or None)."""
+    ``cv2.undistortPoints`` call: ``(points, down)``, shape (N, 4, 2) and (N,); a marker with
+    a ray that does not point down has ``down`` False (and its points are meaningless)."""
     corners = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
     if corners.shape[0] == 0:
-        return []
+        return np.zeros((0, 4, 2)), np.zeros(0, dtype=bool)
     normalized = cv2.undistortPoints(corners.reshape(-1, 1, 2), K, D).reshape(-1, 2)
     rays = (np.column_stack([normalized, np.ones(len(normalized))])
             @ np.asarray(R_base_camera, dtype=float).T).reshape(-1, 4, 3)
     down = np.all(rays[:, :, 2] <= -1e-6, axis=1)
-    points = rays[:, :, :2] / -rays[:, :, 2:3]
-    return [points[m] if down[m] else None for m in range(corners.shape[0])]
+    depth = np.where(down[:, None], -rays[:, :, 2], 1.0)
+    return rays[:, :, :2] / depth[..., None], down
