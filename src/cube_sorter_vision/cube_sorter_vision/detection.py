@@ -239,13 +239,13 @@ def choose_plane_solution(R_base_camera: np.ndarray, rvecs: Sequence[np.ndarray]
     if len(rvecs) == 0:
         raise ValueError("choose_plane_solution: no PnP solution given")
     rvecs = np.array([np.asarray(r, dtype=float).reshape(3) for r in rvecs])[None]
-    index, side, deviation, _ = choose_plane_solutions(R_base_camera, rvecs)
+    index, side, deviation = choose_plane_solutions(R_base_camera, rvecs)
     return int(index[0]), FACE_SIDE if side[0] else FACE_TOP, float(deviation[0])
 
 
 def choose_plane_solutions(R_base_camera: np.ndarray, rvecs: np.ndarray,
                            valid: np.ndarray | None = None
-                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``choose_plane_solution`` of many markers at once.
 
     Args:
@@ -254,36 +254,29 @@ def choose_plane_solutions(R_base_camera: np.ndarray, rvecs: np.ndarray,
         valid: shape (N, S), which solutions exist (default all); a marker needs at least one.
 
     Returns:
-        ``(index (N,), side (N,) bool, deviation_deg (N,), R_base_marker (N, S, 3, 3))``: the
-        chosen solution, whether it is a side face (else a top face), how far from the ideal,
-        and every solution's marker axes in base_link. The first of equally good candidates
-        (solution by solution, top before side) wins, as in ``choose_plane_solution``.
+        ``(index (N,), side (N,) bool, deviation_deg (N,))``: the chosen solution, whether it
+        is a side face (else a top face), and how far from the ideal. The first of equally
+        good candidates (solution by solution, top before side) wins, as in
+        ``choose_plane_solution``.
     """
-    R_base_marker = np.matmul(R_base_camera, rodrigues(rvecs))
-    tilt = np.degrees(np.arccos(np.clip(R_base_marker[..., 2, 2], -1.0, 1.0)))     # (N, S)
-    deviations = np.stack([tilt, np.abs(90.0 - tilt)], axis=-1)                   # (N, S, 2)
-    if valid is not None:
-        deviations[~np.asarray(valid, dtype=bool)] = np.inf
-    flat = deviations.reshape(deviations.shape[0], -1)
-    best = np.argmin(flat, axis=1)
-    return best // 2, best % 2 == 1, flat[np.arange(flat.shape[0]), best], R_base_marker
-
-
-def rodrigues(rvecs: np.ndarray) -> np.ndarray:
-    """Rotation matrices of rotation vectors (``cv2.Rodrigues``'s formula), shape (..., 3) ->
-    (..., 3, 3)."""
+    # the marker normal's base z: the bottom row of R_base_camera times the third column of
+    # each rotation (Rodrigues' formula, cv2.Rodrigues's)
     r = np.asarray(rvecs, dtype=float)
     theta = np.sqrt(np.sum(r * r, axis=-1))
     small = theta < np.finfo(float).eps
     kx, ky, kz = np.moveaxis(r / np.where(small, 1.0, theta)[..., None], -1, 0)
     c, s = np.cos(theta), np.sin(theta)
-    c1 = 1.0 - c
-    xy, xz, yz = c1 * kx * ky, c1 * kx * kz, c1 * ky * kz
-    R = np.stack([c + c1 * kx * kx, xy - s * kz, xz + s * ky,
-                  xy + s * kz, c + c1 * ky * ky, yz - s * kx,
-                  xz - s * ky, yz + s * kx, c + c1 * kz * kz], axis=-1).reshape(r.shape + (3,))
-    R[small] = np.eye(3)
-    return R
+    column = np.stack([(1.0 - c) * kx * kz + s * ky, (1.0 - c) * ky * kz - s * kx,
+                       c + (1.0 - c) * kz * kz], axis=-1)
+    column[small] = (0.0, 0.0, 1.0)
+    normal_z = column @ np.asarray(R_base_camera, dtype=float)[2]
+    tilt = np.degrees(np.arccos(np.clip(normal_z, -1.0, 1.0)))                    # (N, S)
+    deviations = np.stack([tilt, np.abs(90.0 - tilt)], axis=-1)                   # (N, S, 2)
+    if valid is not None:
+        deviations[~np.asarray(valid, dtype=bool)] = np.inf
+    flat = deviations.reshape(deviations.shape[0], -1)
+    best = np.argmin(flat, axis=1)
+    return best // 2, best % 2 == 1, flat[np.arange(flat.shape[0]), best]
 
 
 def _check_transform(T: np.ndarray, name: str) -> np.ndarray:
@@ -674,7 +667,9 @@ class MarkerDetector:
         if narrowest < self.min_side_face_px:
             return Rejection(marker_id, corners, f"cube id {marker_id}: side face seen too "
                              f"obliquely ({narrowest:.1f} px wide) for a pose")
-        (r00, r01, r02), (r10, r11, r12), _ = frame.R_base_marker[k].tolist()
+        R_camera_marker, _ = cv2.Rodrigues(frame.rvec[k].reshape(3, 1))
+        R = self.R_base_camera @ R_camera_marker
+        (r00, _, r02), (r10, _, r12), (r20, _, _) = R.tolist()
         pnp_position = frame.pnp_position[k]
         # the normal made horizontal
         length = math.hypot(r02, r12)
@@ -687,7 +682,7 @@ class MarkerDetector:
                              f"centre would be at z = {centre[2]:.3f} m, on no layer")
         # the marker's x axis: PnP's, made perpendicular to the horizontal normal; y = z x x
         along = r00 * nx + r10 * ny
-        x_axis = np.array([r00 - along * nx, r10 - along * ny, frame.R_base_marker[k, 2, 0]])
+        x_axis = np.array([r00 - along * nx, r10 - along * ny, r20])
         x_axis /= np.linalg.norm(x_axis)
         ax, ay, az = x_axis.tolist()
         rotation = np.array([[ax, ny * az, nx], [ay, -nx * az, ny], [az, nx * ay - ny * ax, 0.0]])
@@ -748,7 +743,7 @@ class MarkerDetector:
         """RMS distance [px] between each marker's corners (shape (N, 4, 2)) and those of its
         pose (T_base_marker (N, 4, 4), marker sides ``sizes_m`` (N,)) projected, shape (N,)."""
         model = np.column_stack([UNIT_SQUARE, np.zeros(4)])[None] * sizes_m[:, None, None]
-        points = (np.einsum("nij,nkj->nki", T_base_marker[:, :3, :3], model)
+        points = (np.matmul(model, T_base_marker[:, :3, :3].transpose(0, 2, 1))
                   + T_base_marker[:, None, :3, 3])
         projected = self._project(points.reshape(-1, 3)).reshape(-1, 4, 2)
         return np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=2), axis=1))
@@ -767,7 +762,7 @@ class _FrameMeasures:
     arrays) its id and corners; the unit-depth points (``unit_depth_points``) and their
     square fit (``fit_square``: offset, sigma, yaw, RMS in pixels; ``down`` False when a ray
     does not point down); the IPPE solution ``choose_plane_solution`` keeps (``found``,
-    ``side``, ``deviation`` [deg], its axes ``R_base_marker`` and marker centre
+    ``side``, ``deviation`` [deg], its rotation vector ``rvec`` and marker centre
     ``pnp_position`` in base_link); its narrowest side [px]."""
 
     def __init__(self, detector: "MarkerDetector", ids: list[int], corners: np.ndarray):
@@ -780,11 +775,14 @@ class _FrameMeasures:
         # fit of the four corners there
         self.unit_depth, down = unit_depth_points_many(corners, detector.K, detector.D,
                                                        detector.R_base_camera)
-        offset, sigma, yaw, rms = (np.full((count, 2), np.nan), np.full(count, np.nan),
-                                   np.full(count, np.nan), np.full(count, np.nan))
-        if down.any():
-            offset[down], sigma[down], yaw[down], rms[down] = fit_squares(
-                self.unit_depth[down], UNIT_SQUARE)
+        if down.all():
+            offset, sigma, yaw, rms = fit_squares(self.unit_depth, UNIT_SQUARE)
+        else:
+            offset, sigma, yaw, rms = (np.full((count, 2), np.nan), np.full(count, np.nan),
+                                       np.full(count, np.nan), np.full(count, np.nan))
+            if down.any():
+                offset[down], sigma[down], yaw[down], rms[down] = fit_squares(
+                    self.unit_depth[down], UNIT_SQUARE)
         self.down = down.tolist()
         self.offset = [tuple(row) for row in offset.tolist()]
         self.sigma, self.yaw = sigma.tolist(), yaw.tolist()
@@ -805,11 +803,10 @@ class _FrameMeasures:
                 valid[k, j] = True
         found = valid.any(axis=1)
         valid[~found] = True     # (any solution: the marker is refused)
-        index, side, deviation, R_base_marker = choose_plane_solutions(
-            detector.R_base_camera, rvecs, valid)
+        index, side, deviation = choose_plane_solutions(detector.R_base_camera, rvecs, valid)
         rows = np.arange(count)
         self.found, self.side, self.deviation = found.tolist(), side.tolist(), deviation.tolist()
-        self.R_base_marker = R_base_marker[rows, index]
+        self.rvec = rvecs[rows, index]
         self.pnp_position = (tvecs[rows, index] @ detector.R_base_camera.T
                              + detector.camera_position_m)
 
