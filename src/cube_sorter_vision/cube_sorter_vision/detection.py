@@ -77,6 +77,12 @@ KIND_BOX = "box"
 FACE_TOP = "top"
 FACE_SIDE = "side"
 
+#: UNIT_SQUARE on the marker plane z = 0, shape (4, 3); a zero rotation (or translation) vector
+_UNIT_SQUARE_3D = np.column_stack([UNIT_SQUARE, np.zeros(4)])
+_ZERO_3 = np.zeros(3)
+_UNIT_SQUARE_3D.setflags(write=False)
+_ZERO_3.setflags(write=False)
+
 BOX_MARKER_HEIGHT_M = 0.002
 """Height of a box marker above the table: the top of the flat tab it is printed on."""
 
@@ -204,7 +210,8 @@ def fit_squares(points: np.ndarray, model: np.ndarray
     (N, 2); returns ``(offset (M, 2), scale (M,), theta_rad (M,), rms (M,))``."""
     points = np.asarray(points, dtype=float)
     model = np.asarray(model, dtype=float)
-    p_mean, m_mean = points.mean(axis=1), model.mean(axis=0)
+    n = points.shape[1]
+    p_mean, m_mean = points.sum(axis=1) / n, model.sum(axis=0) / n   # (np.mean's values)
     p = points - p_mean[:, None, :]
     mx, my = model[:, 0] - m_mean[0], model[:, 1] - m_mean[1]
     px, py = p[..., 0], p[..., 1]
@@ -219,7 +226,7 @@ def fit_squares(points: np.ndarray, model: np.ndarray
     sc, ss = (scale * c)[:, None], (scale * s)[:, None]
     rx = points[..., 0] - offset[:, 0:1] - (sc * model[:, 0] - ss * model[:, 1])
     ry = points[..., 1] - offset[:, 1:2] - (ss * model[:, 0] + sc * model[:, 1])
-    rms = np.sqrt(np.mean(rx * rx + ry * ry, axis=1))
+    rms = np.sqrt(np.sum(rx * rx + ry * ry, axis=1) / n)
     return offset, scale, theta, rms
 
 
@@ -519,12 +526,12 @@ class MarkerDetector:
         """``_search_px`` of many markers, corners shape (N, 4, 2): shape (N,)."""
         edges = corners[:, [1, 2, 3, 0]] - corners
         sides = np.sqrt(np.sum(edges * edges, axis=2))
-        return np.minimum(np.maximum(0.8 * np.mean(sides, axis=1) / self._cells, 1.0), 3.0)
+        mean_side = np.sum(sides, axis=1) / 4.0                   # (np.mean's values)
+        return np.minimum(np.maximum(0.8 * mean_side / self._cells, 1.0), 3.0)
 
     def _project(self, points_base: np.ndarray) -> np.ndarray:
         in_camera = points_base @ self.T_camera_base[:3, :3].T + self.T_camera_base[:3, 3]
-        uv, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                  self.K, self.D)
+        uv, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), _ZERO_3, _ZERO_3, self.K, self.D)
         return uv.reshape(-1, 2)
 
     def _flat_fit(self, frame: "_FrameMeasures", k: int):
@@ -674,18 +681,20 @@ class MarkerDetector:
         # the normal made horizontal
         length = math.hypot(r02, r12)
         nx, ny = r02 / length, r12 / length
-        centre = pnp_position - np.array([nx, ny, 0.0]) * (self.cube_size_m / 2.0)
-        layer_float = centre[2] / self.cube_size_m - 0.5
+        px, py, pz = pnp_position.tolist()
+        half = self.cube_size_m / 2.0
+        centre = (px - nx * half, py - ny * half, pz)
+        layer_float = pz / self.cube_size_m - 0.5
         layer = int(round(layer_float))
         if not 0 <= layer < self.max_layers or abs(layer_float - layer) > 0.5 * 0.9:
             return Rejection(marker_id, corners, f"cube id {marker_id}: side face whose cube "
-                             f"centre would be at z = {centre[2]:.3f} m, on no layer")
+                             f"centre would be at z = {pz:.3f} m, on no layer")
         # the marker's x axis: PnP's, made perpendicular to the horizontal normal; y = z x x
         along = r00 * nx + r10 * ny
-        x_axis = np.array([r00 - along * nx, r10 - along * ny, r20])
-        x_axis /= np.linalg.norm(x_axis)
-        ax, ay, az = x_axis.tolist()
-        rotation = np.array([[ax, ny * az, nx], [ay, -nx * az, ny], [az, nx * ay - ny * ax, 0.0]])
+        ax, ay, az = r00 - along * nx, r10 - along * ny, r20
+        length = math.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax / length, ay / length, az / length
+        rotation = ((ax, ny * az, nx), (ay, -nx * az, ny), (az, nx * ay - ny * ax, 0.0))
         return dict(marker_id=marker_id, kind=KIND_CUBE, face=FACE_SIDE, position=centre,
                     yaw=math.atan2(ny, nx), rotation=rotation, origin=pnp_position, layer=layer,
                     corners_px=corners, layer_offset=0.0, corners_used=4,
@@ -722,7 +731,7 @@ class MarkerDetector:
                 c, s = math.cos(f["yaw"]), math.sin(f["yaw"])
                 rows.append((c, -s, 0.0, x, s, c, 0.0, y, 0.0, 0.0, 1.0, z, 0.0, 0.0, 0.0, 1.0))
             else:
-                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
+                (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
                 rows.append((r00, r01, r02, x, r10, r11, r12, y, r20, r21, r22, z,
                              0.0, 0.0, 0.0, 1.0))
         T = np.array(rows).reshape(count, 4, 4)
@@ -742,11 +751,11 @@ class MarkerDetector:
                              corners: np.ndarray) -> np.ndarray:
         """RMS distance [px] between each marker's corners (shape (N, 4, 2)) and those of its
         pose (T_base_marker (N, 4, 4), marker sides ``sizes_m`` (N,)) projected, shape (N,)."""
-        model = np.column_stack([UNIT_SQUARE, np.zeros(4)])[None] * sizes_m[:, None, None]
+        model = _UNIT_SQUARE_3D[None] * sizes_m[:, None, None]
         points = (np.matmul(model, T_base_marker[:, :3, :3].transpose(0, 2, 1))
                   + T_base_marker[:, None, :3, 3])
         projected = self._project(points.reshape(-1, 3)).reshape(-1, 4, 2)
-        return np.sqrt(np.mean(np.sum((projected - corners) ** 2, axis=2), axis=1))
+        return np.sqrt(np.sum((projected - corners) ** 2, axis=(1, 2)) / 4.0)
 
     def camera_pose_of(self, T_base_marker: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(rvec, tvec)`` of a marker pose given in base_link, in the camera frame (for

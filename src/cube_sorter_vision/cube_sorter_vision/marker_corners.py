@@ -164,8 +164,8 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     along = along / np.maximum(lengths, 1e-12)[..., None]
     normals = np.empty_like(along)
     normals[..., 0], normals[..., 1] = -along[..., 1], along[..., 0]
-    outward = np.einsum("nij,nij->ni", (start + end) / 2.0 - corners.mean(axis=1)[:, None],
-                        normals) < 0.0
+    middle = (start + end) / 2.0 - (corners.sum(axis=1) / 4.0)[:, None]        # (N, 4, 2)
+    outward = middle[..., 0] * normals[..., 0] + middle[..., 1] * normals[..., 1] < 0.0
     normals[outward] *= -1.0
     t = _profile_positions(span[0], span[1], samples_per_side)
     bases = start[:, :, None, :] + t[None, None, :, None] * (end - start)[:, :, None, :]  # (N,4,n,2)
