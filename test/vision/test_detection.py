@@ -430,3 +430,55 @@ def test_batched_edge_refinement_and_square_fits_match_marker_by_marker(default_
         assert np.allclose(offset[k], one[0], atol=1e-12) and scale[k] == pytest.approx(one[1])
         assert math.isclose(math.cos(theta[k] - one[2]), 1.0, abs_tol=1e-12)
         assert rms[k] == pytest.approx(one[3], abs=1e-12)
+
+
+def test_batched_plane_choice_and_unit_depth_match_marker_by_marker(default_scene,
+                                                                     default_half_res):
+    """choose_plane_solutions chooses as choose_plane_solution does solution by solution (a
+    missing solution never chosen), unit_depth_points_many gives unit_depth_points' points,
+    and every detection of a frame carries the PnP centre and the reprojection error its own
+    corners give marker by marker."""
+    from cube_sorter_vision.detection import choose_plane_solutions
+    from cube_sorter_vision.marker_corners import (marker_corners_m, solve_marker_pnp,
+                                                   unit_depth_points, unit_depth_points_many)
+
+    R_base_camera = default_scene.camera.T_base_optical()[:3, :3]
+    rng = np.random.default_rng(7)
+    rvecs = rng.normal(0.0, 1.5, (200, 2, 3))
+    rvecs[0] = 0.0                                              # the identity: theta = 0
+    valid = rng.random((200, 2)) < 0.8
+    valid[:, 0] |= ~valid[:, 1]                                 # at least one solution each
+    index, side, deviation = choose_plane_solutions(R_base_camera, rvecs, valid)
+    for k in range(200):
+        kept = [j for j in range(2) if valid[k, j]]
+        one_index, one_face, one_deviation = choose_plane_solution(R_base_camera,
+                                                                   [rvecs[k, j] for j in kept])
+        assert kept[one_index] == index[k] and one_face == (FACE_SIDE if side[k] else FACE_TOP)
+        assert deviation[k] == pytest.approx(one_deviation, abs=1e-9)
+
+    gray, intrinsics, T_base_camera = default_half_res
+    detector = detector_for(default_scene, intrinsics, T_base_camera)
+    found, _, _ = detector._aruco.detectMarkers(gray)
+    corners = np.array([np.asarray(c, float).reshape(4, 2) for c in found])
+    points, down = unit_depth_points_many(corners, detector.K, detector.D, R_base_camera)
+    assert down.all() and points.shape == corners.shape
+    for c, q in zip(corners, points):
+        assert np.max(np.abs(unit_depth_points(c, detector.K, detector.D, R_base_camera) - q)) < 1e-12
+    _, down = unit_depth_points_many(corners, detector.K, detector.D, -R_base_camera)
+    assert not down.any()                                       # every ray turned up
+
+    frame = detector.detect_frame(gray)
+    assert len(frame.detections) >= 10
+    for d in frame.detections:
+        size = detector.marker_size_m(d.marker_id)
+        rvecs_one, tvecs_one, _ = solve_marker_pnp(d.corners_px, size, detector.K, detector.D)
+        chosen, _, _ = choose_plane_solution(R_base_camera, rvecs_one)
+        centre = R_base_camera @ tvecs_one[chosen].reshape(3) + T_base_camera[:3, 3]
+        assert np.max(np.abs(d.pnp_position_m - centre)) < 1e-9
+        model = marker_corners_m(size) @ d.T_base_marker[:3, :3].T + d.T_base_marker[:3, 3]
+        in_camera = model @ np.linalg.inv(T_base_camera)[:3, :3].T + np.linalg.inv(
+            T_base_camera)[:3, 3]
+        uv, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                  detector.K, detector.D)
+        rms = math.sqrt(np.mean(np.sum((uv.reshape(4, 2) - d.corners_px) ** 2, axis=1)))
+        assert d.reprojection_error_px == pytest.approx(rms, abs=1e-9)
