@@ -7,6 +7,7 @@ marker; side ``k`` runs from corner ``k`` to corner ``k + 1``.
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 
@@ -187,9 +188,14 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     # complex numbers x + iy: x and y interleaved, one two-channel map
     bases_z = bases.view(np.complex128)[..., 0]                                  # (N, 4, n)
     normals_z = normals.view(np.complex128)                                      # (N, 4, 1)
-    points = bases_z[None] + offsets.T[:, :, None, None] * normals_z[None]       # (L, N, 4, n)
-    samples = cv2.remap(gray, points.view(np.float64).astype(np.float32).reshape(longest, rows, 2),
-                        None, cv2.INTER_LINEAR, borderMode=border)               # (L, rows)
+    # (in buffers kept from frame to frame: fresh ones of this size cost a page fault every
+    # 4 kB on each call)
+    points = _scratch("points", longest * rows, np.complex128).reshape(longest, count, 4,
+                                                                      samples_per_side)
+    np.add(bases_z[None], offsets.T[:, :, None, None] * normals_z[None], out=points)
+    maps = _scratch("maps", 2 * longest * rows, np.float32).reshape(longest, rows, 2)
+    np.copyto(maps, points.view(np.float64).reshape(longest, rows, 2), casting="same_kind")
+    samples = cv2.remap(gray, maps, None, cv2.INTER_LINEAR, borderMode=border)   # (L, rows)
     low, high = samples.min(axis=0), samples.max(axis=0)
     mid = (low.astype(np.float32) + high.astype(np.float32)) / 2.0
     if samples.dtype == np.uint8:
@@ -237,6 +243,19 @@ def refine_many_corners_by_edges(gray: np.ndarray, corners_px: np.ndarray, searc
     ok = long_enough & enough & crossing & (shift <= widths)
     result[ok] = refined[ok].view(np.float64).reshape(-1, 4, 2)
     return result, ok
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(name: str, size: int, dtype) -> np.ndarray:
+    """A flat work array of at least ``size`` elements, this thread's, reused from call to
+    call (its contents are left over: the caller overwrites what it uses)."""
+    buffers = _SCRATCH.__dict__.setdefault("buffers", {})
+    buffer = buffers.get(name)
+    if buffer is None or buffer.size < size or buffer.dtype != dtype:
+        buffer = buffers[name] = np.empty(max(size, 1 << 16), dtype=dtype)
+    return buffer[:size]
 
 
 @functools.lru_cache(maxsize=8)
