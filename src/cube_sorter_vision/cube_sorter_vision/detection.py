@@ -266,22 +266,23 @@ def choose_plane_solutions(R_base_camera: np.ndarray, rvecs: np.ndarray,
         good candidates (solution by solution, top before side) wins, as in
         ``choose_plane_solution``.
     """
-    # the marker normal's base z: the bottom row of R_base_camera times the third column of
-    # each rotation (Rodrigues' formula, cv2.Rodrigues's)
+    # the marker normal's base z: the bottom row g of R_base_camera times the third column of
+    # each rotation; by Rodrigues' formula (r = theta k) that column is
+    # cos(theta) e_z + (1 - cos(theta)) k_z k + sin(theta) k x e_z
     r = np.asarray(rvecs, dtype=float)
+    g = np.asarray(R_base_camera, dtype=float)[2]
     theta = np.sqrt(np.sum(r * r, axis=-1))
-    small = theta < np.finfo(float).eps
-    kx, ky, kz = np.moveaxis(r / np.where(small, 1.0, theta)[..., None], -1, 0)
-    c, s = np.cos(theta), np.sin(theta)
-    column = np.stack([(1.0 - c) * kx * kz + s * ky, (1.0 - c) * ky * kz - s * kx,
-                       c + (1.0 - c) * kz * kz], axis=-1)
-    column[small] = (0.0, 0.0, 1.0)
-    normal_z = column @ np.asarray(R_base_camera, dtype=float)[2]
+    c = np.cos(theta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normal_z = (c * g[2] + (1.0 - c) * (r[..., 2] * (r @ g)) / (theta * theta)
+                    + np.sin(theta) * (r[..., 1] * g[0] - r[..., 0] * g[1]) / theta)
+    normal_z = np.where(theta < np.finfo(float).eps, g[2], normal_z)   # the identity
     tilt = np.degrees(np.arccos(np.clip(normal_z, -1.0, 1.0)))                    # (N, S)
-    deviations = np.stack([tilt, np.abs(90.0 - tilt)], axis=-1)                   # (N, S, 2)
     if valid is not None:
-        deviations[~np.asarray(valid, dtype=bool)] = np.inf
-    flat = deviations.reshape(deviations.shape[0], -1)
+        tilt = np.where(valid, tilt, np.inf)
+    side = np.abs(90.0 - tilt)
+    # candidates solution by solution, top before side; the first of equal ones wins
+    flat = np.stack([tilt, side], axis=-1).reshape(tilt.shape[0], -1)
     best = np.argmin(flat, axis=1)
     return best // 2, best % 2 == 1, flat[np.arange(flat.shape[0]), best]
 
