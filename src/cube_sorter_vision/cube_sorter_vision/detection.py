@@ -54,6 +54,14 @@ Pipeline for every marker
        not publish them).
 
 Every refused marker is listed with its reason in :attr:`FrameResult.rejected`.
+
+The work beyond ``detectMarkers`` is done for every marker of a frame at once where it can be
+(``_FrameMeasures``): one ``cv2.remap`` for all edge profiles, one ``cv2.undistortPoints``, the
+square fits and the choice among the IPPE solutions as array operations, one
+``cv2.projectPoints`` for all reprojection errors; only ``solvePnPGeneric`` runs marker by
+marker, and the decisions of steps 2-5 are made marker by marker on Python numbers. On the
+rendered 1920x1200 frames of ``scripts/bench_vision.py`` (~15 markers) that is ~1.8 ms of CPU
+per frame (3.9 ms marker by marker).
 :class:`MultiFrameAverager` averages the detections of several frames of a static scene;
 :func:`draw_detections` draws a frame's markers, axes, ids and layers.
 """
