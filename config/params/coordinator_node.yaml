@@ -26,3 +26,6 @@ coordinator_node:
     photo_where_clear: true      # after a place: the photo where the arm stands, or after a short turn of joint 1,
                                  # when from there it hides nothing the next plan needs (the arm, projected with
                                  # the cell's camera model); otherwise, and with false, at the photo pose
+    blend_carry: true            # the lift, the transfer and the lower as one move that does not stop at their
+                                 # corners (each rounded in joint space, collision-checked with the carried cube;
+                                 # where that collides or is no faster, the three as planned)

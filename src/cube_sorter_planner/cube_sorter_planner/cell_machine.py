@@ -143,6 +143,7 @@ class MachineConfig:
     release_dwell_s: float = 0.1       # node clock: the retreat waits this long for the opening fingers
                                        # to leave the cube put down, instead of the gripper's settling (0: wait)
     photo_where_clear: bool = True     # after a place: the photo where the arm hides nothing needed
+    blend_carry: bool = True           # lift, transfer and lower as one move through rounded corners
 
 
 @dataclass(frozen=True)
@@ -239,7 +240,8 @@ class CellMachine:
 
         kin = CrsKinematics()
         camera = CameraModel.of_files(cell.camera_info_file, cell.hand_eye_file) if config.photo_where_clear else None
-        return cls(MotionPlanner(kin, MotionConfig(speed_scale=speed_scale)), kin.q_default_seed,
+        return cls(MotionPlanner(kin, MotionConfig(speed_scale=speed_scale, blend_carry=config.blend_carry)),
+                   kin.q_default_seed,
                    CellGeometry.of_cell(cell), config, recorder, clock, camera)
 
     # -- the interface ------------------------------------------------------------------------

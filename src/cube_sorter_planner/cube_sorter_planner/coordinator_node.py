@@ -59,6 +59,7 @@ MACHINE_PARAMETERS = {
                                 "camera model), or the photo pose", None),
     "release_dwell_s": (0.1, "seconds (node clock) the retreat waits for the fingers opening on a cube put "
                              "down, instead of the gripper's settling (0: wait for it)", (0.0, 2.0)),
+    "blend_carry": (True, "lift, transfer and lower as one move through rounded corners (collision-checked)", None),
 }
 
 

@@ -23,7 +23,8 @@ from cube_sorter_robot.motion.paths import (
 from cube_sorter_robot.motion.timing import (path_time_lower_bound, reversed_timing,
                                              time_parameterize, time_parameterize_many)
 from cube_sorter_robot.motion.types import (
-    CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig, PickRequest, Segment,
+    BLEND_WAYPOINTS, CLOSE_SQUEEZE_M, GRIPPER_ESTIMATE_BASE_S, GRIPPER_SPEED_M_S, OBSTACLE_CUBE, MotionConfig,
+    PickRequest, Segment,
     Unreachable, _Failure, _finite, _xyz, grasp_point)
 from cube_sorter_robot.trajectory import JointLimits, Trajectory, rest_to_rest
 from cube_sorter_robot.transforms import make_T, rot_z
@@ -47,6 +48,18 @@ class _Plan:
     transfer_note: str = ""
     moves: dict = field(default_factory=dict)       # label -> points
     duration_s: float = 0.0
+
+
+def _round_corner(a: list, b: list, k: int) -> list:
+    """Joint path ``a`` then ``b`` (``b`` starts where ``a`` ends), the corner between them replaced
+    by a quadratic Bezier curve from ``a[-1 - k]`` over the corner to ``b[k]`` through 2 k + 1
+    waypoints (as many as it replaces); ``k`` < 1: the two joined as they are."""
+    if k < 1:
+        return a + b[1:]
+    p0, p1, p2 = np.asarray(a[-1 - k]), np.asarray(a[-1]), np.asarray(b[k])
+    t = np.linspace(0.0, 1.0, 2 * k + 1)[:, None]
+    curve = (1.0 - t) ** 2 * p0 + 2.0 * (1.0 - t) * t * p1 + t ** 2 * p2
+    return a[:-1 - k] + list(curve) + b[k + 1:]
 
 
 class MotionPlanner:
@@ -346,9 +359,35 @@ class MotionPlanner:
             failure = self._check_candidate(candidate, q0, static, target_cube, placed_cube,
                                             request, table_z, pick_checks)
             if failure is None:
-                return self._segments(candidate, q0, request)
+                carry = (self._blended_carry(candidate, static, request.cube_size_m, table_z)
+                         if self.config.blend_carry else None)
+                return self._segments(candidate, q0, request, carry)
             collisions.append(failure)
         return None
+
+    def _blended_carry(self, plan: _Plan, static, size: float, table_z: float) -> tuple | None:
+        """The lift, the transfer and the lower of a checked candidate as one timed path that does
+        not stop at their two corners (``MotionConfig.blend_carry``), or None where it collides
+        (the carried cube and the gripper, as the three are checked) or is no faster, or the
+        transfer is a joint-space move. Each corner is a quadratic Bezier curve in joint space from
+        ``k`` waypoints before it to ``k`` after it (``_round_corner``): the same IK branch, between
+        configurations of the straight segments, within the joint limits."""
+        if plan.joint_transfer or not plan.moves:
+            return None
+        k_lift = min(BLEND_WAYPOINTS, (len(plan.lift_qs) - 1) // 2, (len(plan.transfer_qs) - 1) // 2)
+        k_lower = min(BLEND_WAYPOINTS, (len(plan.lower_qs) - 1) // 2, (len(plan.transfer_qs) - 1) // 2)
+        if k_lift < 1 and k_lower < 1:
+            return None
+        path = _round_corner(list(plan.lift_qs), list(plan.transfer_qs), k_lift)
+        path = _round_corner(path, list(plan.lower_qs), k_lower)
+        points = tuple(time_parameterize(path, self.limits))
+        separate = sum(plan.moves[label][-1].time_s for label in ("lift", "transfer", "lower") if plan.moves[label])
+        if not points or points[-1].time_s >= separate - 1e-6:
+            return None
+        if self._check_move("transfer", plan.lift_qs[0], points, static, size, (plan.T_tcp_cube, 0.5 * size),
+                            table_z, sag=False) is not None:
+            return None
+        return points
 
     @staticmethod
     def _unreachable(failures: list[_Failure], summary: str) -> Unreachable:
@@ -613,7 +652,7 @@ class MotionPlanner:
                           opening_m, carried, table_z, sag)
 
     # ------------------------------------------------------------------ segments
-    def _segments(self, plan: _Plan, q0, request: PickRequest) -> list[Segment]:
+    def _segments(self, plan: _Plan, q0, request: PickRequest, carry: tuple | None = None) -> list[Segment]:
         cfg = self.config
         close_width = max(0.0, request.cube_size_m - CLOSE_SQUEEZE_M)
         ends = {"approach": plan.lift_qs[-1], "descend": plan.lift_qs[0],
@@ -635,13 +674,16 @@ class MotionPlanner:
             duration = GRIPPER_ESTIMATE_BASE_S + abs(opening - previous) / GRIPPER_SPEED_M_S
             return Segment("gripper", label, opening_m=float(opening), duration_s=duration, q_end=q)
 
+        if carry is None:
+            moves = [move("lift"), move("transfer"), move("lower")]
+        else:                       # one move through the corners (MotionConfig.blend_carry)
+            note = "; ".join(dict.fromkeys(n for n in (notes["lift"], notes["transfer"], notes["lower"]) if n))
+            moves = [self._move("lift+transfer+lower", carry, starts["lift"], ends["lower"], note)]
         return [move("approach"),
                 gripper("open", cfg.open_width_m, GRIPPER_OPENING_MAX_M, ends["approach"]),
                 move("descend"),
                 gripper("close", close_width, cfg.open_width_m, ends["descend"]),
-                move("lift"),
-                move("transfer"),
-                move("lower"),
+                *moves,
                 gripper("open", cfg.open_width_m, request.cube_size_m, ends["lower"]),
                 move("retreat")]
 

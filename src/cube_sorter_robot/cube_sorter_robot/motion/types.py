@@ -24,6 +24,10 @@ GRIP_WIDTH_TOLERANCE_M = 0.004
 #: (an estimate for the timeline; when a command is done is robot_client.GRIPPER_SETTLE_S's rule).
 GRIPPER_SPEED_M_S = 0.25
 GRIPPER_ESTIMATE_BASE_S = 0.08
+#: With ``MotionConfig.blend_carry``: a corner of the carry (lift to transfer, transfer to lower) is
+#: rounded over at most this many waypoints on either side (``cartesian_step_m`` apart; fewer on a
+#: short segment: at most half the lift's, the lower's or the transfer's).
+BLEND_WAYPOINTS = 3
 
 #: Path failures are reported by how far the candidate got.
 _PHASE_ORDER = ("grasp", "lift", "transfer", "lower")
@@ -158,6 +162,11 @@ class MotionConfig:
         move takes as long as joint 1's turn alone): an arm stretched out behind the robot can
         still reach into the view of a camera above the table, folded it cannot. ``None``:
         joint 1 alone (the seed's way), as also when the folding move would collide.
+    blend_carry: the lift, the transfer and the lower as one move that does not stop at their
+        corners (``"lift+transfer+lower"``: seven segments instead of nine), each corner rounded
+        over ``BLEND_WAYPOINTS`` waypoints either side in joint space, collision-checked with the
+        carried cube; where that collides, or is no faster, the three moves as planned. False: the
+        three moves, each from rest to rest (the library's default; the coordinator turns it on).
     """
 
     speed_scale: float = 0.95
@@ -170,6 +179,7 @@ class MotionConfig:
     max_tilt_rad: float = 0.35
     photo_joint1_rad: tuple[float, float] = (2.9, -2.9)
     photo_tuck_rad: tuple[float, float, float] | None = (0.0, -0.25 * math.pi, -0.25 * math.pi)
+    blend_carry: bool = False
 
     def __post_init__(self) -> None:
         for name in ("speed_scale", "approach_clearance_m", "grasp_height_offset_m",
@@ -178,6 +188,8 @@ class MotionConfig:
             if not _finite(getattr(self, name)):
                 raise ValueError(f"MotionConfig.{name} must be a finite number, got "
                                  f"{getattr(self, name)!r}")
+        if not isinstance(self.blend_carry, bool):
+            raise ValueError(f"MotionConfig.blend_carry must be True or False, got {self.blend_carry!r}")
         if not 0.0 < self.speed_scale <= 1.0:
             raise ValueError(f"MotionConfig.speed_scale must be in (0, 1], got {self.speed_scale}")
         for name in ("approach_clearance_m", "place_release_height_m"):
