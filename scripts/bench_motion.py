@@ -44,12 +44,14 @@ for package in ("cube_sorter_robot", "cube_sorter_planner"):
 import numpy as np  # noqa: E402
 
 from cube_sorter_robot.motion import (  # noqa: E402
-    MotionPlanner, Obstacles, PickRequest, Unreachable)
+    MotionConfig, MotionPlanner, Obstacles, PickRequest, Unreachable)
 from cube_sorter_planner.planning import (  # noqa: E402
     BoxDetection, CubeDetection, PlannerConfig, plan)
 from cube_sorter_robot.scene import load_scene  # noqa: E402
 
 HOME_Q = np.deg2rad((0.0, 0.0, -45.0, 0.0, -45.0, 0.0))   # ctu_crs q_home (soft home)
+#: The motion the main job plans (coordinator_node: speed_scale 0.95, blend_carry true).
+MAIN_JOB_MOTION = MotionConfig(speed_scale=0.95, blend_carry=True)
 
 
 def assignment_and_carry_height(scene) -> tuple[dict[int, int], float]:
@@ -201,7 +203,7 @@ def motion_bound(scene) -> dict:
     (sums) and ``compute_s`` (wall seconds this took, the planner built and the photo move
     planned included)."""
     t0 = time.perf_counter()
-    planner = MotionPlanner()
+    planner = MotionPlanner(config=MAIN_JOB_MOTION)
     assignment, carry_z = assignment_and_carry_height(scene)
     photo = planner.plan_photo(HOME_Q)
     done = in_order_pass(scene, planner, assignment, carry_z, photo.q_end, repeats=1)
@@ -222,7 +224,7 @@ def main() -> int:
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
     scene = load_scene(args.scene)
-    planner = MotionPlanner()
+    planner = MotionPlanner(config=MAIN_JOB_MOTION)
     assignment, carry_z = assignment_and_carry_height(scene)
     print(f"scene {scene.name!r}: {len(scene.cubes)} cubes, {len(scene.boxes)} boxes, "
           f"assignment {assignment}, carry height {carry_z:.3f} m (cube centre)")
