@@ -451,10 +451,7 @@ def _column_partner(others: Obstacles, bottom, yaw: float, azimuth: float, size:
     half = 0.5 * size
     if not len(centers):
         return None
-    d = np.array((math.cos(azimuth), math.sin(azimuth)))
-    t = np.array((-d[1], d[0]))
-    rel = centers[:, :2] - bottom[:2]
-    ahead, beside = rel @ d, rel @ t
+    ahead, beside = _ahead_and_beside(centers, bottom, azimuth)
     low = np.abs(centers[:, 2] - bottom[2]) < 0.25 * size
     for i in np.argsort(ahead):
         if not low[i] or ahead[i] <= 0.0 or abs(beside[i]) >= size:
@@ -522,16 +519,21 @@ def reachable(kinematics, center_m, yaw_rad: float, grasp_offset_m: float = 0.0)
     return any(kinematics.ik_tcp(make_T(_rot_down(yaw_rad + k * 0.5 * math.pi), tcp)) for k in range(4))
 
 
+def _ahead_and_beside(centers: np.ndarray, origin, azimuth: float) -> tuple[np.ndarray, np.ndarray]:
+    """How far [m] each of ``centers`` (N, 3) lies ahead of ``origin`` along ``azimuth`` [rad] and
+    beside that line (to its left), in xy: two arrays (N,)."""
+    d = np.array((math.cos(azimuth), math.sin(azimuth)))
+    rel = centers[:, :2] - np.asarray(origin, dtype=float)[:2]
+    return rel @ d, rel @ np.array((-d[1], d[0]))
+
+
 def _chain_partner(others: Obstacles, cube, yaw: float, azimuth: float, size: float):
     """The neighbour a push along ``azimuth`` from ``cube`` would push on (CHAIN_*): (its centre,
     its yaw, the gap [m] before they touch), or None."""
     centers = others.cube_centers_m
     if not len(centers):
         return None
-    d = np.array((math.cos(azimuth), math.sin(azimuth)))
-    t = np.array((-d[1], d[0]))
-    rel = centers[:, :2] - cube[:2]
-    ahead, beside = rel @ d, rel @ t
+    ahead, beside = _ahead_and_beside(centers, cube, azimuth)
     for i in np.argsort(ahead):
         if ahead[i] <= 0.0 or abs(centers[i, 2] - cube[2]) > 0.25 * size:
             continue
