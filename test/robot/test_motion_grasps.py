@@ -133,6 +133,13 @@ def test_a_stacked_cube_8_mm_outside_a_box_wall_is_picked_with_a_tilted_grasp(ki
     R = kinematics.fk_tcp(descend.q_end)[:3, :3]
     assert math.acos(min(1.0, -R[2, 2])) == pytest.approx(plan.choice.tilt_rad, abs=1e-6)   # tilted that much
     assert abs(R[2, 0]) < 1e-9                       # about the finger axis: the pads stay vertical
+    # the cube, held as the grasp took it (level), is set down level: the tool tilted as at the
+    # grasp (released tilted 0.30 rad a cube fell onto its side, stress seed 5101)
+    T_cube_in_tcp = np.linalg.inv(kinematics.fk_tcp(descend.q_end)) @ make_T(np.eye(3), cube)
+    lower = next(s for s in plan.segments if s.label == "lower")
+    T_cube = kinematics.fk_tcp(lower.q_end) @ T_cube_in_tcp
+    assert math.degrees(math.acos(min(1.0, T_cube[2, 2]))) < 1.0, T_cube[:3, :3]
+    assert "as at the grasp (the cube set down level)" in plan.description
     assert _fingers_clear_of_the_wall(kinematics, plan.segments, box)[1] > 0.0
 
 

@@ -50,6 +50,31 @@ class _Plan:
     duration_s: float = 0.0
 
 
+#: A cube held tilted by more than this [rad] (a tilted grasp) is set down with the tool tilted
+#: as at the grasp first (``LEVEL_PLACE``): released tilted 0.30 rad it fell 50 mm onto its side and
+#: the next cube into that box landed on it (stress seed 5101).
+CUBE_LEVEL_TOL_RAD = 0.05
+#: The place "level" of ``_place_candidates``: per grasp, ``_level_places``.
+LEVEL_PLACE = "level"
+
+
+def _tilt_rad(R: np.ndarray) -> float:
+    """The tool's tilt [rad] from pointing down (TCP z = -base z)."""
+    return math.acos(max(-1.0, min(1.0, -float(R[2, 2]))))
+
+
+def _level_places(R_grasp: np.ndarray, place_finger_yaw: float) -> list[tuple[np.ndarray, str]]:
+    """The place orientations that set a cube grasped with ``R_grasp`` down as level as it stood:
+    the grasp orientation turned about base z so that the fingers close along
+    ``place_finger_yaw`` (either way); none for a grasp pointing down (the usual levels do)."""
+    tilt = _tilt_rad(R_grasp)
+    if tilt <= CUBE_LEVEL_TOL_RAD:
+        return []
+    finger_yaw = math.atan2(R_grasp[1, 0], R_grasp[0, 0])
+    note = (f"place with the tool tilted {tilt:.2f} rad as at the grasp (the cube set down level)")
+    return [(rot_z(place_finger_yaw + k * math.pi - finger_yaw) @ R_grasp, note) for k in (0, 1)]
+
+
 def _round_corner(a: list, b: list, k: int) -> list:
     """Joint path ``a`` then ``b`` (``b`` starts where ``a`` ends), the corner between them replaced
     by a quadratic Bezier curve from ``a[-1 - k]`` over the corner to ``b[k]`` through 2 k + 1
@@ -314,18 +339,22 @@ class MotionPlanner:
             if not any(lifts for *_, lifts in lifts_by_option):
                 continue
             lifted = True
-            for level in place_levels:
+            # a grasp tilted (for reach, or to clear what stands beside the cube) holds the cube
+            # tilted in the fingers: the place with the tool tilted as at the grasp sets it down
+            # level; first, where such a grasp is among the options (LEVEL_PLACE)
+            tilted = any(_tilt_rad(R) > CUBE_LEVEL_TOL_RAD for R, *_ in lifts_by_option)
+            for level in ([LEVEL_PLACE] if tilted else []) + list(place_levels):
                 for joint in (False, True):
                     candidates = self._place_candidates(level, lifts_by_option, cube, place,
                                                         rest_bottom_z, carry_z, size, failures,
-                                                        joint, memo)
+                                                        joint, memo, request.place_finger_yaw_rad)
                     tried += len(candidates)
                     segments = self._fastest_free(candidates, q0, static, target_cube,
                                                   placed_cube, request, obstacles.table_z_m,
                                                   shared, collisions)
                     if segments is not None:
                         return segments
-                if tried:
+                if tried and level is not LEVEL_PLACE:
                     break
             if tried:
                 break
@@ -434,7 +463,8 @@ class MotionPlanner:
         return result
 
     def _place_candidates(self, level, lifts_by_option, cube, place, rest_bottom_z, carry_z,
-                          size, failures, joint: bool, memo: dict | None = None) -> list[_Plan]:
+                          size, failures, joint: bool, memo: dict | None = None,
+                          place_finger_yaw: float = 0.0) -> list[_Plan]:
         """The complete candidates of one place tilt level for the lifts found, per lift and
         place orientation. ``joint`` False: the lifts that reach the carry height, the
         transfer at that height and the lower following it, all on the lift's IK branch.
@@ -448,7 +478,8 @@ class MotionPlanner:
         memo = {} if memo is None else memo
         candidates: list[_Plan] = []
         for R_grasp, grasp_note, T_tcp_cube, lifts in lifts_by_option:
-            for R_place, place_note in level:
+            places = _level_places(R_grasp, place_finger_yaw) if level is LEVEL_PLACE else level
+            for R_place, place_note in places:
                 if not lifts:
                     break
                 release, top = self._place_poses(R_place, T_tcp_cube, place, rest_bottom_z,
