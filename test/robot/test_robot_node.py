@@ -204,3 +204,20 @@ def test_the_twin_world_under_the_crs97_backend(ros_context, executor, spin_unti
     assert res.success, res.message
     assert len(json.loads((tmp_path / "final_state.json").read_text())["cubes"]) == 5
     assert twin.sim.emulator.rejected_commands == []
+
+
+def test_mujoco_stamps_are_simulation_time_from_the_first_status(sim):
+    """robot/status and joint_states carry the simulation's time, before its first slice too:
+    a status stamped with the wall clock there (1.8e9 s against a few simulated seconds) made
+    calibrate_hand_eye ask for a frame stamped after it, which no frame could ever be."""
+    def secs(stamp):
+        return stamp.sec + 1e-9 * stamp.nanosec
+
+    node = sim.node
+    node.sim_publisher.last_snapshot = None      # as before the simulation's first slice
+    t_sim = node.backend.sim.time_s
+    assert abs(secs(node.stamp()) - t_sim) < 1.0
+    assert sim.until(lambda: len(sim.world) > 2 and len(sim.status) > 1)
+    latest_world = secs(sim.world[-1].header.stamp)
+    assert all(secs(s.header.stamp) <= latest_world + 1.0 for s in sim.status), \
+        [secs(s.header.stamp) for s in sim.status]

@@ -239,11 +239,14 @@ class RobotNode(CheckedParameters, Node):
         self.publish_status()
 
     def stamp(self) -> Time:
-        snap = getattr(getattr(self, "sim_publisher", None), "last_snapshot", None)
-        if snap is not None:  # mujoco: the simulation's own time
+        sim_publisher = getattr(self, "sim_publisher", None)
+        if sim_publisher is not None:  # mujoco: the simulation's own time, from its start
             from .sim_ros import sim_time_msg
 
-            return sim_time_msg(snap.sim_time_s)
+            # before the first slice too: a wall-clock stamp there made a client wait for a
+            # frame stamped after it that the simulation's clock could never reach
+            snap = sim_publisher.last_snapshot
+            return sim_time_msg(snap.sim_time_s if snap is not None else sim_publisher.backend.sim.time_s)
         return self.get_clock().now().to_msg()
 
     def publish_status(self) -> None:
