@@ -367,6 +367,7 @@ class LiveCell:
         frame may be lost), else the next frame of a camera publishing at a rate."""
         deadline = time.monotonic() + timeout_s
         requests = stale = 0
+        newest = None
         failed = ""
         while time.monotonic() < deadline:
             with self._cond:
@@ -391,6 +392,7 @@ class LiveCell:
             t = stamp_s(image.header.stamp)
             if t < not_before_s - 1e-9:
                 stale += 1                    # rendered from a state older than asked: again
+                newest = t if newest is None else max(newest, t)
                 continue
             # camera_node sends the camera_info after the image, with the same stamp
             info = self._wait(lambda: next((m for m in reversed(self._infos)
@@ -400,7 +402,7 @@ class LiveCell:
             raise CellError(f"camera/trigger failed for {timeout_s:g} s: {failed} (camera_node's log says why; "
                             "its sim backend needs robot_node's /sim/world_state)")
         how = f"{requests} triggered frames" if self._trigger is not None else "the camera's frames"
-        how += f", {stale} of them older" if stale else ""
+        how += f", {stale} of them older, the newest stamped {newest:.2f} s" if stale else ""
         raise CellError(f"no camera frame taken after robot time {not_before_s:.2f} s within {timeout_s:g} s "
                         f"({how}); {CAMERA_HINT}")
 
