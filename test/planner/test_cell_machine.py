@@ -72,6 +72,7 @@ class Cell:
         self.boxes = BOXES                                # the boxes of the next photo
         self.unsolvable: tuple = ()                       # every pick list's unsolvable cubes
         self.assignment: tuple = ((10, 0),)               # every pick list's (cube id, box id)
+        self.camera_ready_at_s = -math.inf                # wall time camera/trigger gets a server
 
     def status(self, state=None, error="") -> ev.RobotStatusEvent:
         return ev.RobotStatusEvent(StatusView(stamp_s=self.t[0], state=self.state if state is None else state,
@@ -136,7 +137,8 @@ class Cell:
             self.t[0] += TICK_S
             self.t[1] += TICK_S
             events, self.pending = self.pending, []
-            for e in events + [self.status(), self.joints(), ev.Tick(camera_ready=True)]:
+            ready = self.t[1] >= self.camera_ready_at_s
+            for e in events + [self.status(), self.joints(), ev.Tick(camera_ready=ready)]:
                 self.feed(e)
         raise AssertionError(f"no end after {max_ticks} ticks; state {self.machine.state}")
 
@@ -163,6 +165,33 @@ def test_one_cube_is_sorted_and_the_run_ends_done(kinematics):
     assert isinstance(cell.commands[-1], ev.Finish) and cell.commands[-1].exit_code == 0
     assert any(isinstance(c, ev.SaveImage) and c.name == "before" for c in cell.commands)
     assert cell.recorder.report()["counts"]["sorted"] == 1
+
+
+def test_the_arm_goes_to_the_photo_while_the_camera_is_still_starting(kinematics):
+    """robot_node is up, camera_node not yet: the arm goes home and to the photo pose meanwhile,
+    the frame is asked for only once camera/trigger has a server, and the photo's timeout counts
+    from then (a camera 40 s late with photo_timeout_s 30)."""
+    cell = Cell(kinematics, [(_pick(),), ()])
+    cell.camera_ready_at_s = cell.t[1] + 40.0
+    triggered_at, photo_move_at = [], []
+    answer = cell.answer
+
+    def answer_and_note(c):
+        if isinstance(c, ev.TriggerPhoto):
+            triggered_at.append(cell.t[1])
+        if isinstance(c, ev.SendTrajectory) and c.trajectory_id.endswith("-photo"):
+            photo_move_at.append(cell.t[1])
+        answer(c)
+    cell.answer = answer_and_note
+    assert cell.run(max_ticks=20000) == 0
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    assert [s.trajectory_id.rsplit("-", 1)[1] for s in sent][:2] == ["home", "photo"]
+    first_trigger = next(i for i, c in enumerate(cell.commands) if isinstance(c, ev.TriggerPhoto))
+    assert cell.commands.index(sent[1]) < first_trigger
+    assert photo_move_at[0] < cell.camera_ready_at_s - 30.0       # at the photo pose before the camera
+    assert triggered_at[0] >= cell.camera_ready_at_s
+    assert any("waiting for camera_node" in line for line in cell.log)
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
 
 
 def test_an_empty_grasp_is_retried_after_a_fresh_photo(kinematics):

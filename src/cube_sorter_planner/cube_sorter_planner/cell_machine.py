@@ -5,7 +5,8 @@ command into a message; everything the run decides happens here.
 
 States (``State``), every transition one row of ``TRANSITIONS``:
     INIT       open the gripper, move to the soft-home pose (the crs97 backend homes at start);
-               a restarted coordinator first waits for a running motion to end
+               a restarted coordinator first waits for a running motion to end; camera_node
+               may still be starting (the first photo waits for camera/trigger, not the arm)
     PHOTO      a frame stamped after the arm stopped, and the pick list planned from it; taken
                where the arm stands after a place, or after a short turn of joint 1, when from
                there the arm hides nothing the next plan needs (``photo_spot``, the cell's camera
@@ -441,9 +442,6 @@ class CellMachine:
         if inp.status is None or inp.q_rad is None:
             self._log("info", "waiting for robot_node (robot/status, joint_states)", throttle_key="wait robot")
             return False
-        if not inp.camera_ready:
-            self._log("info", "waiting for camera_node (camera/trigger)", throttle_key="wait camera")
-            return False
         if inp.status.moving:
             # a restarted coordinator: the arm may still run the last trajectory it was sent
             self._log("info", "waiting for the arm to finish its motion", throttle_key="wait arm")
@@ -521,6 +519,12 @@ class CellMachine:
     def _advance_photo(self) -> bool:
         wait, inp = self.photo, self.inputs
         now = self.clock()[1]
+        if not inp.camera_ready and not wait.frame.calls:
+            # the arm went home and to the photo while camera_node was still starting; its timeout
+            # counts from when camera/trigger is there
+            self._log("info", "waiting for camera_node (camera/trigger)", throttle_key="wait camera")
+            wait.frame = FrameRequest(now, self.config.photo_timeout_s)
+            return False
         if wait.frame.expired(now):
             self.photo = None
             self._fail(wait.frame.failure("pick list") + ("" if wait.frame.error else
