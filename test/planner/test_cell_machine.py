@@ -230,10 +230,13 @@ class BlockedAtTheBox(MotionPlanner):
         return super().plan_pick_and_place(request, q_start, obstacles)
 
 
+ON_A_CUBE = (CUBE[0], CUBE[1], 1.5 * SIZE)                 # the top of a 2-high pile
+
+
 def test_a_cube_blocked_at_its_box_is_parked_then_sorted(kinematics):
     planner = BlockedAtTheBox(kinematics)
-    cell = Cell(kinematics, [(_pick(),), None], motion=planner)
-    cell.photos = [(_pick(),)]
+    cell = Cell(kinematics, [(_pick(center=ON_A_CUBE),), None], motion=planner)
+    cell.photos = [(_pick(center=ON_A_CUBE),)]
 
     # after the park, the next photo shows the cube where it was set down
     def after_park(c, answer=cell.answer):
@@ -251,6 +254,20 @@ def test_a_cube_blocked_at_its_box_is_parked_then_sorted(kinematics):
     assert rec.first_xy_m != CUBE[:2]
     assert "SORT_CUBE" in cell.states()
     assert any("parking it on the table" in line for line in cell.log)
+
+
+def test_a_cube_on_the_table_blocked_at_its_box_is_not_parked_but_tried_after_the_next_photo(kinematics):
+    """Parked, it would stand elsewhere on the table with its box as blocked: it waits where it
+    is (blocked for now) and is sorted from there once the box can be reached (here: after
+    another cube was placed, which releases the cubes blocked)."""
+    other = _pick(center=(0.40, 0.10, 0.5 * SIZE), box=1, place=(0.33, 0.33, 0.005 + 0.5 * SIZE))
+    cell = Cell(kinematics, [(_pick(), other), (_pick(),), ()], motion=BlockedAtTheBox(kinematics, n=1))
+    assert cell.run() == 0
+    rec = cell.machine.ledger.cubes[0]
+    assert all(r.outcome is Outcome.SORTED for r in cell.machine.ledger.cubes)
+    assert rec.parks == 0 and rec.blocks == 1 and rec.first_xy_m == CUBE[:2]
+    assert not any("parking it on the table" in line for line in cell.log)
+    assert any("blocked for now" in line for line in cell.log)
 
 
 def test_a_cube_blocked_at_the_pick_is_sent_to_the_planner_then_tried_again(kinematics):
@@ -1066,8 +1083,8 @@ def test_a_place_stopped_short_by_a_contact_retreats_straight_up_from_where_the_
 
 def test_two_cubes_parked_between_two_photos_get_two_spots(kinematics):
     from cube_sorter_planner.workspace import PARK_CLEARANCE_M
-    second = _pick(center=(0.40, 0.10, 0.5 * SIZE))
-    cell = Cell(kinematics, [(_pick(), second), ()], motion=BlockedAtTheBox(kinematics, n=2))
+    second = _pick(center=(0.40, 0.10, 1.5 * SIZE))
+    cell = Cell(kinematics, [(_pick(center=ON_A_CUBE), second), ()], motion=BlockedAtTheBox(kinematics, n=2))
     cell.run()
     spots = [tuple(float(v) for v in line.split("parking it on the table at (")[1].split(")")[0].split(", "))
              for line in cell.log if "parking it on the table at" in line]

@@ -736,7 +736,10 @@ class CellMachine:
             # other cubes are in the way: plan around it now, try again once they have moved
             rec.blocks += 1
             rec.attempts -= 1
-            if exc.phase in PLACE_PHASES and self._park(pick, req, rec, exc, wall0):
+            # parked, a cube off a pile frees what is under it; one on the table would only stand
+            # elsewhere, its box as blocked (a parked cube parked again: 5 s lost, n30_ids6_l10)
+            on_table = pick.center_m[2] < self.geometry.cube_size_m
+            if exc.phase in PLACE_PHASES and not on_table and self._park(pick, req, rec, exc, wall0):
                 return
             if should_push(exc, rec) and self._push(pick, rec, exc, wall0):
                 return
