@@ -239,14 +239,11 @@ class RobotNode(CheckedParameters, Node):
         self.publish_status()
 
     def stamp(self) -> Time:
-        sim_publisher = getattr(self, "sim_publisher", None)
-        if sim_publisher is not None:  # mujoco: the simulation's own time, from its start
+        sim = getattr(self, "sim_publisher", None)
+        if sim is not None:  # mujoco: the simulation's time, before its first slice too (never the wall's)
             from .sim_ros import sim_time_msg
 
-            # before the first slice too: a wall-clock stamp there made a client wait for a
-            # frame stamped after it that the simulation's clock could never reach
-            snap = sim_publisher.last_snapshot
-            return sim_time_msg(snap.sim_time_s if snap is not None else sim_publisher.backend.sim.time_s)
+            return sim_time_msg(sim.last_snapshot.sim_time_s if sim.last_snapshot else sim.backend.sim.time_s)
         return self.get_clock().now().to_msg()
 
     def publish_status(self) -> None:
