@@ -127,18 +127,25 @@ def test_a_frame_gives_markers_in_base_link(ros_context, executor, spin_until, r
 
 
 def test_frames_before_camera_info_are_dropped(ros_context, executor, spin_until, repo_root, frame):
+    """Before a usable camera_info only the last frame is kept (for the camera_info sent after
+    it); every earlier one is dropped, with the reason."""
     _, image, intrinsics = frame
     rig = Rig(ros_context, executor, spin_until, repo_root)
-    rig.send_image(_image_msg(image), expect="drop")
+    rig.image_pub.publish(_image_msg(image, sec=1))
+    assert rig.spin_until(rig.executor, lambda: rig.node.frames_received >= 1)
+    rig.send_image(_image_msg(image, sec=2), expect="drop")              # the first one goes
     assert "no camera_info" in rig.node.last_drop_reason
     assert rig.markers == []
     # an uncalibrated camera_info (all zeros) is refused too, frames still dropped
     rig.send_info(CameraInfo(width=SIZE[0], height=SIZE[1]))
     assert rig.node.detector is None and "camera_info refused" in rig.node.camera_info_problem
-    rig.send_image(_image_msg(image), expect="drop")
-    assert "camera_info refused" in rig.node.last_drop_reason
-    # the node lives on: with a valid camera_info the next frame is processed
+    rig.send_image(_image_msg(image, sec=3), expect="drop")
+    assert "camera_info refused" in rig.node.last_drop_reason and rig.node.frames_dropped == 2
+    # the node lives on: a valid camera_info, and the frame kept is processed, then the next one
     rig.send_info(intrinsics_to_msg(intrinsics))
+    assert rig.spin_until(rig.executor, lambda: len(rig.markers) >= 1)
+    assert rig.markers[0].header.stamp.sec == 3
+    rig.markers.clear()
     rig.send_image(_image_msg(image))
     assert len(rig.markers) == 1 and rig.markers[0].markers
     # a malformed camera_info after a good one (a fuzzing publisher) does not stop the detector
@@ -148,6 +155,24 @@ def test_frames_before_camera_info_are_dropped(ros_context, executor, spin_until
     assert rig.node.detector is good and rig.node.camera_info_problem == ""
     rig.send_image(_image_msg(image))
     assert len(rig.markers) == 2 and rig.markers[1].markers
+
+
+def test_a_first_frame_before_its_camera_info_is_kept_and_detected_once_the_info_comes(
+        ros_context, executor, spin_until, repo_root, frame):
+    """camera_node sends a frame, then its camera_info: the first frame of a run may overtake it
+    (a 7 MB image against a small message). It is kept (one frame) and detected once the
+    camera_info comes, not dropped (a lost first photo cost the coordinator 5 s to ask again)."""
+    _, image, intrinsics = frame
+    rig = Rig(ros_context, executor, spin_until, repo_root)
+    rig.image_pub.publish(_image_msg(image))
+    assert rig.spin_until(rig.executor, lambda: rig.node.frames_received >= 1)
+    assert rig.markers == [] and rig.node.frames_dropped == 0
+    info = intrinsics_to_msg(intrinsics)
+    info.header.stamp = Time(sec=12, nanosec=345_000_000)
+    rig.info_pub.publish(info)
+    assert rig.spin_until(rig.executor, lambda: len(rig.markers) >= 1)
+    assert rig.markers[0].header.stamp == Time(sec=12, nanosec=345_000_000) and rig.markers[0].markers
+    assert rig.node.frames_dropped == 0
 
 
 def test_malformed_and_mismatched_images_are_dropped(ros_context, executor, spin_until, repo_root,

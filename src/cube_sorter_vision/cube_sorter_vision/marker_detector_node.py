@@ -132,7 +132,7 @@ class MarkerDetectorNode(CheckedParameters, Node):
         self.T_base_camera = load_hand_eye(hand_eye_file)                 # HandEyeError: exit 1
         self.max_layers = int(self.get_parameter("max_layers").value)
         self.detector: MarkerDetector | None = None
-        self.camera_info_problem = "no camera_info received yet on camera/camera_info"
+        self.camera_info_problem, self._early_image = "no camera_info received yet on camera/camera_info", None
         self._intrinsics_key = None
         self.averager = MultiFrameAverager(radius_m=self.cell.cube_size_m / 2.0)
         self.frames_received = 0
@@ -190,6 +190,9 @@ class MarkerDetectorNode(CheckedParameters, Node):
         self.averager.reset()
         self.get_logger().info(f"camera: {intrinsics.width}x{intrinsics.height}, fx "
                                f"{intrinsics.fx:.1f} px, fy {intrinsics.fy:.1f} px")
+        early, self._early_image = self._early_image, None   # the frame this camera_info was sent with
+        if early is not None:
+            self._on_image(early)
 
     # -- frames ----------------------------------------------------------------------------
     def _drop(self, reason: str) -> None:
@@ -200,8 +203,10 @@ class MarkerDetectorNode(CheckedParameters, Node):
     def _on_image(self, msg: Image) -> None:
         self.frames_received += 1
         detector = self.detector
-        if detector is None:
-            self._drop(self.camera_info_problem)
+        if detector is None:   # the first frame may come before the camera_info sent after it: kept
+            if self._early_image is not None:
+                self._drop(self.camera_info_problem)
+            self._early_image = msg
             return
         try:
             image = msg_to_image(msg)
