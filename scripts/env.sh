@@ -4,6 +4,7 @@
 #   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST   mandatory: keeps DDS discovery on loopback
 #   RMW_IMPLEMENTATION=rmw_fastrtps_cpp       the RMW the PyPI wheels ship
 #   ROS_DOMAIN_ID                             kept when set, else CUBE_SORTER_DOMAIN_ID or 42
+#   FASTRTPS_DEFAULT_PROFILES_FILE            config/dds/fastdds.xml (Fast DDS timing), unless already set
 #   MUJOCO_GL=egl                             headless MuJoCo rendering, unless already set
 #   CUBE_SORTER_ROOT, CUBE_SORTER_CONFIG      the checkout and its config/ folder
 # It changes nothing on disk; run scripts/setup.sh first (scripts/test.sh and sort_cubes.sh do).
@@ -26,6 +27,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 unset ROS_LOCALHOST_ONLY 2>/dev/null || true
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-${CUBE_SORTER_DOMAIN_ID:-42}}
+# Fast DDS (2.14 reads this variable): reliable samples lost on the loopback resent within 0.1 s, not 3 s
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$CUBE_SORTER_CONFIG/dds/fastdds.xml}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 if [ "$MUJOCO_GL" = egl ]; then export PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-egl}; fi
 export PYTHONUNBUFFERED=1
