@@ -9,6 +9,7 @@ a robot error; a photo that never comes; a refused trajectory; a restart while t
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -194,6 +195,27 @@ def test_the_arm_goes_to_the_photo_while_the_camera_is_still_starting(kinematics
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
 
 
+def test_no_move_is_sent_before_the_node_clock_has_started(kinematics):
+    """use_sim_time: until the first /clock the node clock reads 0, while robot_node's status is
+    stamped 97 s (the simulation run on by a calibration): a move sent then had its deadline
+    counted from 0, already past ("coord-1-home did not finish in time"). It waits for /clock."""
+    cell = Cell(kinematics, [(_pick(),), ()])
+    cell.t[0] = 97.0
+    sent_at = []
+    cell.machine.clock = lambda: (0.0 if cell.t[1] < 1.0 else cell.t[0], cell.t[1])
+    answer = cell.answer
+
+    def note(c):
+        if isinstance(c, ev.SendTrajectory):
+            sent_at.append(cell.t[1])
+        answer(c)
+    cell.answer = note
+    assert cell.run() == 0
+    assert sent_at and min(sent_at) >= 1.0
+    assert any("waiting for /clock" in line for line in cell.log)
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
 def test_an_empty_grasp_is_retried_after_a_fresh_photo(kinematics):
     cell = Cell(kinematics, [(_pick(),), (_pick(),), ()], empty_grasps=1)
     assert cell.run() == 0
@@ -343,6 +365,7 @@ def test_a_restarted_coordinator_waits_for_the_running_motion_then_homes(kinemat
     cell.state = STATE_MOVING
     cell.start()
     for _ in range(10):
+        cell.t[0] += TICK_S
         cell.t[1] += TICK_S
         cell.feed(cell.status())
         cell.feed(cell.joints())
@@ -1122,3 +1145,65 @@ def test_a_close_that_reaches_the_robot_late_is_waited_for_and_the_release_is_al
     lift = next(t for n, t in log if n[0] == "lift")
     assert lift >= taken                                             # not lifted before the fingers closed
     assert ["gripper", 0.065] in names[names.index(["close taken"]):]   # the release was sent
+
+
+class RunningCell(Cell):
+    """A cell whose trajectories take their time: robot/status shows each one running (with the
+    joints moving along it) until its duration has passed in robot time, then finished."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.running = None                  # (trajectory id, points, start robot time, start q)
+
+    def answer(self, c) -> None:
+        if isinstance(c, ev.SendTrajectory) and not (set(labels_of(c)) & self.refuse_labels):
+            self.running = (c.trajectory_id, c.points, self.t[0], self.q.copy())
+            self.pending.append(self.status())
+            return
+        super().answer(c)
+
+    def _move_on(self) -> None:
+        if self.running is None:
+            return
+        tid, points, t0, q0 = self.running
+        t = np.array([0.0] + [p.time_s for p in points])
+        qs = np.vstack([q0] + [p.positions_rad for p in points])
+        s = self.t[0] - t0
+        self.q = np.array([np.interp(s, t, qs[:, j]) for j in range(6)])
+        if s >= t[-1]:
+            self.running, self.finished = None, tid
+
+    def status(self, state=None, error="") -> ev.RobotStatusEvent:
+        self._move_on()
+        e = super().status(state, error)
+        if self.running is not None and state is None:
+            e = ev.RobotStatusEvent(replace(e.status, state=STATE_MOVING, state_name="moving",
+                                            active_trajectory=self.running[0]))
+        return e
+
+
+def test_the_frame_of_a_photo_turn_is_asked_for_while_the_arm_still_turns(kinematics, cell_camera):
+    """photo_where_clear with a turn: the trigger goes out during the turn, once robot time is past
+    the moment from which the arm hides nothing (PhotoChoice.clear_from_s); the frame asked for
+    is not older than that moment, and the pick list is taken after the turn ended."""
+    cell = RunningCell(kinematics, [(_pick(),), ()], camera=cell_camera)
+    cell.assignment = ((10, 0), (11, 1))
+    cell.unsolvable = (ev.UnsolvableView(10, (0.45, 0.15, 0.5 * SIZE), 0.0, False, "neighbours"),)
+    triggers = []
+    answer = cell.answer
+
+    def note(c):
+        if isinstance(c, ev.TriggerPhoto):
+            triggers.append((cell.t[0], cell.running, cell.machine.photo.requested_after_s))
+        answer(c)
+    cell.answer = note
+    assert cell.run(max_ticks=20000) == 0
+    [first, second] = cell.recorder.photos
+    assert second["where"].startswith("joint 1 turned")
+    t_trigger, running, requested_after = triggers[1]
+    assert running is not None and running[0].endswith("-photo")          # the turn still ran
+    tid, points, t0, q0 = running
+    choice_clear = requested_after - t0
+    assert 0.0 <= choice_clear < points[-1].time_s
+    assert t_trigger >= requested_after and t_trigger < t0 + points[-1].time_s
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED

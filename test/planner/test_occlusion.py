@@ -172,3 +172,29 @@ def test_the_photo_is_taken_in_place_after_a_turn_or_not_at_all(kinematics, came
     assert not hidden(camera, kinematics, turned.q_rad, [under, far])
     assert choose(motion, kinematics, camera, q, [under, far], candidates=[0.0]) is None
     assert OCCLUSION_MARGIN_PX > 0
+
+
+def test_the_turn_is_clear_from_clear_from_s_to_its_end_and_not_just_before(kinematics, camera):
+    """clear_from: from that time into the photo turn the arm hides nothing to the turn's end
+    (a frame may be taken while it still turns); a step earlier it hides something."""
+    from cube_sorter_planner.photo_spot import CLEAR_STEP_S, clear_from
+
+    motion = MotionPlanner(kinematics, MotionConfig(speed_scale=0.95))
+    q = _over(kinematics, BOX0.x_m, BOX0.y_m)
+    under = Watched((BOX0.x_m, BOX0.y_m), 0.0, SIZE, 0.005, 0.045, "in box 0")
+    far = Watched((0.33, 0.33), 0.0, SIZE, 0.0, SIZE, "far")
+    turned = choose(motion, kinematics, camera, q, [under, far])
+    seg = turned.segment
+    assert 0.0 < turned.clear_from_s < seg.duration_s
+    assert turned.clear_from_s == pytest.approx(clear_from(camera, kinematics, q, seg, [under, far]))
+    t = np.array([0.0] + [p.time_s for p in seg.points])
+    qs = np.vstack([q] + [p.positions_rad for p in seg.points])
+
+    def at(ts):
+        return np.array([np.interp(ts, t, qs[:, j]) for j in range(6)])
+    for ts in np.linspace(turned.clear_from_s, seg.duration_s, 15):
+        assert not hidden(camera, kinematics, at(ts), [under, far]), ts
+    assert hidden(camera, kinematics, at(turned.clear_from_s - CLEAR_STEP_S), [under, far])
+    # a move along which the arm hides something up to its end: clear only at the end
+    back = motion.plan_joint_move(turned.q_rad, q, "photo")
+    assert clear_from(camera, kinematics, turned.q_rad, back, [under]) == pytest.approx(back.duration_s)

@@ -87,6 +87,11 @@ MAX_CHAIN = 50
 #: A photo taken where the arm stood: the joints measured then may differ from the planned ones
 #: by this much [rad] at most (more: what it hides was judged elsewhere; taken again at the photo pose).
 PHOTO_JOINTS_TOLERANCE_RAD = 0.01
+#: A frame is asked for during the photo turn only when the arm hides nothing from at least this
+#: long [s] before the turn's end, and once the joint states are this far [s] past that moment
+#: (the camera renders the world state it has: published with the joints, it may come later).
+MID_TURN_MIN_S = 0.06
+MID_TURN_LEAD_S = 0.04
 #: The stamp in camera_node's answer to camera/trigger ("published frame 3 stamped 12.500000000").
 FRAME_STAMP = re.compile(r"stamped (\d+)\.(\d{9})\b")
 
@@ -118,6 +123,7 @@ class _Job:
     gripper_cmds: int = 0                                # gripper commands sent in this job
     pushed: object = None                                # a push job: its motion.push.PushPlan
     done_stamp_s: float | None = None                    # robot time the running move was first seen done
+    running_since_s: float | None = None                 # robot time its status first showed the move running
 
 
 @dataclass
@@ -403,7 +409,12 @@ class CellMachine:
                 m = FRAME_STAMP.search(event.message) if event.ok else None
                 if m:
                     self.camera_stamps = True
-                    self.photo.frames_ns.add(int(m.group(1)) * 1_000_000_000 + int(m.group(2)))
+                    stamp_ns = int(m.group(1)) * 1_000_000_000 + int(m.group(2))
+                    self.photo.frames_ns.add(stamp_ns)
+                    if stamp_ns * 1e-9 < self.photo.requested_after_s - 1e-9:
+                        # rendered from a state before the one asked for (a frame asked for while the
+                        # arm turns, its world state behind the joints): another one soon
+                        self.photo.frame.answered(False, "the frame is older than asked for")
                 if not event.ok:
                     self._log("warning", f"camera trigger failed ({event.message or 'no response'}): trying again",
                               throttle_key="trigger failed")
@@ -441,6 +452,12 @@ class CellMachine:
         inp = self.inputs
         if inp.status is None or inp.q_rad is None:
             self._log("info", "waiting for robot_node (robot/status, joint_states)", throttle_key="wait robot")
+            return False
+        if self.clock()[0] <= 0.0:
+            # use_sim_time before the first /clock: time 0, and a move's deadline counted from it had
+            # passed at once (the sim 97 s on after a calibration: "coord-1-home did not finish in time")
+            self._log("info", "waiting for /clock (use_sim_time: the node clock has not started)",
+                      throttle_key="wait clock")
             return False
         if inp.status.moving:
             # a restarted coordinator: the arm may still run the last trajectory it was sent
@@ -536,7 +553,11 @@ class CellMachine:
         if wait.frame.ok and inp.pick_lists > wait.pick_lists_before and \
                 pl.stamp_ns * 1e-9 >= wait.requested_after_s - 1e-9 and \
                 (not self.camera_stamps or pl.stamp_ns in wait.frames_ns):
-            # the markers it was planned from (the motions' obstacles) come with it
+            # the markers it was planned from (the motions' obstacles) come with it; the joints are
+            # judged from joint_states taken after the move ended (a frame asked for during the turn:
+            # its pick list may be there before them)
+            if inp.joints_stamp_s < self.last_finish_stamp_s - 1e-9:
+                return False
             if wait.pick_list_at_s is None:
                 wait.pick_list_at_s = now
             if pl.stamp_ns in inp.markers or now - wait.pick_list_at_s > MARKERS_GRACE_S:
@@ -940,7 +961,7 @@ class CellMachine:
         elif job.watch is not None:          # (no watch: an empty move, already there)
             outcome = job.watch.update(self.inputs.status, now)
             if outcome is None:
-                return False
+                return self._photo_while_turning(job)
             if outcome.result is MoveResult.REFUSED:
                 other = self.inputs.status.active_trajectory
                 if other and other != job.watch.trajectory_id:
@@ -963,6 +984,26 @@ class CellMachine:
                     return False
             self.last_finish_stamp_s = outcome.stamp_s    # robot time when the arm stopped
         self._segment_done(job, seg)
+        return True
+
+    def _photo_while_turning(self, job: _Job) -> bool:
+        """The photo turn runs: once robot time is past the turn's start plus the time from which
+        the arm hides nothing to its end (``PhotoChoice.clear_from_s``), the frame is asked for
+        while the arm still turns; the pick list is taken once the turn has ended."""
+        choice, st = self._photo_choice, self.inputs.status
+        if self.photo is not None or choice is None or job.end is not JobEnd.AT_PHOTO_POSE or st is None or \
+                choice.clear_from_s >= job.segment.duration_s - MID_TURN_MIN_S:
+            return False
+        if job.running_since_s is None:
+            if st.active_trajectory != job.watch.trajectory_id:
+                return False
+            job.running_since_s = st.stamp_s      # an upper bound of its start: the arm is at least this far on
+        clear_s = job.running_since_s + choice.clear_from_s
+        if self.inputs.joints_stamp_s < clear_s + MID_TURN_LEAD_S:
+            return False
+        self.photo = _PhotoWait(clear_s, self.inputs.pick_lists, FrameRequest(self.clock()[1], self.config.photo_timeout_s))
+        self.photo.frame.sent(self.clock()[1])
+        self._emit(TriggerPhoto())
         return True
 
     def _segment_done(self, job: _Job, seg) -> None:
@@ -1009,7 +1050,8 @@ class CellMachine:
         if job.end is JobEnd.HOMED:
             self._go(Trigger.HOME_REACHED, "soft home reached")
         elif job.end is JobEnd.AT_PHOTO_POSE:
-            self._start_photo()
+            if self.photo is None:          # (else asked for while the arm turned)
+                self._start_photo()
         elif job.end is JobEnd.PLACED:
             rec = job.cube
             if rec.outcome is Outcome.PENDING:

@@ -35,6 +35,8 @@ MAX_TURN_RAD = math.radians(60.0)
 IN_BOX_MARGIN_M = 0.01
 #: Two centres closer than this [m] (xy, and in z) are the same cube.
 SAME_PLACE_M = 0.02
+#: The turn's poses checked for a frame taken while it runs, this far apart [s].
+CLEAR_STEP_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -50,16 +52,36 @@ class Put:
 @dataclass(frozen=True)
 class PhotoChoice:
     """``q_rad``: where the photo is taken; ``turn_rad``: joint 1's turn to get there (0: in place);
-    ``segment``: the move there (None: in place); ``hidden_here``: what the arm hid where it stood."""
+    ``segment``: the move there (None: in place); ``hidden_here``: what the arm hid where it stood;
+    ``clear_from_s``: the time into the turn [s] from which the arm hides nothing to its end (a
+    frame may be taken from then on, while it still turns; the turn's duration: only at its end)."""
 
     q_rad: np.ndarray
     turn_rad: float
     segment: object
     hidden_here: tuple[Hidden, ...]
+    clear_from_s: float = 0.0
 
     @property
     def where(self) -> str:
         return "in place" if self.segment is None else f"joint 1 turned {math.degrees(self.turn_rad):+.0f} deg"
+
+
+def clear_from(camera: CameraModel, kinematics, q_start, segment, seen, step_s: float = CLEAR_STEP_S) -> float:
+    """The earliest time [s from the start of ``segment``, a move from ``q_start``] from which the
+    arm, following the move's points (joint positions between them interpolated linearly, every
+    ``step_s``), hides none of ``seen`` (Watched items or their outlines) up to its end; the
+    move's duration when some pose just before the end hides one."""
+    t = np.array([0.0] + [p.time_s for p in segment.points])
+    q = np.vstack([np.asarray(q_start, dtype=float)] + [np.asarray(p.positions_rad, dtype=float)
+                                                         for p in segment.points])
+    earliest = float(t[-1])
+    for ts in np.arange(t[-1] - step_s, -1e-9, -step_s):          # from the end backwards
+        qs = np.array([np.interp(ts, t, q[:, j]) for j in range(q.shape[1])])
+        if hidden(camera, kinematics, qs, seen):
+            break
+        earliest = float(ts)
+    return max(0.0, earliest)
 
 
 def in_box(geometry: CellGeometry, box: BoxPlace, xyz_m) -> bool:
@@ -149,5 +171,5 @@ def choose(motion, kinematics, camera: CameraModel, q_now, items: list[Watched],
             segment = motion.plan_joint_move(q0, q, "photo")
         except (Unreachable, ValueError):
             continue
-        return PhotoChoice(q, turn, segment, here)
+        return PhotoChoice(q, turn, segment, here, clear_from(camera, kinematics, q0, segment, seen))
     return None
