@@ -1199,7 +1199,8 @@ def test_the_frame_of_a_photo_turn_is_asked_for_while_the_arm_still_turns(kinema
     cell.answer = note
     assert cell.run(max_ticks=20000) == 0
     [first, second] = cell.recorder.photos
-    assert second["where"].startswith("joint 1 turned")
+    assert second["where"].startswith("joint 1 turned") and second["where"].endswith(", while turning")
+    assert cell.recorder.report()["counts"]["photos_while_turning"] == 1
     t_trigger, running, requested_after = triggers[1]
     assert running is not None and running[0].endswith("-photo")          # the turn still ran
     tid, points, t0, q0 = running

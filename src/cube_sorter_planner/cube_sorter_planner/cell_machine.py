@@ -603,7 +603,10 @@ class CellMachine:
             return
         self.photo_retakes = 0
         self._placed_since_photo = False
-        self.recorder.photo(pl.stamp_ns, choice.where if choice is not None else "photo pose", sim_s)
+        where = choice.where if choice is not None else "photo pose"
+        if choice is not None and pl.stamp_ns * 1e-9 < self.last_finish_stamp_s - 1e-9:
+            where += ", while turning"            # the frame from before the turn ended
+        self.recorder.photo(pl.stamp_ns, where, sim_s)
         markers = self.inputs.markers.get(pl.stamp_ns)
         self._seen, self._put = (list(markers.cubes) if markers is not None else None), []
         self._placed_from = []

@@ -44,7 +44,8 @@ class RunRecorder:
 
     def photo(self, stamp_ns: int, where: str, sim_s: float) -> None:
         """A photo a plan was made from: its frame's stamp and where the arm was (``"photo pose"``,
-        ``"in place"``, ``"joint 1 turned +20 deg"``)."""
+        ``"in place"``, ``"joint 1 turned +20 deg"``, ``"joint 1 turned +20 deg, while turning"``:
+        the frame taken before the turn ended)."""
         self.photos.append({"stamp_ns": int(stamp_ns), "where": where, "sim_s": sim_s})
 
     def cube_done(self, rec, sim_s: float, wall_s: float) -> None:
@@ -106,7 +107,8 @@ class RunRecorder:
                        "pushed": sum(c.pushes for c in self.cubes),
                        "photos": len(self.photos),
                        "photos_at_photo_pose": sum(p["where"] == "photo pose" for p in self.photos),
-                       "photos_in_place": sum(p["where"] == "in place" for p in self.photos)},
+                       "photos_in_place": sum(p["where"] == "in place" for p in self.photos),
+                       "photos_while_turning": sum(p["where"].endswith("while turning") for p in self.photos)},
             "cubes": [{"marker_id": c.marker_id, "first_seen_xy": list(c.first_xy_m), "outcome": c.outcome_name,
                        "reason": c.reason_text, "reason_kind": c.reason.name.lower(), "box": c.box,
                        "attempts": c.attempts, "blocks": c.blocks, "parks": c.parks,
