@@ -1208,3 +1208,27 @@ def test_the_frame_of_a_photo_turn_is_asked_for_while_the_arm_still_turns(kinema
     assert 0.0 <= choice_clear < points[-1].time_s
     assert t_trigger >= requested_after and t_trigger < t0 + points[-1].time_s
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+
+
+def test_a_photo_move_that_would_sweep_through_a_tower_rises_first(kinematics):
+    """The photo move from where the last retreat ended hits a cube (a low carry beside a tower):
+    the arm goes straight up clear of every cube seen, then to the photo pose; it was an
+    internal error that ended the run."""
+    class LowSweepHits(MotionPlanner):
+        def plan_photo(self, q_start):
+            if self.kinematics.fk_tcp(q_start)[2, 3] < 0.30:
+                raise Unreachable("photo: the forearm would hit the cube at (0.364, 0.189, 0.340)", phase="photo",
+                                  part="forearm", obstacle="the cube at (0.364, 0.189, 0.340)",
+                                  obstacle_kind=OBSTACLE_CUBE)
+            return super().plan_photo(q_start)
+
+    tower_top = _pick(center=(0.40, 0.20, 8.5 * SIZE))            # seen: the clear height is above it
+    cell = Cell(kinematics, [(_pick(),), ()], motion=LowSweepHits(kinematics, MotionConfig(speed_scale=0.95)))
+    cell.extra_seen = (SeenCube(tower_top.center_m, 0.0, 8),)
+    assert cell.run() == 0
+    assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
+    assert any("up first" in line for line in cell.log)
+    sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    [up] = [c for c in sent if labels_of(c) == ["rise", "photo"]]       # joined: up, then the photo move
+    z = [kinematics.fk_tcp(p.positions_rad)[2, 3] for p in up.points]
+    assert max(z) > 9 * SIZE + 0.5 * SIZE

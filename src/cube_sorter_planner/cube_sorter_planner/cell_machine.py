@@ -500,9 +500,25 @@ class CellMachine:
         if choice is not None and choice.segment is None:
             self._start_photo()
             return True
-        self._run([choice.segment if choice is not None else self.motion.plan_photo(self.q_start())],
-                  JobEnd.AT_PHOTO_POSE)
+        try:
+            segments = [choice.segment] if choice is not None else self._photo_moves()
+        except Unreachable as exc:
+            self._fail(f"no way to the photo pose from where the arm stands: {exc}")
+            return True
+        self._run(segments, JobEnd.AT_PHOTO_POSE)
         return True
+
+    def _photo_moves(self) -> list:
+        """The move to the photo pose; where its sweep would hit a cube (a retreat ended low beside
+        a tower: n30_ids6_l10 with collision_aware_transfer), first straight up clear of every
+        cube of the last photo, then the photo move from there."""
+        q = self.q_start()
+        try:
+            return [self.motion.plan_photo(q)]
+        except Unreachable as exc:
+            rise = self.motion.plan_rise(q, self._clear_z_m())
+            self._log("info", f"the photo move from where the arm stands collides ({exc}): up first")
+            return [rise, self.motion.plan_photo(rise.q_end)]
 
     def _photo_where_clear(self):
         """After a place or park (the arm at rest over a box or the table): where the arm stands, or
