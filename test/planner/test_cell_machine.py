@@ -1227,7 +1227,7 @@ def test_a_photo_move_that_would_sweep_through_a_tower_rises_first(kinematics):
     cell.extra_seen = (SeenCube(tower_top.center_m, 0.0, 8),)
     assert cell.run() == 0
     assert cell.machine.ledger.cubes[0].outcome is Outcome.SORTED
-    assert any("up first" in line for line in cell.log)
+    assert any("m first" in line and "up 0." in line for line in cell.log)
     sent = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
     [up] = [c for c in sent if labels_of(c) == ["rise", "photo"]]       # joined: up, then the photo move
     z = [kinematics.fk_tcp(p.positions_rad)[2, 3] for p in up.points]

@@ -511,14 +511,26 @@ class CellMachine:
     def _photo_moves(self) -> list:
         """The move to the photo pose; where its sweep would hit a cube (a retreat ended low beside
         a tower: n30_ids6_l10 with collision_aware_transfer), first straight up clear of every
-        cube of the last photo, then the photo move from there."""
+        cube of the last photo (or as high as the arm reaches there), else by way of the soft
+        home, then the photo move from there. Unreachable when none of these is clear."""
         q = self.q_start()
         try:
             return [self.motion.plan_photo(q)]
         except Unreachable as exc:
-            rise = self.motion.plan_rise(q, self._clear_z_m())
-            self._log("info", f"the photo move from where the arm stands collides ({exc}): up first")
-            return [rise, self.motion.plan_photo(rise.q_end)]
+            first = exc
+        z_here = float(self.motion.kinematics.fk_tcp(q)[2, 3])
+        # as high as the arm reaches there, up to clear of every cube; then by way of the soft home
+        for z in np.arange(self._clear_z_m(), z_here + 0.02, -0.04):
+            try:
+                rise = self.motion.plan_rise(q, float(z))
+                moves = [rise, self.motion.plan_photo(rise.q_end)]
+            except Unreachable:
+                continue
+            self._log("info", f"the photo move from where the arm stands collides ({first}): up {z - z_here:.2f} m first")
+            return moves
+        home = self.motion.plan_joint_move(q, self.home_q_rad, "home")
+        self._log("info", f"the photo move from where the arm stands collides ({first}): by way of the soft home")
+        return [home, self.motion.plan_photo(home.q_end)]
 
     def _photo_where_clear(self):
         """After a place or park (the arm at rest over a box or the table): where the arm stands, or
