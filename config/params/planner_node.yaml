@@ -19,7 +19,10 @@ planner_node:
                                  # need 17 places of 18: stress seed 4100)
     relax_when_stuck: true       # when every remaining cube has neighbours on both axes, plan them
                                  # anyway (the motion planner's finger check decides; the seed stopped)
-    collision_aware_transfer: false  # carry a cube just above what stands in the way
+    collision_aware_transfer: true   # carry a cube just above what stands in the way on its path (cubes,
+                                 # box walls, the cubes put into a box before it) instead of above the
+                                 # highest layer of the first photo (the seed's rule; false): 10-layer
+                                 # scenes 11.2-11.4 -> 14.0-14.6 cubes per simulated minute
     per_stack: true              # plan the top cube of every stack (highest layer first, the seed's order
                                  # in each layer), not only the highest layer's: one cube that cannot be
                                  # taken up high does not keep every other stack waiting
