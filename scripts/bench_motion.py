@@ -6,7 +6,8 @@ pick and the simulated execution time of the planned motion.
 
 For every cube of the scene (default ``config/scenes/default.yaml``), as if it were graspable,
 a pick-and-place into the centre of its assigned box (the sorting planner's assignment, its
-carry height) is planned, each starting where the previous one ended (the first from the photo
+carry height: in the in-order pass the main job's, collision-aware when config/params/
+planner_node.yaml's collision_aware_transfer is on, else the seed's above the highest layer) is planned, each starting where the previous one ended (the first from the photo
 pose). Two passes:
 
 - **alone**: only the boxes and the table are obstacles (the cubes around are ignored), each
@@ -46,12 +47,47 @@ import numpy as np  # noqa: E402
 from cube_sorter_robot.motion import (  # noqa: E402
     MotionConfig, MotionPlanner, Obstacles, PickRequest, Unreachable)
 from cube_sorter_planner.planning import (  # noqa: E402
-    BoxDetection, CubeDetection, PlannerConfig, plan)
+    BoxDetection, CubeDetection, PlannerConfig, _highest_in_corridor_m, plan)
 from cube_sorter_robot.scene import load_scene  # noqa: E402
 
 HOME_Q = np.deg2rad((0.0, 0.0, -45.0, 0.0, -45.0, 0.0))   # ctu_crs q_home (soft home)
 #: The motion the main job plans (coordinator_node: speed_scale 0.95, blend_carry true).
 MAIN_JOB_MOTION = MotionConfig(speed_scale=0.95, blend_carry=True)
+
+
+def _main_job_carries_collision_aware() -> bool:
+    """planner_node's collision_aware_transfer in the main job's parameters (config/params)."""
+    import yaml
+
+    params = yaml.safe_load((ROOT / "config" / "params" / "planner_node.yaml").read_text())
+    return bool(params["planner_node"]["ros__parameters"].get("collision_aware_transfer", False))
+
+
+def collision_aware_carry_z(scene, where: dict, name: str, place, box_tops: dict) -> float:
+    """The carry height (cube centre z [m]) the main job's planner gives the cube ``name``
+    (planning's collision_aware_transfer): its bottom ``transfer_clearance_m`` above the highest
+    of its own top, every other cube (``where``: name -> (centre, yaw)) whose centre lies within
+    sqrt(2) x size + margin of the straight pick-to-place segment, and every box near it (its
+    wall top, or the top of what was put into it: ``box_tops``, marker id -> z)."""
+    config = PlannerConfig(cube_size_m=scene.cube_size_m)
+    half = 0.5 * scene.cube_size_m
+    start = np.array([where[name][0][:2]], dtype=float)
+    end = np.array([place[:2]], dtype=float)
+    carried_radius = half * math.sqrt(2.0)
+    top = where[name][0][2] + half
+    others = [n for n in sorted(where) if n != name]
+    if others:
+        xy = np.array([where[n][0][:2] for n in others], dtype=float)
+        tops = np.array([where[n][0][2] + half for n in others])
+        top = max(top, float(_highest_in_corridor_m(xy, tops, start, end,
+                                                    2.0 * carried_radius + config.corridor_margin_m)[0]))
+    boxes = list(scene.boxes)
+    box_xy = np.array([(b.x_m, b.y_m) for b in boxes], dtype=float)
+    box_top = np.array([box_tops[b.marker_id] for b in boxes])
+    box_radius = 0.5 * math.hypot(*scene.box_inner_size_m)
+    top = max(top, float(_highest_in_corridor_m(box_xy, box_top, start, end,
+                                                box_radius + carried_radius + config.corridor_margin_m)[0]))
+    return top + config.transfer_clearance_m + half
 
 
 def assignment_and_carry_height(scene) -> tuple[dict[int, int], float]:
@@ -142,7 +178,12 @@ def in_order_pass(scene, planner, assignment, carry_z, photo_q, repeats, show=No
     where = {c.name: (scene.cube_center(c), c.yaw_rad) for c in scene.cubes}
     pile = {b.marker_id: 0 for b in scene.boxes}
     boxes = Obstacles.from_scene(scene).boxes
+
+    def pile_top_of(box):
+        return scene.box_wall_thickness_m + pile[box.marker_id] * scene.cube_size_m
+
     pending = sorted(scene.cubes, key=lambda c: (-c.layer, c.name))
+    aware = _main_job_carries_collision_aware()
     q = photo_q
     plan_ms, motion_s, grip_s = [], [], []
     reasons: dict[str, str] = {}
@@ -157,10 +198,13 @@ def in_order_pass(scene, planner, assignment, carry_z, photo_q, repeats, show=No
                                   np.array([where[n][1] for n in names]), scene.cube_size_m, boxes)
             centre = tuple(where[cube.name][0])
             segments = None
+            if aware:       # as the main job's planner_node (collision_aware_transfer)
+                tops = {b.marker_id: max(scene.box_wall_height_m, pile_top_of(b)) for b in scene.boxes}
+                carry = collision_aware_carry_z(scene, where, cube.name, place, tops)
+            else:
+                carry = max(carry_z, place[2] + scene.cube_size_m + 0.03)
             for yaw in (cube.yaw_rad, cube.yaw_rad + 0.5 * math.pi):
-                request = PickRequest(centre, yaw, place, yaw,
-                                      max(carry_z, place[2] + scene.cube_size_m + 0.03),
-                                      scene.cube_size_m)
+                request = PickRequest(centre, yaw, place, yaw, carry, scene.cube_size_m)
                 try:
                     segments, ms = timed_plan(planner, request, q, obstacles, repeats)
                     break
