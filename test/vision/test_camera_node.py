@@ -128,3 +128,27 @@ def test_frame_id_must_be_a_frame_name_at_start_and_at_run_time(ros_context, sho
         assert node.set_parameters([Parameter("frame_id", value="cage/camera_optical")])[0].successful
     finally:
         node.destroy_node()
+
+
+def test_a_trigger_before_anything_subscribes_is_refused_not_lost(ros_context, executor, spin_until, shots):
+    """Triggered before any subscription to camera/image_raw has matched (the coordinator's first
+    photo right after camera_node started), the frame would go to nobody and the caller wait
+    for it: the trigger fails with the reason, and the next one, once a subscriber is there,
+    publishes."""
+    folder, info = shots
+    node = _node(ros_context, folder, info)
+    probe = __import__("rclpy").create_node("probe", context=ros_context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    client = probe.create_client(Trigger, "camera/trigger")
+    assert spin_until(executor, client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(executor, future.done)
+    assert not future.result().success and "nothing subscribes" in future.result().message
+    assert node.frames_published == 0
+    images = []
+    probe.create_subscription(Image, "camera/image_raw", images.append, qos_profile_sensor_data)
+    assert spin_until(executor, lambda: node.image_pub.get_subscription_count() > 0)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(executor, lambda: future.done() and images)
+    assert future.result().success and node.frames_published == 1

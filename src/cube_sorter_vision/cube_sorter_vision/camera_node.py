@@ -258,6 +258,9 @@ class CameraNode(CheckedParameters, Node):
         return True
 
     def _on_trigger(self, request, response):
+        if self.image_pub.get_subscription_count() == 0:   # (just started: not matched yet) it would be lost
+            response.success, response.message = False, "nothing subscribes to camera/image_raw yet: ask again"
+            return response
         response.success = self._publish_frame()
         if response.success:
             s = self._last_stamp
