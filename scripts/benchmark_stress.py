@@ -28,6 +28,7 @@ REASON_CLASSES = {
     "blocked": "blocked by cubes",
     "parked": "parked, not sorted",
     "empty_grasp": "grasp failed",
+    "stopped_short": "grasp failed",
     "still_in_place": "grasp failed",
     "never_pickable": "never pickable",
     "none": "left pending",

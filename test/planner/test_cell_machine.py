@@ -1232,3 +1232,26 @@ def test_a_photo_move_that_would_sweep_through_a_tower_rises_first(kinematics):
     [up] = [c for c in sent if labels_of(c) == ["rise", "photo"]]       # joined: up, then the photo move
     z = [kinematics.fk_tcp(p.positions_rad)[2, 3] for p in up.points]
     assert max(z) > 9 * SIZE + 0.5 * SIZE
+
+
+def test_a_grasp_held_where_the_descent_stopped_short_is_let_go_and_tried_again(kinematics):
+    """The descent met something and stopped 0.03 rad short; the fingers close on the cube all
+    the same. The lift planned from the grasp would be refused by robot_node (stress 1027 ended
+    in ERROR so): the fingers open, the arm rises from where it is, and the cube is tried again
+    after a fresh photo."""
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()])
+    original, stopped = cell.answer, []
+
+    def answer(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stopped:
+            cell.q = cell.q + np.array([0.0, 0.03, 0.0, 0.0, 0.0, 0.0])
+            stopped.append(c)
+    cell.answer = answer
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.SORTED and rec.attempts == 2 and cell.recorder.retries == 1
+    assert any("stopped 0.030 rad short" in line for line in cell.log)
+    i = next(k for k, c in enumerate(cell.commands) if c is stopped[0])
+    after = [labels_of(c) for c in cell.commands[i + 1:] if isinstance(c, ev.SendTrajectory)]
+    assert after[0] == ["lift"]                      # straight up from where it stopped, then a photo

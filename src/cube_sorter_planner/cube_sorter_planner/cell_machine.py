@@ -1050,16 +1050,25 @@ class CellMachine:
     def _check_grasp(self, job: _Job, seg) -> None:
         width = self.inputs.gripper[-1][1] if self.inputs.gripper else 0.0
         expected = self.motion.expected_grip_width_m(self.geometry.cube_size_m)
-        if width >= expected - EMPTY_GRASP_MARGIN_M:
-            return
         rec = job.cube
-        self._log("warning", f"grasp of cube id {rec.marker_id} closed on nothing (fingers at {width * 1000:.1f} mm)")
+        reason = Reason.EMPTY_GRASP
+        if width >= expected - EMPTY_GRASP_MARGIN_M:
+            if not self._stopped_short():
+                return
+            reason = Reason.STOPPED_SHORT
+            # held, but not where planned: the descent met something (a cube out of place) and stopped
+            # short; robot_node refuses the lift planned from the grasp (stress 1027: "joint_2 would
+            # accelerate at 47.89 rad/s^2"), so let go and try again from a fresh photo
+            off = float(np.max(np.abs(self.inputs.q_rad - self.q_ref)))
+            self._log("warning", f"grasp of cube id {rec.marker_id}: the descent stopped {off:.3f} rad short of it")
+        else:
+            self._log("warning", f"grasp of cube id {rec.marker_id} closed on nothing (fingers at {width * 1000:.1f} mm)")
         self.recorder.retries += 1
         if rec.attempts >= MAX_ATTEMPTS:
-            rec.mark(Outcome.FAILED, Reason.EMPTY_GRASP, "twice")
+            rec.mark(Outcome.FAILED, reason, "twice")
             self._publish_planned_around()
         else:
-            rec.mark(Outcome.PENDING, Reason.EMPTY_GRASP, "retried after the next photo")
+            rec.mark(Outcome.PENDING, reason, "retried after the next photo")
         # abandon this cube: open the fingers, straight up from where the arm IS, take a fresh photo (a
         # descent that met a cube out of place, knocked there by the pick before, stopped short of the
         # grasp: the planned lift from the grasp was refused, and the run ended in ERROR, stress seed 1027)

@@ -41,6 +41,7 @@ class Reason(enum.Enum):
     PARKED = "parked"
     PUSHED = "pushed"
     EMPTY_GRASP = "the grasp closed on nothing"
+    STOPPED_SHORT = "the descent stopped short of the grasp"
     STILL_IN_PLACE = "still in place"
     NEVER_PICKABLE = "never pickable"
 
