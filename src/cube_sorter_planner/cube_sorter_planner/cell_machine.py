@@ -556,9 +556,10 @@ class CellMachine:
                               f"hid the {choice.hidden_here[0].what}")
         return choice
 
-    def _start_photo(self) -> None:
-        """Trigger a frame stamped after the move; wait for the pick list planned from it."""
-        self.photo = _PhotoWait(self.last_finish_stamp_s, self.inputs.pick_lists,
+    def _start_photo(self, after_s: float | None = None) -> None:
+        """Trigger a frame stamped after the move (or after robot time ``after_s``); wait for the
+        pick list planned from it."""
+        self.photo = _PhotoWait(self.last_finish_stamp_s if after_s is None else after_s, self.inputs.pick_lists,
                                 FrameRequest(self.clock()[1], self.config.photo_timeout_s))
 
     def _advance_photo(self) -> bool:
@@ -1032,7 +1033,7 @@ class CellMachine:
         clear_s = job.running_since_s + choice.clear_from_s
         if self.inputs.joints_stamp_s < clear_s + MID_TURN_LEAD_S:
             return False
-        self.photo = _PhotoWait(clear_s, self.inputs.pick_lists, FrameRequest(self.clock()[1], self.config.photo_timeout_s))
+        self._start_photo(clear_s)
         self.photo.frame.sent(self.clock()[1])
         self._emit(TriggerPhoto())
         return True
