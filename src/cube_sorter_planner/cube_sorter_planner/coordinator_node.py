@@ -18,7 +18,6 @@ import threading
 import time
 
 from geometry_msgs.msg import PoseArray
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -92,18 +91,16 @@ class CoordinatorNode(CheckedParameters, Node):
         self.trigger = self.create_client(Trigger, "camera/trigger")
         self.final_state_client = self.create_client(WriteFinalState, "sim/write_final_state")
         feed = functools.partial(io.checked, self._feed, self.get_logger())   # malformed: dropped, warned
-        alive = MutuallyExclusiveCallbackGroup()   # the heartbeat and the ticks: never behind a huge message
         self.create_subscription(PickList, "planner/pick_list", feed(io.pick_list_event, "planner/pick_list"), LATCHED)
         self.create_subscription(MarkerArray, "vision/markers",
                                  feed(lambda m: io.markers_event(m, self.machine.geometry), "vision/markers"), RELIABLE)
-        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10,
-                                 callback_group=alive)
+        self.create_subscription(RobotStatus, "robot/status", feed(io.status_event, "robot/status"), LATCHED_10)
         self.create_subscription(JointState, "joint_states", self._on_joints, 10)
         self.create_subscription(Image, "vision/debug_image", self._on_debug_image,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self._execute(self.machine.start())
         # wall-clock ticks: with robot_node dead, /clock (sim time) stops, and the heartbeat check with it
-        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME), callback_group=alive)
+        self.create_timer(0.02, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _feed(self, event) -> None:
         with self._lock:
@@ -117,7 +114,7 @@ class CoordinatorNode(CheckedParameters, Node):
         self._feed(event)
 
     def _on_timer(self) -> None:
-        with self._lock:   # (it runs beside the other callbacks: another group, another thread)
+        with self._lock:
             if not self.finished and time.monotonic() > getattr(self, "_final_state_by", float("inf")):
                 self.get_logger().error("final_state.json not written: sim/write_final_state gave no answer in 10 s")
                 self.finished = True   # (a dead robot_node's service can look ready for a while)
@@ -187,7 +184,10 @@ class CoordinatorNode(CheckedParameters, Node):
 
 
 def main(args=None) -> int:
-    return run_node(CoordinatorNode, "coordinator_node", threads=2,
+    # one thread: every callback steps the machine under one lock anyway, and rclpy 7.1's
+    # MultiThreadedExecutor offers a callback again while it waits in the pool (ros2/rclpy#1452):
+    # with two threads the node spun most of a core (13.6 of 20 s wall on the default scene)
+    return run_node(CoordinatorNode, "coordinator_node", threads=1,
                     keep_spinning=lambda node: not (node.exit_when_done and node.finished),
                     exit_code=lambda node: node.exit_code if node.exit_when_done else 0, args=args)
 
