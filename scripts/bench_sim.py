@@ -86,11 +86,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layers", type=int, default=4, help="max stack height (default 4)")
     parser.add_argument("--visits", type=int, default=6, help="cubes visited by the tour")
     parser.add_argument("--render", action="store_true", help="also time one camera frame")
+    parser.add_argument("--no-sleep", action="store_true",
+                        help="keep every cube awake (robot_node's simulation lets cubes at rest sleep)")
     args = parser.parse_args(argv)
 
     scene = scene_module.random_scene(args.cubes, args.seed, args.layers)
     t = time.perf_counter()
     model, data = mjcf.load_world(scene)
+    if not args.no_sleep:   # as MujocoSim does
+        model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     build_s = time.perf_counter() - t
     index = mjcf.RobotIndex.from_model(model)
     q_home = index.arm_q(data)
@@ -129,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
           f"model nbody={model.nbody} ngeom={model.ngeom} nv={model.nv}; built in {build_s:.2f} s")
     integrator = mujoco.mjtIntegrator(model.opt.integrator).name
     print(f"physics: timestep {dt * 1e3:.1f} ms, {integrator}, "
-          f"{steps} steps, mean {contacts / max(steps, 1):.1f} contacts during motion")
+          f"{steps} steps, mean {contacts / max(steps, 1):.1f} contacts during motion; cubes at rest "
+          f"{'stay awake (--no-sleep)' if args.no_sleep else 'sleep'}")
     print(f"tour: {len(waypoints)} segments, {motion_sim_s:.2f} s simulated motion "
           f"+ {SETTLE_S} s settling")
     print(f"speed: {data.time / step_wall_s:.1f} simulated s per wall s "

@@ -88,11 +88,18 @@ class SimSnapshot:
 class MujocoSim:
     """Physics of one scene. Not thread-safe: MujocoBackend serialises access."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, sleep: bool = True):
         import mujoco
 
         self.scene = scene
         self.model, self.data = mjcf.load_world(scene)
+        if sleep:
+            # MuJoCo's sleeping: a cube at rest (under sleep_tolerance, 1 mm/s) stops being
+            # simulated until an awake body (the arm, a cube it moves) touches it or what it
+            # lies on. The cubes' contacts were most of each step: scripts/bench_sim.py, 18
+            # cubes, 153 -> 29 us per step. Only here, where the world steps (a camera's world is
+            # only posed, never stepped).
+            self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
         self.index = mjcf.RobotIndex.from_model(self.model)
         self._mujoco = mujoco
         self.cube_bodies = []
@@ -201,6 +208,7 @@ class MujocoSim:
         if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)) and np.all(np.isfinite(hold))
                 and math.isfinite(gripper) and math.isfinite(t) and t >= 0):
             refuse("it holds a value that is not finite")
+        self._mujoco.mj_resetData(self.model, self.data)   # (every cube awake again)
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
         self.data.time = t
