@@ -514,7 +514,7 @@ while [ -z "$ending" ]; do
         ending=timeout why="no end after $TIMEOUT s (--timeout)"
         break
     fi
-    sleep 0.5
+    sleep 0.2   # (the end of the run is seen within 0.2 s)
 done
 
 # the end: at an early one the coordinator first (it writes what it did so far), then robot_node

@@ -8,12 +8,20 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 from collections import defaultdict
 from pathlib import Path
 
 from cube_sorter_robot.files import write_text_atomic
 
 PHASES = ("perceive", "plan", "move", "grip")
+
+
+def _load_pyplot() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
 
 
 class RunRecorder:
@@ -51,6 +59,8 @@ class RunRecorder:
     def cube_done(self, rec, sim_s: float, wall_s: float) -> None:
         self.per_cube.append({"marker_id": rec.marker_id, "box": rec.box, "attempts": rec.attempts,
                               "sim_s": sim_s, "wall_s": wall_s})
+        if len(self.per_cube) == 1:   # the plot's library loads while the arm works, not after DONE (0.5 s)
+            threading.Thread(target=_load_pyplot, name="load-pyplot", daemon=True).start()
 
     def finished(self, state: str, sim_s: float, wall_s: float) -> None:
         self.final_state = state
