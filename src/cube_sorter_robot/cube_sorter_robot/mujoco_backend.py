@@ -4,10 +4,11 @@
 scene (mjcf.py), servo references sampled from the running trajectory at every physics step,
 the gripper's position servo, and ground-truth read-outs (``snapshot``, ``final_state``).
 
-``SimRunner`` runs a simulation on a thread of its own: it steps physics in slices of
-``publish_period_s`` of sim time, paced at ``real_time_factor`` (0 = as fast as the machine
-allows), and after each slice hands a ``SimSnapshot`` to a callback (robot_node publishes
-/clock, /joint_states and /sim/world_state from it). ``MujocoBackend`` is a ``SimRunner`` of a
+``SimRunner`` runs a simulation on a thread of its own: it steps physics in steps of
+``SUBSLICE_S``, paced at ``real_time_factor`` (0 = as fast as the machine allows), and after each
+slice of ``publish_period_s`` of sim time, and at once when a motion starts or ends, hands a
+``SimSnapshot`` to a callback (robot_node publishes /clock, /joint_states and /sim/world_state
+from it). ``MujocoBackend`` is a ``SimRunner`` of a
 ``MujocoSim`` behind robot_node's RobotBackend interface; the digital twin (twin.py) runs its
 ``TwinSim`` (the same MujocoSim, its servos following the MARS emulator) in a plain
 ``SimRunner``. Cubes are held by contact and friction only: nothing here ever sets a cube's pose
@@ -52,6 +53,12 @@ SETTLE_TIMEOUT_S = 0.5
 #: each end ran at the fast pace, and a round trip to the coordinator cost several times its wall
 #: time in simulated time).
 IDLE_AFTER_S = 0.5
+#: the simulation thread steps physics, looks for a motion's end and paces itself in steps of this
+#: much sim time [s], not a whole publishing slice (40 ms at 25 Hz): at the idle pace a command
+#: that came just after a slice had been stepped waited for the next one, and a motion's end was
+#: seen only at the slice's end (default scene: 40 ms of sim time, median, from a motion's end to
+#: the next command taking effect, about 96 times a run)
+SUBSLICE_S = 0.004
 #: the checkpoint file's format (``MujocoSim.checkpoint``)
 CHECKPOINT_FORMAT = "cube_sorter.sim_checkpoint/1"
 #: a checkpoint is taken only with the gripper this much wider than a cube (it holds nothing) [m]
@@ -310,6 +317,7 @@ class SimRunner:
         self._idle_always = bool(idle_always)
         self._last_activity_s = 0.0
         self._steps_per_slice = max(1, round(publish_period_s / self.sim.timestep_s))
+        self._slice_s = self._steps_per_slice * self.sim.timestep_s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._viewer = None
@@ -345,39 +353,47 @@ class SimRunner:
         wall0 = time.monotonic()
         sim0 = self.sim.time_s
         last_rtf = None
+        # physics and pacing go in steps of SUBSLICE_S; a slice's state is handed out when the
+        # slice is complete, and at once when a motion starts or ends
+        sub = max(1, min(self._steps_per_slice, round(SUBSLICE_S / self.sim.timestep_s)))
+        published_s, published_moving = -math.inf, None
         while not self._stop.is_set():
             with self._lock:
-                self.sim.step(self._steps_per_slice)
-                snap = self.sim.snapshot()
-                at_rest = not snap.moving and snap.sim_time_s - self._last_activity_s > IDLE_AFTER_S
+                self.sim.step(sub)
+                now_s, moving = self.sim.time_s, self.sim.moving
+                at_rest = not moving and now_s - self._last_activity_s > IDLE_AFTER_S
+                due = moving != published_moving or now_s - published_s >= self._slice_s - 1e-9
+                snap = self.sim.snapshot() if due else None
                 checkpoint = None
-                if self.checkpoint_path is not None:
+                if due and self.checkpoint_path is not None:
                     if not at_rest:
                         self._checkpoint_due = True
                     elif self._checkpoint_due and self.sim.holds_nothing():
                         checkpoint, self._checkpoint_due = self.sim.checkpoint(), False
-            if checkpoint is not None:
-                self._write_checkpoint(checkpoint)
-            if self._viewer is not None and self._viewer.is_running():
-                self._viewer.sync()
-            if on_tick is not None:
-                try:
-                    on_tick(snap)
-                except Exception as exc:  # noqa: BLE001 - physics goes on; the status reports it
-                    self._error = f"publishing the simulation state failed: {exc!r}"
+            if due:
+                published_s, published_moving = now_s, moving
+                if checkpoint is not None:
+                    self._write_checkpoint(checkpoint)
+                if self._viewer is not None and self._viewer.is_running():
+                    self._viewer.sync()
+                if on_tick is not None:
+                    try:
+                        on_tick(snap)
+                    except Exception as exc:  # noqa: BLE001 - physics goes on; the status reports it
+                        self._error = f"publishing the simulation state failed: {exc!r}"
             rtf = self._idle_rtf if at_rest and (self._rtf == 0 or self._idle_always) else self._rtf
             if rtf != last_rtf:  # a new pace counts from now
-                wall0, sim0, last_rtf = time.monotonic(), snap.sim_time_s, rtf
+                wall0, sim0, last_rtf = time.monotonic(), now_s, rtf
             elif rtf > 0:
-                ahead = (snap.sim_time_s - sim0) / rtf - (time.monotonic() - wall0)
+                ahead = (now_s - sim0) / rtf - (time.monotonic() - wall0)
                 if ahead > 0:
                     self._stop.wait(ahead)
                 elif ahead < -0.5:  # fell behind (a slow machine): do not try to catch up
                     wall0 = time.monotonic()
-                    sim0 = snap.sim_time_s
+                    sim0 = now_s
             else:
                 wall0 = time.monotonic()
-                sim0 = snap.sim_time_s
+                sim0 = now_s
 
     def _write_checkpoint(self, doc: dict) -> None:
         """A checkpoint that cannot be written is no fault of the arm: physics goes on, and

@@ -112,8 +112,13 @@ class TwinSim:
             self.emulator.set_gripper_feedback(self._measured_adc())
             self.last_unit = unit
 
+    @property
+    def moving(self) -> bool:
+        """The emulated unit runs a motion (its status word's busy bit)."""
+        return bool(self.last_unit.status_word & ST_BUSY)
+
     def snapshot(self) -> SimSnapshot:
-        return dataclasses.replace(self.world.snapshot(), moving=bool(self.last_unit.status_word & ST_BUSY))
+        return dataclasses.replace(self.world.snapshot(), moving=self.moving)
 
     def final_state(self, scene_name: str = "") -> dict:
         return self.world.final_state(scene_name)
