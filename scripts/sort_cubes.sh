@@ -214,8 +214,13 @@ if [ -n "$RANDOM_N" ]; then
         || { echo "sort_cubes.sh: could not make the random scene (see above)" >&2; exit 1; }
 fi
 if [ $REAL = 0 ]; then
+    # the simulated camera's calibration (this scene's ground truth; scripts/write_sim_ground_truth.py)
+    # is written while the scene is checked
+    python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim \
+        > "$REPORT/log_sim_ground_truth.txt" 2>&1 &
+    truth_pid=$!
     python "$ROOT/scripts/make_scene.py" --check "$SCENE" > "$REPORT/scene_summary.txt" \
-        || refuse "the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")"
+        || { wait "$truth_pid"; refuse "the scene is not valid: $(tail -1 "$REPORT/scene_summary.txt")"; }
     cp "$SCENE" "$REPORT/scene.yaml" 2>/dev/null || true
 else
     python "$ROOT/scripts/make_cell.py" --check "$CELL_ARG" > "$REPORT/cell_check.txt" 2>&1 \
@@ -248,8 +253,7 @@ if [ $REAL = 1 ]; then   # the lab's cell file and the calibration files it name
     INFO=$(python -c 'import sys; from cube_sorter_robot.cell import load_cell; print(load_cell(sys.argv[1]).camera_info_file)' \
         "$CELL") || refuse "cannot read the cell file $CELL"
 else
-# calibration of the simulated camera for this scene (its ground truth; see scripts/write_sim_ground_truth.py)
-python "$ROOT/scripts/write_sim_ground_truth.py" --scene "$SCENE" --out "$REPORT/calibration" --name sim >/dev/null
+wait "$truth_pid" || refuse "could not write the simulated camera's calibration: $(tail -1 "$REPORT/log_sim_ground_truth.txt")"
 INFO="$REPORT/calibration/camera_info/sim.yaml"
 HANDEYE="$REPORT/calibration/hand_eye/sim.yaml"
 if [ $CALIBRATE = 1 ]; then
