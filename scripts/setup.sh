@@ -40,7 +40,15 @@ hash_of() { cat "$@" 2>/dev/null | sha256sum | cut -c1-16; }
 step "1/5 system packages"
 PYTHON=${PYTHON:-python3}
 command -v "$PYTHON" >/dev/null || fail "no '$PYTHON' on PATH: install Python 3.10-3.13 (Debian: apt-get install python3 python3-venv) or set PYTHON=/path/to/python3"
-PYVER=$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+# one start of the interpreter for its version, its path and whether it has venv (a pyenv shim
+# takes 0.2 s a start, and sort_cubes.sh runs this before every run)
+read -r PYVER PYEXE PYVENV < <("$PYTHON" -c 'import sys
+try:
+    import venv, ensurepip
+    ok = "yes"
+except ImportError:
+    ok = "no"
+print("%d.%d" % sys.version_info[:2], sys.executable, ok)') || fail "$PYTHON did not start"
 case "$PYVER" in
     3.10|3.11|3.12|3.13) ;;
     *) fail "$PYTHON is Python $PYVER; the ROS 2 Jazzy wheels exist for 3.10-3.13 only: set PYTHON to one of those" ;;
@@ -53,7 +61,7 @@ command -v make >/dev/null || missing_debs+=(make)
 for deb in libegl1 libegl-mesa0 libgl1-mesa-dri libgles2; do
     dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing_debs+=("$deb")
 done
-"$PYTHON" -c 'import venv, ensurepip' 2>/dev/null || missing_debs+=("python3-venv")
+[ "$PYVENV" = yes ] || missing_debs+=("python3-venv")
 if [ ${#missing_debs[@]} -gt 0 ]; then
     if [ "${CUBE_SORTER_NO_APT:-0}" = 1 ] || [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null; then
         fail "missing system packages: ${missing_debs[*]}; install them (sudo apt-get install ${missing_debs[*]}) and run again"
@@ -64,7 +72,7 @@ if [ ${#missing_debs[@]} -gt 0 ]; then
     apt-get install -y -qq --no-install-recommends "${missing_debs[@]}" >/dev/null \
         || fail "apt-get install ${missing_debs[*]} failed (see above)"
 fi
-echo "[setup]   python $PYVER ($("$PYTHON" -c 'import sys; print(sys.executable)')), cmake, compilers, EGL: ok"
+echo "[setup]   python $PYVER ($PYEXE), cmake, compilers, EGL: ok"
 
 # ---------------------------------------------------------------------------------------------
 step "2/5 venv with pinned packages ($VENV)"
