@@ -21,7 +21,7 @@ from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles
 from cube_sorter_robot.motion.push import plan_push
 from cube_sorter_robot.mujoco_backend import MujocoSim
 from cube_sorter_robot.scene import load_scene
-from cube_sorter_robot.trajectory import JointLimits, Trajectory
+from cube_sorter_robot.trajectory import JointLimits
 
 
 def _yaw_tilt(q_wxyz):
@@ -38,21 +38,6 @@ def _yaw_tilt(q_wxyz):
 
 def _settle(sim, seconds):
     sim.step(int(round(seconds / sim.timestep_s)))
-
-
-def _run(sim, segments, limits):
-    for seg in segments:
-        if seg.kind == "gripper":
-            sim.set_gripper(seg.opening_m)
-            _settle(sim, max(seg.duration_s, 0.5))
-            continue
-        if not seg.points:
-            continue
-        q = sim.index.arm_q(sim.data)
-        sim.start_trajectory(Trajectory.build(seg.points, q, limits))
-        while sim.moving:
-            _settle(sim, 0.01)
-        _settle(sim, 0.05)
 
 
 def main(argv=None) -> int:
@@ -79,7 +64,7 @@ def main(argv=None) -> int:
     q0 = sim.index.arm_q(sim.data)
     plan = plan_push(planner, centers[i], yaws[i], q0, obstacles)
     print(f"push of {names[i]} at {np.round(centers[i], 4)}: {plan.note}")
-    _run(sim, plan.segments, JointLimits.a465())
+    sim.play(plan.segments, JointLimits.a465())
     _settle(sim, 1.0)
     after = {p.name: (np.array(p.position_m), *_yaw_tilt(p.quaternion_wxyz)) for p in sim.cube_poses()}
     planned = {}

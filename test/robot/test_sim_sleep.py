@@ -13,7 +13,7 @@ import pytest
 from cube_sorter_robot.motion import BoxObstacle, MotionPlanner, Obstacles, PickRequest
 from cube_sorter_robot.mujoco_backend import MujocoSim
 from cube_sorter_robot.scene import load_scene
-from cube_sorter_robot.trajectory import JointLimits, Trajectory
+from cube_sorter_robot.trajectory import JointLimits
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ROOT / "config" / "scenes" / "small.yaml"   # a stack of 3 at (0.45, -0.05), two cubes apart
@@ -63,20 +63,9 @@ def test_the_top_of_a_sleeping_stack_is_picked_carried_and_placed(scene):
                           transfer_center_z_m=float(poses[top][2]) + size)
     planner = MotionPlanner()
     segments = planner.plan_pick_and_place(request, sim.index.arm_q(sim.data), obstacles)
-    limits = JointLimits.a465()
     carried_awake = []
-    for seg in segments:
-        if seg.kind == "gripper":
-            sim.set_gripper(seg.opening_m)
-            _settle(sim, max(seg.duration_s, 0.5))
-            continue
-        if not seg.points:
-            continue
-        sim.start_trajectory(Trajectory.build(seg.points, sim.index.arm_q(sim.data), limits))
-        while sim.moving:
-            _settle(sim, 0.02)
-            if seg.label == "transfer":
-                carried_awake.append(_cube_trees_awake(sim))
+    sim.play(segments, JointLimits.a465(),
+             watch=lambda seg: carried_awake.append(_cube_trees_awake(sim)) if seg.label == "transfer" else None)
     _settle(sim, 1.0)
     after = {p.name: np.array(p.position_m) for p in sim.cube_poses()}
     assert carried_awake and min(carried_awake) >= 1         # woken by the fingers, carried awake

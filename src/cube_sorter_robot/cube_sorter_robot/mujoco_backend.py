@@ -144,6 +144,25 @@ class MujocoSim:
         self._trajectory = trajectory
         self._t0 = self.time_s
 
+    def play(self, segments, limits, watch: Callable[[object], None] | None = None) -> None:
+        """Run motion segments (``motion.Segment``: moves and gripper commands) here, without ROS:
+        each move built from where the arm is and stepped until it has ended, then 50 ms more; each
+        gripper command held for its duration, at least 0.5 s. ``watch(segment)`` every 10 ms of a
+        move (scripts/push_sim.py, the physics tests)."""
+        for seg in segments:
+            if seg.kind == "gripper":
+                self.set_gripper(seg.opening_m)
+                self.step(round(max(seg.duration_s, 0.5) / self.timestep_s))
+                continue
+            if not seg.points:
+                continue
+            self.start_trajectory(Trajectory.build(seg.points, self.index.arm_q(self.data), limits))
+            while self.moving:
+                self.step(round(0.01 / self.timestep_s))
+                if watch is not None:
+                    watch(seg)
+            self.step(round(0.05 / self.timestep_s))
+
     def halt(self) -> None:
         """Hold where the arm is now, at zero velocity."""
         self._trajectory = None
