@@ -378,6 +378,27 @@ def test_a_restarted_coordinator_waits_for_the_running_motion_then_homes(kinemat
     assert [c.state for c in cell.commands if isinstance(c, ev.PublishState)][-1] == "DONE"
 
 
+def test_a_restarted_coordinator_homes_from_joint_states_no_older_than_the_rest(kinematics):
+    """joint_states from before the arm came to rest (a restarted coordinator may be handed such
+    first) are not where the arm is: the home move waits for one stamped at the rest or later, and
+    starts there (faults.sh kill_coordinator_node: home planned from the middle of the last descent
+    and refused by robot_node)."""
+    cell = Cell(kinematics, [()])
+    cell.start()
+    cell.t[0] = 5.0
+    at_rest = cell.q.copy()
+    cell.feed(cell.status())                                   # the latched status: resting, stamped 5.0 s
+    cell.feed(ev.JointsEvent(4.6, at_rest + np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0]), cell.opening))
+    cell.feed(ev.Tick())
+    assert not any(isinstance(c, ev.SendTrajectory) for c in cell.commands)
+    assert any("joint_states from after the arm came to rest" in line for line in cell.log)
+    cell.t[0] += TICK_S
+    cell.feed(cell.joints())                                   # a fresh one: where the arm is
+    [home] = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    # its first waypoint (80 ms on) is near the rest, not near the stale joint_2 (+0.05 rad)
+    assert abs(home.points[0].positions_rad[1] - at_rest[1]) < 0.005
+
+
 def test_max_photos_ends_the_run(kinematics):
     far = _pick(center=(0.78, 0.0, 0.5 * SIZE))
     cell = Cell(kinematics, [(far,)], max_photos=1)

@@ -463,6 +463,13 @@ class CellMachine:
             # a restarted coordinator: the arm may still run the last trajectory it was sent
             self._log("info", "waiting for the arm to finish its motion", throttle_key="wait arm")
             return False
+        if inp.joints_stamp_s < inp.status.stamp_s - 1e-9:
+            # the first move starts where joint_states say the arm is: from one older than the status
+            # that says it rests, a restarted coordinator planned home from the middle of the descent
+            # it had sent (faults.sh kill_coordinator_node: "coord-1-home refused: segment from the
+            # arm's position to point 0: joint_2 would accelerate at 26.71 rad/s^2")
+            self._log("info", "waiting for joint_states from after the arm came to rest", throttle_key="wait joints")
+            return False
         if not self.resuming:
             self._emit(SendGripper(self.motion.config.open_width_m))
             self._run([self.motion.plan_joint_move(self.q_start(), self.home_q_rad, "home")], JobEnd.HOMED)
