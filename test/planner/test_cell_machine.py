@@ -22,6 +22,7 @@ from cube_sorter_planner.run_report import RunRecorder
 from cube_sorter_planner.workspace import BOX_POSE_MARGIN_M, BoxPlace, CellGeometry, SeenCube
 from cube_sorter_robot.kinematics import CrsKinematics
 from cube_sorter_robot.motion import OBSTACLE_CUBE, MotionConfig, MotionPlanner, Obstacles, Unreachable
+from cube_sorter_robot.trajectory import JointLimits, Trajectory
 from cube_sorter_robot.robot_client import STATE_ERROR, STATE_IDLE, STATE_MOVING, StatusView
 
 SIZE = 0.04
@@ -1253,6 +1254,37 @@ def test_a_photo_move_that_would_sweep_through_a_tower_rises_first(kinematics):
     [up] = [c for c in sent if labels_of(c) == ["rise", "photo"]]       # joined: up, then the photo move
     z = [kinematics.fk_tcp(p.positions_rad)[2, 3] for p in up.points]
     assert max(z) > 9 * SIZE + 0.5 * SIZE
+
+
+def test_after_a_grasp_stopped_short_with_no_rise_the_next_move_starts_where_the_arm_is(kinematics):
+    """The descent stopped 0.05 rad short and no straight rise can be planned from there: the
+    fingers open and the photo move that follows starts where joint_states put the arm, not at the
+    planned grasp (robot_node refused that one: stress 9402 ended in ERROR)."""
+    cell = Cell(kinematics, [(_pick(),), (_pick(),), ()])
+    original, stopped = cell.answer, []
+
+    def answer(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stopped:
+            cell.q = cell.q + np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0])
+            stopped.append(cell.q.copy())
+    cell.answer = answer
+    rise = cell.motion.plan_rise
+
+    def no_rise_from_the_stop(q, *args, **kwargs):
+        if stopped and np.allclose(q, stopped[0]):
+            raise Unreachable("no straight rise from here (test)")
+        return rise(q, *args, **kwargs)
+    cell.motion.plan_rise = no_rise_from_the_stop
+    assert cell.run() == 0
+    [rec] = cell.machine.ledger.cubes
+    assert rec.outcome is Outcome.SORTED and rec.attempts == 2
+    i = next(k for k, line in enumerate(cell.log) if "stopped 0.050 rad short" in line)
+    moves = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
+    after = moves[[k for k, c in enumerate(moves) if "descend" in labels_of(c)][0] + 1]
+    # robot_node builds it from where the arm is, within the limits (it raised TrajectoryError so)
+    Trajectory.build(list(after.points), stopped[0], JointLimits.a465())
+    assert labels_of(after) == ["photo"] and i >= 0
 
 
 def test_a_grasp_held_where_the_descent_stopped_short_is_let_go_and_tried_again(kinematics):

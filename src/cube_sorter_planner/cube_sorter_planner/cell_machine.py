@@ -1081,10 +1081,14 @@ class CellMachine:
         # descent that met a cube out of place, knocked there by the pick before, stopped short of the
         # grasp: the planned lift from the grasp was refused, and the run ended in ERROR, stress seed 1027)
         where = self.inputs.q_rad if self.inputs.q_rad is not None else self.q_start()
+        # what follows starts where the arm stands, not at the planned grasp (without a rise the
+        # photo move was planned from there and refused, stress 9402: "coord-15-photo refused:
+        # joint_2 would accelerate at 52.99 rad/s^2")
+        self.q_ref = np.asarray(where, dtype=float)
         try:
             up = [self.motion.plan_rise(where, self._clear_z_m(), "lift")]
-        except Unreachable:
-            up = [s for s in job.segments if s.label == "lift"][:1]
+        except Unreachable:   # (the planned lift starts at the grasp: not where a descent that stopped short is)
+            up = [] if reason is Reason.STOPPED_SHORT else [s for s in job.segments if s.label == "lift"][:1]
         job.segments = [replace(seg, kind="gripper", label="open", points=(), duration_s=0.3,
                                 opening_m=self.motion.config.open_width_m)] + up
         job.end = JobEnd.ABANDONED

@@ -46,6 +46,12 @@ from .transforms import quat_wxyz_from_matrix, quat_wxyz_of_yaw
 #: its last point (or ``SETTLE_TIMEOUT_S`` more passed)
 SETTLE_TOLERANCE_RAD = 5e-4
 SETTLE_TIMEOUT_S = 0.5
+#: a trajectory that ends by SETTLE_TIMEOUT_S with a joint this far from its last point stalled
+#: on a contact [rad]: the servo then holds the arm where it stands. Pushing on toward the end (a
+#: descent stopped 0.05 rad short on a cube, the servo's 20000 N m/rad behind it) made the arm creep
+#: while the coordinator planned the rise from joint_states: "coord-15-lift refused: segment from
+#: the arm's position to point 0: joint_2 would accelerate at 14.56 rad/s^2" (stress 9400, 9402)
+STALLED_RAD = 0.01
 #: fast mode slows to ``idle_real_time_factor`` once no trajectory runs and no gripper command
 #: came for this long [s of sim time] (the gripper closes or opens and is seen still on
 #: joint_states well within it). A trajectory's end alone does not keep the pace up: the wait for
@@ -195,9 +201,13 @@ class MujocoSim:
                 q_ref, dq_ref = traj.sample(t)
                 self.index.set_arm_command(self.data, q_ref, dq_ref)
                 if t >= traj.duration_s:
-                    err = np.max(np.abs(self.index.arm_q(self.data) - traj.final_positions))
+                    q = self.index.arm_q(self.data)
+                    err = np.max(np.abs(q - traj.final_positions))
                     if err < SETTLE_TOLERANCE_RAD or t >= traj.duration_s + SETTLE_TIMEOUT_S:
-                        self._hold_q = traj.final_positions
+                        # stalled short of its end (a contact): the servo holds where the arm stands
+                        # instead of pushing on, and the arm stays where joint_states say it is
+                        self._hold_q = q if err > STALLED_RAD else traj.final_positions
+                        self.index.set_arm_command(self.data, self._hold_q)
                         self._trajectory = None
             self._mujoco.mj_step(self.model, self.data)
 
