@@ -1256,23 +1256,30 @@ def test_a_photo_move_that_would_sweep_through_a_tower_rises_first(kinematics):
     assert max(z) > 9 * SIZE + 0.5 * SIZE
 
 
+def _first_descent_stops_short(cell, short_rad: float) -> list:
+    """The cell's first descent stops ``short_rad`` short on joint 2 (a contact): joint_states put
+    the arm there. Returns the list it fills with (the descent's SendTrajectory, where the arm is)."""
+    original, stops = cell.answer, []
+
+    def answer(c):
+        original(c)
+        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stops:
+            cell.q = cell.q + np.array([0.0, short_rad, 0.0, 0.0, 0.0, 0.0])
+            stops.append((c, cell.q.copy()))
+    cell.answer = answer
+    return stops
+
+
 def test_after_a_grasp_stopped_short_with_no_rise_the_next_move_starts_where_the_arm_is(kinematics):
     """The descent stopped 0.05 rad short and no straight rise can be planned from there: the
     fingers open and the photo move that follows starts where joint_states put the arm, not at the
     planned grasp (robot_node refused that one: stress 9402 ended in ERROR)."""
     cell = Cell(kinematics, [(_pick(),), (_pick(),), ()])
-    original, stopped = cell.answer, []
-
-    def answer(c):
-        original(c)
-        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stopped:
-            cell.q = cell.q + np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0])
-            stopped.append(cell.q.copy())
-    cell.answer = answer
+    stops = _first_descent_stops_short(cell, 0.05)
     rise = cell.motion.plan_rise
 
     def no_rise_from_the_stop(q, *args, **kwargs):
-        if stopped and np.allclose(q, stopped[0]):
+        if stops and np.allclose(q, stops[0][1]):
             raise Unreachable("no straight rise from here (test)")
         return rise(q, *args, **kwargs)
     cell.motion.plan_rise = no_rise_from_the_stop
@@ -1283,7 +1290,7 @@ def test_after_a_grasp_stopped_short_with_no_rise_the_next_move_starts_where_the
     moves = [c for c in cell.commands if isinstance(c, ev.SendTrajectory)]
     after = moves[[k for k, c in enumerate(moves) if "descend" in labels_of(c)][0] + 1]
     # robot_node builds it from where the arm is, within the limits (it raised TrajectoryError so)
-    Trajectory.build(list(after.points), stopped[0], JointLimits.a465())
+    Trajectory.build(list(after.points), stops[0][1], JointLimits.a465())
     assert labels_of(after) == ["photo"] and i >= 0
 
 
@@ -1293,15 +1300,9 @@ def test_a_grasp_held_where_the_descent_stopped_short_is_let_go_and_tried_again(
     in ERROR so): the fingers open, the arm rises from where it is, and the cube is tried again
     after a fresh photo."""
     cell = Cell(kinematics, [(_pick(),), (_pick(),), ()])
-    original, stopped = cell.answer, []
-
-    def answer(c):
-        original(c)
-        if isinstance(c, ev.SendTrajectory) and "descend" in labels_of(c) and not stopped:
-            cell.q = cell.q + np.array([0.0, 0.03, 0.0, 0.0, 0.0, 0.0])
-            stopped.append(c)
-    cell.answer = answer
+    stops = _first_descent_stops_short(cell, 0.03)
     assert cell.run() == 0
+    stopped = [c for c, _ in stops]
     [rec] = cell.machine.ledger.cubes
     assert rec.outcome is Outcome.SORTED and rec.attempts == 2 and cell.recorder.retries == 1
     assert any("stopped 0.030 rad short" in line for line in cell.log)
