@@ -179,6 +179,11 @@ class _Inputs:
     joints_stamp_s: float = -math.inf                  # robot time of the last joint_states
     last_tick_wall_s: float | None = None
 
+    def joints_since_status(self) -> bool:
+        """The last joint_states are stamped no earlier than the last robot/status: with a status
+        that says the arm rests, they put the arm where it rests (ones from before may be mid-motion)."""
+        return self.status is not None and self.joints_stamp_s >= self.status.stamp_s
+
 
 def _throttled(last: dict, key: str, now_s: float, every_s: float = 5.0) -> bool:
     if now_s - last.get(key, -math.inf) < every_s:
@@ -362,7 +367,7 @@ class CellMachine:
         # end would start the way home where the arm no longer is)
         if st is not None and not st.faulted and not st.moving and self._robot_alive() and \
                 inp.status_wall_s > self.recovering_since_s and \
-                (inp.joints_wall_s or -math.inf) > self.recovering_since_s and inp.joints_stamp_s >= st.stamp_s:
+                (inp.joints_wall_s or -math.inf) > self.recovering_since_s and inp.joints_since_status():
             self.recovering_since_s = None
             self.resuming = True
             self._go(Trigger.ROBOT_BACK, "the robot is back: soft home, then a fresh photo")
@@ -463,7 +468,7 @@ class CellMachine:
             # a restarted coordinator: the arm may still run the last trajectory it was sent
             self._log("info", "waiting for the arm to finish its motion", throttle_key="wait arm")
             return False
-        if inp.joints_stamp_s < inp.status.stamp_s - 1e-9:
+        if not inp.joints_since_status():
             # the first move starts where joint_states say the arm is: from one older than the status
             # that says it rests, a restarted coordinator planned home from the middle of the descent
             # it had sent (faults.sh kill_coordinator_node: "coord-1-home refused: segment from the
