@@ -17,11 +17,14 @@ from cube_sorter_robot.files import write_text_atomic
 PHASES = ("perceive", "plan", "move", "grip")
 
 
-def _load_pyplot() -> None:
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (no display), imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 class RunRecorder:
@@ -60,7 +63,7 @@ class RunRecorder:
         self.per_cube.append({"marker_id": rec.marker_id, "box": rec.box, "attempts": rec.attempts,
                               "sim_s": sim_s, "wall_s": wall_s})
         if len(self.per_cube) == 1:   # the plot's library loads while the arm works, not after DONE (0.5 s)
-            threading.Thread(target=_load_pyplot, name="load-pyplot", daemon=True).start()
+            threading.Thread(target=_pyplot, name="load-pyplot", daemon=True).start()
 
     def finished(self, state: str, sim_s: float, wall_s: float) -> None:
         self.final_state = state
@@ -142,11 +145,7 @@ class RunRecorder:
         return path
 
     def plot_timeline(self, path: Path) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = _pyplot()
         if not self.timeline:
             return
         t0 = self.timeline[0]["sim_s"]
