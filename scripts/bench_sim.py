@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     model, data = mjcf.load_world(scene)
     if not args.no_sleep:   # as MujocoSim does
-        model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        mjcf.let_resting_bodies_sleep(model)
     build_s = time.perf_counter() - t
     index = mjcf.RobotIndex.from_model(model)
     q_home = index.arm_q(data)

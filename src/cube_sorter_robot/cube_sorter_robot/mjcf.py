@@ -843,6 +843,18 @@ def load_world(scene):
     return model, data
 
 
+def let_resting_bodies_sleep(model) -> None:
+    """MuJoCo's sleeping for a world that steps (MujocoSim, scripts/bench_sim.py): a cube at rest
+    (under sleep_tolerance, 1 mm/s) stops being simulated until an awake body (the arm, a cube it
+    moves) touches it or what it lies on. The cubes' contacts were most of each step
+    (scripts/bench_sim.py, 18 cubes: 153 -> 29 us a step). Not for a world that is only posed and
+    rendered (a camera's): it never steps, so it gains nothing, and sleep state is not part of qpos
+    (MujocoSim.restore resets the data to wake every cube)."""
+    import mujoco
+
+    model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+
+
 def load_robot():
     """Compile ``robot_mjcf()``; return ``(mujoco.MjModel, mujoco.MjData)`` at the home key."""
     import mujoco

@@ -107,12 +107,7 @@ class MujocoSim:
         self.scene = scene
         self.model, self.data = mjcf.load_world(scene)
         if sleep:
-            # MuJoCo's sleeping: a cube at rest (under sleep_tolerance, 1 mm/s) stops being
-            # simulated until an awake body (the arm, a cube it moves) touches it or what it
-            # lies on. The cubes' contacts were most of each step: scripts/bench_sim.py, 18
-            # cubes, 153 -> 29 us per step. Only here, where the world steps (a camera's world is
-            # only posed, never stepped).
-            self.model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+            mjcf.let_resting_bodies_sleep(self.model)
         self.index = mjcf.RobotIndex.from_model(self.model)
         self._mujoco = mujoco
         self.cube_bodies = []
